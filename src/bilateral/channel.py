@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from bilateral.jit import njit
 
 from bilateral.expression import MAX_STACK, Expression, evaluate_program_into, parse_expression
 

@@ -39,7 +39,7 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from bilateral.jit import njit
 
 __all__ = [
     "MAX_LENGTH",

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from bilateral.jit import njit
 
 __all__ = [
     "SUBTASK_CODES",

@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from bilateral.jit import njit
 
 __all__ = [
     "ROW_INERTIA",

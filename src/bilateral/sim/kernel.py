@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from bilateral.jit import njit
 
 from bilateral.actuators import saturate_into
 from bilateral.channel import delay_value_into

@@ -17,7 +17,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from bilateral.jit import njit
 
 from bilateral import forces as fo
 from bilateral.robots.planar import planar_terms

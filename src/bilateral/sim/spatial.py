@@ -19,7 +19,7 @@ import math
 import time
 
 import numpy as np
-from numba import njit
+from bilateral.jit import njit
 
 from bilateral.expression import MAX_STACK
 from bilateral.sim import kernel as K
