@@ -247,3 +247,20 @@ def test_trace_csv_needs_two_rows(tmp_path):
     path.write_text("t,delay\n0.0,0.1\n")
     with pytest.raises(ValueError, match="at least 2 rows"):
         TraceDelay.from_csv(path)
+
+
+@pytest.mark.parametrize("bad_row", ["nan,0.1", "1.0,nan", "1.0,inf", "inf,0.1", "1.0,-inf", "1.0, NaN"])
+def test_trace_csv_with_a_non_finite_cell_is_refused_naming_the_line(tmp_path, bad_row):
+    # float("nan") parses, and a NaN time also passes the "increasing" check (every comparison
+    # with NaN is false): without the finiteness check the delay silently became 0
+    path = tmp_path / "trace.csv"
+    path.write_text(f"t,delay\n0.0,0.1\n{bad_row}\n2.0,0.2\n")
+    with pytest.raises(ValueError, match=r"trace\.csv:3: expected finite numbers"):
+        TraceDelay.from_csv(path)
+
+
+def test_trace_csv_with_a_third_column_is_refused(tmp_path):
+    path = tmp_path / "trace.csv"
+    path.write_text("0.0,0.1\n1.0,0.2,7\n")
+    with pytest.raises(ValueError, match=r"trace\.csv:2: expected two columns"):
+        TraceDelay.from_csv(path)

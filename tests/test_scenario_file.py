@@ -120,3 +120,17 @@ def test_invalid_toml_is_reported(tmp_path):
     p.write_text("duration = = 3")
     with pytest.raises(ScenarioError, match="not valid TOML"):
         load_scenario(p)
+
+
+def test_a_trace_with_nan_is_an_invalid_scenario_for_run_stability_and_tune(tmp_path, raw):
+    from bilateral.cli import main
+
+    (tmp_path / "d.csv").write_text("t,delay\n0,0.1\n5,nan\n10,0.2\n")
+    raw["channel"]["forward"] = {"kind": "trace", "file": "d.csv"}
+    import tomli_w
+
+    (tmp_path / "s.toml").write_text(tomli_w.dumps(raw))
+    with pytest.raises(ScenarioError, match=r"channel\.forward\.file: .*d\.csv:3: expected finite numbers"):
+        load_scenario(tmp_path / "s.toml")
+    for argv in (["stability", str(tmp_path / "s.toml")], ["tune", str(tmp_path / "s.toml")]):
+        assert main(argv) == 2

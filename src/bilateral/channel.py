@@ -215,6 +215,10 @@ class TraceDelay(PiecewiseLinearDelay):
                     if lineno == 1:
                         continue  # header
                     raise ValueError(f"{path}:{lineno}: expected two numbers 't, delay', got {row!r}") from None
+                if len(row) > 2:
+                    raise ValueError(f"{path}:{lineno}: expected two columns 't, delay', got {len(row)}: {row!r}")
+                if not (math.isfinite(t) and math.isfinite(d)):
+                    raise ValueError(f"{path}:{lineno}: expected finite numbers 't, delay' (s), got {row!r}")
                 if rows and t <= rows[-1][0]:
                     raise ValueError(f"{path}:{lineno}: time {t:g} s is not after the previous row's "
                                      f"{rows[-1][0]:g} s; a trace needs strictly increasing times")
