@@ -7,7 +7,6 @@ import json
 import sys
 import time
 import warnings
-from dataclasses import replace
 from pathlib import Path
 
 from bilateral.scenario import SCENARIOS, ScenarioError, load_scenario
@@ -17,15 +16,14 @@ __all__ = ["main"]
 
 
 def _load(arg: str, duration: float | None = None, step: float | None = None):
+    """Load a scenario and apply ``--duration`` / ``--step`` through the file's own validation."""
     sc = load_scenario(arg)
-    if duration is not None:
-        if not duration > 0:
-            raise ScenarioError(f"--duration = {duration!r}: expected a number > 0 (s)")
-        sc = replace(sc, duration=duration)
-    if step is not None:
-        if not step > 0:
-            raise ScenarioError(f"--step = {step!r}: expected a number > 0 (s)")
-        sc = sc.with_step(step)
+    for option, path, value in (("--duration", "duration", duration), ("--step", "solver.step", step)):
+        if value is not None:
+            try:
+                sc = sc.with_changes({path: value})
+            except ScenarioError as exc:
+                raise ScenarioError(f"{option} {value!r}: {exc}") from None
     return sc
 
 
@@ -116,7 +114,7 @@ def _certificate_table(cert) -> str:
 def _cmd_stability(args) -> int:
     from bilateral.stability import certify
 
-    cert = certify(_load(args.scenario))
+    cert = certify(_load(args.scenario, args.duration))
     if args.json:
         from bilateral.writers import _clean
 
@@ -250,6 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("stability", help="Theorem 1 certificate of a scenario")
     s.add_argument("scenario")
     s.add_argument("--json", action="store_true", help="machine-readable output")
+    s.add_argument("--duration", type=float, help="override the duration [s] (delay bounds are taken over the run)")
     s.set_defaults(func=_cmd_stability)
     t = sub.add_parser("tune", help="gains meeting Theorem 1 with a margin")
     t.add_argument("scenario")

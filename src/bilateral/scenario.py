@@ -271,8 +271,31 @@ class Scenario:
         return self.local.model == "urdf" or self.remote.model == "urdf"
 
     def with_step(self, step: float | None) -> Scenario:
-        """A copy with another integration step [s]."""
-        return replace(self, solver=replace(self.solver, step=step))
+        """A copy with another integration step [s] (None: chosen per scenario), validated as
+        ``solver.step`` in a file is (:class:`ScenarioError` otherwise)."""
+        return self.with_changes({"solver.step": step})
+
+    def with_duration(self, duration: float) -> Scenario:
+        """A copy with another duration [s], validated as the file's ``duration`` is, with
+        everything that depends on it (an expression delay must stay >= 0 over the new run,
+        ``solver.record_every`` must not exceed it)."""
+        return self.with_changes({"duration": duration})
+
+    def with_changes(self, changes: dict[str, Any]) -> Scenario:
+        """A copy with fields changed by their dotted file paths (``{"duration": 10.0,
+        "solver.step": 1e-3}``; the value None removes an optional field), validated by the
+        same parser as a scenario file: an override can never skip a check the file gets."""
+        raw = scenario_to_dict(self)
+        for path, value in changes.items():
+            *tables, key = path.split(".")
+            node = raw
+            for name in tables:
+                node = node.setdefault(name, {})
+            if value is None:
+                node.pop(key, None)
+            else:
+                node[key] = value
+        return parse_scenario(raw, source=self.source)
 
 
 # ----------------------------------------------------------------------------- parsing
@@ -500,6 +523,8 @@ def parse_scenario(raw: dict, *, source: str = "", base_dir: Path | None = None)
         divergence_rate=_number(st.get("divergence_rate", 1.0e3), "solver.divergence_rate", lo=0.0, lo_open=True,
                                 unit="rad/s"),
     )
+    if solver.step is not None and solver.step > duration:
+        _fail("solver.step", solver.step, f"a value <= duration ({duration:g} s)")
     if solver.record_every > duration:
         _fail("solver.record_every", solver.record_every, f"a value <= duration ({duration:g} s)")
     local = _robot(top["local"], "local", base_dir)

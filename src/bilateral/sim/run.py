@@ -3,13 +3,14 @@ bar) and returns a result with its status, like scipy's ``OdeResult``."""
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from bilateral.scenario import Scenario
+from bilateral.scenario import Scenario, ScenarioError
 from bilateral.sim import kernel as K
 from bilateral.sim.plan import Plan, compile_plan
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
@@ -137,11 +138,23 @@ def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
             nfev)
 
 
+def _check_runnable(sc: Scenario) -> None:
+    """The time settings a simulation needs, also for a Scenario built with
+    ``dataclasses.replace`` instead of :meth:`Scenario.with_changes`."""
+    d, step = sc.duration, sc.solver.step
+    if isinstance(d, bool) or not isinstance(d, (int, float)) or not (math.isfinite(d) and d > 0):
+        raise ScenarioError(f"duration = {d!r}: expected a finite number > 0 (s)")
+    if step is not None and (isinstance(step, bool) or not isinstance(step, (int, float))
+                             or not (math.isfinite(step) and 0 < step <= d)):
+        raise ScenarioError(f"solver.step = {step!r}: expected a finite number > 0 and <= duration ({d:g} s)")
+
+
 def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = None) -> RunResult:
     """Simulate a scenario. Raises only for invalid input; divergence is a status.
 
     Planar chains run in the compiled kernel; URDF robots through Pinocchio
     (:mod:`bilateral.sim.spatial`)."""
+    _check_runnable(sc)
     plan = plan or compile_plan(sc)
     if sc.uses_urdf:
         status, message, rows, steps, seconds, events, nfev = run_urdf_plan(sc, plan, progress=progress)
