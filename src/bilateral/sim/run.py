@@ -6,13 +6,15 @@ from __future__ import annotations
 import math
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from bilateral.scenario import Scenario, ScenarioError
 from bilateral.sim import kernel as K
-from bilateral.sim.plan import Plan, compile_plan
+from bilateral.sim import budget
+from bilateral.sim.plan import Plan, compile_plan, default_step, fastest_modes
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
 
 __all__ = ["RunResult", "run_plan", "simulate"]
@@ -149,13 +151,23 @@ def _check_runnable(sc: Scenario) -> None:
         raise ScenarioError(f"solver.step = {step!r}: expected a finite number > 0 and <= duration ({d:g} s)")
 
 
-def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = None) -> RunResult:
-    """Simulate a scenario. Raises only for invalid input; divergence is a status.
+def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = None,
+             max_memory: int | None = None) -> RunResult:
+    """Simulate a scenario. Raises only for invalid input (:class:`ScenarioError`, and its
+    :class:`bilateral.sim.budget.ResourceError` when the run would need more than
+    ``max_memory`` bytes, default half the machine's memory); divergence is a status.
 
     Planar chains run in the compiled kernel; URDF robots through Pinocchio
     (:mod:`bilateral.sim.spatial`)."""
     _check_runnable(sc)
-    plan = plan or compile_plan(sc)
+    if plan is None:
+        budget.check(sc, max_memory=max_memory)  # before the workspace sampling allocates
+        modes = fastest_modes(sc)
+        cost = budget.check(sc, sc.solver.step or default_step(sc, modes), max_memory)
+        if cost.seconds > budget.LONG_RUN_SECONDS:
+            warnings.warn(f"{sc.name}: {cost.steps:,} steps, estimated {cost.seconds / 60:.0f} min of simulation",
+                          budget.LongRunWarning, stacklevel=2)
+        plan = compile_plan(sc, modes)
     if sc.uses_urdf:
         status, message, rows, steps, seconds, events, nfev = run_urdf_plan(sc, plan, progress=progress)
     else:
