@@ -47,41 +47,43 @@ def _figure_info(sc) -> dict:
     return info
 
 
-def run_to_directory(sc, out: Path, *, figures: bool = True, progress: bool | None = None) -> tuple[dict, object]:
-    """Simulate and write trajectory.parquet, summary.json, scenario.toml and the figures."""
+def run_to_directory(sc, out: Path, *, figures: bool = True, progress: bool | None = None,
+                     max_memory: int | None = None) -> tuple[dict, object]:
+    """Check ``out``, simulate, and save the run there atomically (:func:`bilateral.results.save_run`)."""
+    from bilateral.results import check_output_dir
     from bilateral.sim.run import simulate
-    from bilateral.summary import summarize
-    from bilateral.writers import write_json, write_scenario, write_trajectory
 
-    out.mkdir(parents=True, exist_ok=True)
-    result = simulate(sc, progress=progress)
-    summary = summarize(result)
-    write_trajectory(result.trajectory, out / "trajectory.parquet")
-    write_scenario(sc, out / "scenario.toml")
-    if figures and len(result.trajectory) > 1:
-        from bilateral.plots import write_figures
+    check_output_dir(out)
+    result = simulate(sc, progress=progress, max_memory=max_memory)
+    return result.save(out, figures=figures), result
 
-        t0 = time.perf_counter()
-        paths = write_figures(result.trajectory.columns, result.trajectory.data, _figure_info(sc), out)
-        summary["figures"] = [p.name for p in paths]
-        summary["figure_seconds"] = time.perf_counter() - t0
-    write_json(summary, out / "summary.json")
-    return summary, result
+
+def _gib_to_bytes(gib: float | None) -> int | None:
+    if gib is None:
+        return None
+    if not (gib > 0 and gib < float("inf")):
+        raise ScenarioError(f"--max-memory {gib!r}: expected a number of GiB > 0")
+    return int(gib * 2**30)
+
+
+def _converged_text(t: float | None) -> str:
+    return "not converged within 1 mm" if t is None else f"converged within 1 mm at t = {t:.4g} s"
 
 
 def _cmd_run(args) -> int:
     sc = _load(args.scenario, args.duration, args.step)
     out = Path(args.out)
-    summary, _ = run_to_directory(sc, out, figures=not args.no_figures, progress=None if not args.quiet else False)
+    summary, _ = run_to_directory(sc, out, figures=not args.no_figures, progress=None if not args.quiet else False,
+                                  max_memory=_gib_to_bytes(args.max_memory))
     print(f"{sc.name}: {summary['message']}  (step {summary['step']:.4g} s, {summary['steps']} steps, "
           f"kernel {summary['kernel_seconds']:.3f} s)")
     if "final_position_error" in summary:
         print(f"  final |X_l - X_r| = {summary['final_position_error'] * 1e3:.4f} mm, "
               f"final |STE| = {summary['final_ste_norm']:.3e} rad/s, "
-              f"converged within 1 mm at t = {summary['time_to_converge_1mm']}")
+              f"{_converged_text(summary['time_to_converge_1mm'])}")
         print(f"  Theorem 1: {summary['certificate']['verdict']}")
     print(f"  wrote {out}/")
-    return 0 if summary["status"] == "finished" else 3
+    return EXIT_OK if summary["status"] == "finished" else EXIT_DIVERGED
 
 
 def _certificate_table(cert) -> str:
@@ -162,6 +164,11 @@ def _cmd_list(args) -> int:
     return 0
 
 
+def _cell(text: str) -> str:
+    """A Markdown table cell: ``|`` escaped, one line."""
+    return str(text).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+
+
 def _cmd_reproduce(args) -> int:
     from bilateral.paper import check_claims
 
@@ -178,8 +185,11 @@ def _cmd_reproduce(args) -> int:
         print(f"  Theorem 1: {summary['certificate']['verdict']}")
     lines = ["# Reproduction of the paper's Section 6 and the spatial panda-wall scenario", "",
              "| scenario | claim | measured | our run |", "|---|---|---|---|"]
-    lines += [f"| {c.scenario} | {c.claim} | {c.measured} | {'agrees' if c.holds else 'differs'} |" for c in all_claims]
-    (out / "REPORT.md").write_text("\n".join(lines) + "\n")
+    lines += [f"| {_cell(c.scenario)} | {_cell(c.claim)} | {_cell(c.measured)} | {'agrees' if c.holds else 'differs'} |"
+              for c in all_claims]
+    from bilateral.writers import write_text_atomic
+
+    write_text_atomic(out / "REPORT.md", "\n".join(lines) + "\n")
     print(f"wrote {out}/REPORT.md and one folder per scenario")
     return 0 if all(c.holds for c in all_claims) else 5
 
@@ -234,68 +244,195 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+EXIT_OK = 0
+EXIT_INVALID = 2  # an invalid scenario or sweep specification (the message names the field)
+EXIT_DIVERGED = 3
+EXIT_NOT_CERTIFIED = 4
+EXIT_CLAIM_DIFFERS = 5
+EXIT_USAGE = 64  # a wrong command line: unknown option, bad option value, unusable --out
+EXIT_INTERNAL = 70  # a bug: the message says where the details were written
+EXIT_CODES = f"""exit codes:
+  {EXIT_OK}   ok
+  {EXIT_INVALID}   invalid scenario or sweep (the message names the field, the value and what was expected)
+  {EXIT_DIVERGED}   the run diverged (run, reproduce)
+  {EXIT_NOT_CERTIFIED}   Theorem 1 not certified (stability) or no gains exist (tune)
+  {EXIT_CLAIM_DIFFERS}   a paper claim differs (reproduce)
+  {EXIT_USAGE}  usage error (unknown option, bad option value, unusable --out folder)
+  {EXIT_INTERNAL}  internal error (please report it; the details are written to a file the message names)"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors on their own exit code and examples kept as written."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{self.prog}: usage error: {message}\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
+    return value
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number in [0, 1)") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number in [0, 1)")
+    return value
+
+
+def _examples(*lines: str) -> str:
+    return "examples:\n" + "\n".join(f"  {line}" for line in lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="bilateral", description="Bilateral teleoperation under delay and saturation.")
-    sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="simulate a scenario; write data, summary and figures")
-    r.add_argument("scenario", help="a shipped scenario name (bilateral list) or a TOML file")
-    r.add_argument("--out", required=True, help="output directory")
+    from bilateral import __version__
+
+    p = _Parser(prog="bilateral", description="Bilateral teleoperation under time-varying delay and actuator "
+                "saturation: simulate, certify (Theorem 1), tune, sweep, compare, reproduce the paper.",
+                epilog=_examples("bilateral list", "bilateral run paper-s3 --out runs/s3",
+                                 "bilateral stability paper-s3") + "\n\n" + EXIT_CODES)
+    p.add_argument("--version", action="version", version=f"bilateral {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    scenario_help = "a shipped scenario name (see `bilateral list`) or a scenario TOML file"
+    memory_help = "refuse a run needing more memory than this [GiB] (default: half the machine's memory)"
+
+    r = sub.add_parser("run", help="simulate a scenario; write data, summary and figures",
+                       epilog=_examples("bilateral run paper-s3 --out runs/s3",
+                                        "bilateral run my-setup.toml --out runs/mine --duration 20 --no-figures"))
+    r.add_argument("scenario", help=scenario_help)
+    r.add_argument("--out", required=True, help="output folder (replaced atomically; created if missing)")
     r.add_argument("--duration", type=float, help="override the duration [s]")
     r.add_argument("--step", type=float, help="override the RK4 step [s] (default: chosen per scenario)")
     r.add_argument("--no-figures", action="store_true", help="skip PNG figures and the GIF")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--max-memory", type=float, metavar="GIB", help=memory_help)
     r.set_defaults(func=_cmd_run)
-    s = sub.add_parser("stability", help="Theorem 1 certificate of a scenario")
-    s.add_argument("scenario")
+
+    s = sub.add_parser("stability", help="Theorem 1 certificate of a scenario (no simulation)",
+                       epilog=_examples("bilateral stability paper-s3", "bilateral stability my-setup.toml --json"))
+    s.add_argument("scenario", help=scenario_help)
     s.add_argument("--json", action="store_true", help="machine-readable output")
     s.add_argument("--duration", type=float, help="override the duration [s] (delay bounds are taken over the run)")
     s.set_defaults(func=_cmd_stability)
-    t = sub.add_parser("tune", help="gains meeting Theorem 1 with a margin")
-    t.add_argument("scenario")
-    t.add_argument("--margin", type=float, default=0.05, help="relative margin on both conditions (default 0.05)")
-    t.add_argument("--write", help="write the tuned scenario to this TOML file")
+
+    t = sub.add_parser("tune", help="gains meeting Theorem 1 with a margin",
+                       epilog=_examples("bilateral tune paper-s1 --margin 0.05",
+                                        "bilateral tune my-setup.toml --write tuned.toml"))
+    t.add_argument("scenario", help=scenario_help)
+    t.add_argument("--margin", type=_fraction, default=0.05,
+                   help="relative margin on both conditions, in [0, 1) (default 0.05)")
+    t.add_argument("--write", metavar="FILE", help="write the tuned scenario to this TOML file")
     t.set_defaults(func=_cmd_tune)
-    sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask, resumable")
-    sw.add_argument("scenario")
+
+    sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask, resumable",
+                        epilog=_examples(
+                            "bilateral sweep paper-s1 --vary controller.phi=0.25:6:24 --out sweeps/phi",
+                            "bilateral sweep paper-s1 --vary channel.forward.kind=random --seeds 200 --out sweeps/mc"))
+    sw.add_argument("scenario", help=scenario_help)
     sw.add_argument("--vary", action="append", metavar="PATH=START:STOP:COUNT|PATH=v1,v2,...",
                     help="a varied field (repeatable: the grid is the product)")
     sw.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field at every point")
-    sw.add_argument("--seeds", type=int, help="repeat each point with seeds 0..N-1 of every random part")
+    sw.add_argument("--seeds", type=_positive_int, help="repeat each point with seeds 0..N-1 of every random part")
     sw.add_argument("--out", required=True, help="output directory (rerun the same command to resume)")
     sw.add_argument("--scheduler", help="address of an existing Dask scheduler (default: a local cluster)")
-    sw.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
-    sw.add_argument("--batch-size", type=int, help="points per task (default: ~4 tasks per worker, at most 64)")
+    sw.add_argument("--workers", type=_positive_int, help="local worker processes (default: all cores)")
+    sw.add_argument("--batch-size", type=_positive_int, help="points per task (default: ~4 tasks per worker, at most 64)")
     sw.add_argument("--duration", type=float, help="override the duration [s]")
-    sw.add_argument("--no-figures", action="store_true")
+    sw.add_argument("--no-figures", action="store_true", help="skip the sweep figures")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
-    cp = sub.add_parser("compare", help="one scenario under several controllers, figures overlaid")
-    cp.add_argument("scenario")
+
+    cp = sub.add_parser("compare", help="one scenario under several controllers, figures overlaid",
+                        epilog=_examples("bilateral compare paper-s1 --controllers npd,pd,npd-nosubtask --out runs/cmp"))
+    cp.add_argument("scenario", help=scenario_help)
     cp.add_argument("--controllers", default="npd,pd", help="comma-separated: npd, pd, npd-nosubtask")
     cp.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field")
-    cp.add_argument("--out", required=True)
-    cp.add_argument("--duration", type=float)
-    cp.add_argument("--quiet", action="store_true")
+    cp.add_argument("--out", required=True, help="output folder")
+    cp.add_argument("--duration", type=float, help="override the duration [s]")
+    cp.add_argument("--quiet", action="store_true", help="no progress bar")
     cp.set_defaults(func=_cmd_compare)
-    ls = sub.add_parser("list", help="registered scenarios, models, profiles, controllers")
+
+    ls = sub.add_parser("list", help="registered scenarios, models, profiles, controllers",
+                        epilog=_examples("bilateral list"))
     ls.set_defaults(func=_cmd_list)
-    rp = sub.add_parser("reproduce", help="run the paper's three scenarios and check its claims")
-    rp.add_argument("--out", default="runs")
+
+    rp = sub.add_parser("reproduce", help="run the paper's three scenarios and panda-wall; check the claims",
+                        epilog=_examples("bilateral reproduce --out runs"))
+    rp.add_argument("--out", default="runs", help="output folder (one sub-folder per scenario and REPORT.md)")
     rp.add_argument("--duration", type=float, help="override the duration [s] (claims assume 150 s)")
-    rp.add_argument("--no-figures", action="store_true")
+    rp.add_argument("--no-figures", action="store_true", help="skip PNG figures and the GIF")
     rp.set_defaults(func=_cmd_reproduce)
     return p
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings as one line each, without Python source lines."""
+    print(f"bilateral: warning: {message}", file=sys.stderr)
+
+
+def _internal_error(exc: BaseException) -> int:
+    import tempfile
+    import traceback
+
+    fd, path = tempfile.mkstemp(prefix="bilateral-error-", suffix=".txt")
+    with open(fd, "w") as fh:
+        fh.write("".join(traceback.format_exception(exc)))
+    print(f"bilateral: internal error: {type(exc).__name__}: {exc}\n  (details written to {path}; please report "
+          "them with the command you ran)", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, usage errors
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
+    from bilateral.results import OutputError
+    from bilateral.sweep import SweepError
+
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always")
+            warnings.showwarning = _show_warning
             return args.func(args)
     except ScenarioError as exc:
         print(f"bilateral: invalid scenario: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_INVALID
+    except SweepError as exc:
+        print(f"bilateral {args.command}: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    except OutputError as exc:
+        print(f"bilateral {args.command}: --out {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError:
+        # the reader went away (`bilateral list | head -1`): stop quietly
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_OK
+    except KeyboardInterrupt:
+        print("bilateral: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print("bilateral: out of memory; shorten the run or raise solver.record_every", file=sys.stderr)
+        return EXIT_INVALID
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: no traceback reaches the user
+        return _internal_error(exc)
 
 
 if __name__ == "__main__":

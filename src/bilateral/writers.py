@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import secrets
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +15,7 @@ import tomli_w
 from bilateral.scenario import Scenario, scenario_to_dict
 from bilateral.sim.trajectory import Trajectory
 
-__all__ = ["read_trajectory", "write_json", "write_scenario", "write_trajectory"]
+__all__ = ["read_trajectory", "write_json", "write_scenario", "write_text_atomic", "write_trajectory"]
 
 
 def write_trajectory(traj: Trajectory, path: Path) -> Path:
@@ -23,7 +25,26 @@ def write_trajectory(traj: Trajectory, path: Path) -> Path:
     return path
 
 
+def write_text_atomic(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a unique temporary sibling and a rename: a reader
+    sees the old file or the new one, never half of one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def read_trajectory(path: Path) -> Trajectory:
+    """Read a ``trajectory.parquet`` back (pyarrow only; columns as :func:`write_trajectory`
+    wrote them: ``tr["remote_x"]``, ``tr.t``, ``tr.block("local_q", n)``). Without this package:
+    ``pyarrow.parquet.read_table(path).to_pydict()`` or ``pandas.read_parquet(path)``."""
     table = pq.read_table(path)
     return Trajectory(tuple(table.column_names), np.column_stack([table[c].to_numpy() for c in table.column_names]))
 

@@ -61,6 +61,14 @@ class RunResult:
     def success(self) -> bool:
         return self.status == "finished"
 
+    def save(self, out, *, figures: bool = True) -> dict:
+        """Write the run into the folder ``out`` atomically: ``trajectory.parquet``,
+        ``summary.json``, ``scenario.toml`` and the figures (:func:`bilateral.results.save_run`).
+        Returns the summary."""
+        from bilateral.results import save_run
+
+        return save_run(self, out, figures=figures)
+
 
 def _progress_bar(total: int, enabled: bool | None):
     if enabled is None:
