@@ -79,3 +79,17 @@ def test_cli_help_works_when_the_requested_cache_folder_is_unwritable():
     assert out.returncode == 0, out.stderr
     assert "Traceback" not in out.stderr
     assert "usage: bilateral" in out.stdout
+
+
+def test_compile_time_is_reported_apart_from_kernel_time():
+    code = ("from bilateral.scenario import load_scenario; from bilateral.sim.run import simulate\n"
+            "sc = load_scenario('paper-s1').with_duration(0.5)\n"
+            "a = simulate(sc, progress=False); b = simulate(sc, progress=False)\n"
+            "print(a.compile_seconds, a.wall_seconds, b.compile_seconds, b.wall_seconds)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    first_compile, first_kernel, second_compile, second_kernel = map(float, out.stdout.split())
+    # loading ~50 compiled functions (or compiling them) takes far longer than 400 steps of the kernel
+    assert first_compile > 5 * first_kernel
+    assert second_compile == 0.0
+    assert first_kernel < 0.5 and second_kernel < 0.5

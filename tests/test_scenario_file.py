@@ -66,7 +66,7 @@ def test_negative_delays_are_errors(raw):
 
 def test_expression_cannot_execute_code(raw):
     raw["channel"]["forward"] = {"kind": "expression", "expr": "__import__('os').system('true')"}
-    _err(raw, r"channel.forward.expr .*unknown name '__import__'")
+    _err(raw, r"channel\.forward\.expr = .*__import__.*: (unknown name|attribute access)")
 
 
 def test_unknown_kind_lists_the_choices(raw):
@@ -134,3 +134,37 @@ def test_a_trace_with_nan_is_an_invalid_scenario_for_run_stability_and_tune(tmp_
         load_scenario(tmp_path / "s.toml")
     for argv in (["stability", str(tmp_path / "s.toml")], ["tune", str(tmp_path / "s.toml")]):
         assert main(argv) == 2
+
+
+def test_unknown_key_suggests_the_close_one(raw):
+    raw["controller"]["sigma_remot"] = raw["controller"].pop("sigma_remote")
+    _err(raw, r"controller: unknown key 'sigma_remot' \(did you mean 'sigma_remote'\?\)")
+
+
+def test_unknown_kind_suggests_the_close_one(raw):
+    raw["channel"]["forward"] = {"kind": "sinusiod", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}
+    _err(raw, r"channel\.forward\.kind = 'sinusiod': expected one of .* \(did you mean 'sinusoid'\?\)")
+
+
+def test_a_delay_longer_than_the_run_warns_milliseconds(raw):
+    from bilateral.scenario import ScenarioWarning
+
+    raw["channel"]["forward"] = {"kind": "constant", "value": 200.0}
+    with pytest.warns(ScenarioWarning, match=r"channel\.forward: the delay reaches 200 s.*milliseconds\?"):
+        parse_scenario(raw)
+
+
+def test_an_initial_angle_beyond_two_pi_warns_degrees(raw):
+    from bilateral.scenario import ScenarioWarning
+
+    raw["local"]["q0"] = [120.0, 1.0]
+    with pytest.warns(ScenarioWarning, match=r"local\.q0\[0\] = 120 rad .*degrees\?"):
+        parse_scenario(raw)
+
+
+def test_a_plain_scenario_warns_nothing(raw):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parse_scenario(raw)

@@ -41,9 +41,12 @@ class RunResult:
     nfev : int
         Right-hand-side evaluations (4 per step, plus one per recorded row at the end).
     wall_seconds : float
-        Wall-clock time of the kernel [s] (compile excluded once cached).
+        Wall-clock time of the kernel [s], compile time excluded.
     contact_events : int
         Steps split at a wall contact onset or release.
+    compile_seconds : float
+        Time spent compiling (or loading from the disk cache) the kernel in this run [s]; 0
+        when it was already loaded in the process.
     """
 
     status: str
@@ -56,6 +59,7 @@ class RunResult:
     contact_events: int = 0
     scenario: Scenario | None = None
     plan: Plan | None = None
+    compile_seconds: float = 0.0
 
     @property
     def success(self) -> bool:
@@ -80,8 +84,11 @@ def _progress_bar(total: int, enabled: bool | None):
     return tqdm(total=total, unit="step", unit_scale=True, file=sys.stderr, leave=False)
 
 
-def run_plan(plan: Plan, *, progress: bool | None = None, chunks: int = 50) -> tuple[str, str, np.ndarray, int, float, int]:
-    """Integrate a plan; returns ``(status, message, rows, steps, seconds, contact_events)``."""
+def run_plan(plan: Plan, *, progress: bool | None = None,
+             chunks: int = 50) -> tuple[str, str, np.ndarray, int, float, int, float]:
+    """Integrate a plan; returns ``(status, message, rows, steps, seconds, contact_events,
+    compile_seconds)``: ``seconds`` is the kernel's time, ``compile_seconds`` the time of
+    compiling (or loading from the disk cache) it on its first call in the process."""
     N = plan.t_grid.shape[0] - 1
     hist_val = np.zeros((N + 1, 8))
     hist_der = np.zeros((N + 1, 8))
@@ -95,19 +102,28 @@ def run_plan(plan: Plan, *, progress: bool | None = None, chunks: int = 50) -> t
     status = K.STATUS_RUNNING
     where = 0
     events = 0
+    consts = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
+              plan.phi, plan.shaping_code, plan.b,
+              plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
+              plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params,
+              plan.op_x, plan.op_y, plan.env_code, plan.env_params, plan.dmax_fwd, plan.dmax_bwd,
+              plan.rate_limit)
+    compile_seconds = 0.0
+    if not K.advance.signatures:  # first call in this process: compile (or load from the disk cache)
+        if bar is not None:
+            bar.set_description("compiling (once)")
+        tc = time.perf_counter()
+        K.advance(0, 0, False, y, plan.t_grid, hist_val, hist_der, plan.record_index, 0, out, *consts)
+        compile_seconds = time.perf_counter() - tc
+        if bar is not None:
+            bar.set_description("simulating")
     t0 = time.perf_counter()
     try:
         while True:
             stop = min(N, start + chunk)
             final = stop == N
             status, where, rec_ptr, ev = K.advance(
-                start, stop, final, y, plan.t_grid, hist_val, hist_der, plan.record_index, rec_ptr, out,
-                plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
-                plan.phi, plan.shaping_code, plan.b,
-                plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
-                plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params,
-                plan.op_x, plan.op_y, plan.env_code, plan.env_params, plan.dmax_fwd, plan.dmax_bwd,
-                plan.rate_limit)
+                start, stop, final, y, plan.t_grid, hist_val, hist_der, plan.record_index, rec_ptr, out, *consts)
             events += ev
             if bar is not None:
                 bar.update(min(where, N) - bar.n)
@@ -120,9 +136,10 @@ def run_plan(plan: Plan, *, progress: bool | None = None, chunks: int = 50) -> t
     seconds = time.perf_counter() - t0
     rows = out[:rec_ptr]
     if status == K.STATUS_FINISHED:
-        return "finished", f"finished at t = {plan.t_grid[-1]:g} s", rows, N, seconds, events
+        return "finished", f"finished at t = {plan.t_grid[-1]:g} s", rows, N, seconds, events, compile_seconds
     cause = "non-finite state" if status == K.STATUS_NONFINITE else f"a joint rate exceeded {plan.rate_limit:g} rad/s"
-    return "diverged", f"diverged at t = {plan.t_grid[where]:.6g} s: {cause}", rows, where, seconds, events
+    return ("diverged", f"diverged at t = {plan.t_grid[where]:.6g} s: {cause}", rows, where, seconds, events,
+            compile_seconds)
 
 
 def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
@@ -178,8 +195,9 @@ def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = 
         plan = compile_plan(sc, modes)
     if sc.uses_urdf:
         status, message, rows, steps, seconds, events, nfev = run_urdf_plan(sc, plan, progress=progress)
+        compile_seconds = 0.0
     else:
-        status, message, rows, steps, seconds, events = run_plan(plan, progress=progress)
+        status, message, rows, steps, seconds, events, compile_seconds = run_plan(plan, progress=progress)
         nfev = 4 * steps + 5 * events + len(rows)
     traj = Trajectory(trajectory_columns(plan.n, plan.m, sc.task_axes), rows)
-    return RunResult(status, message, traj, plan.step, steps, nfev, seconds, events, sc, plan)
+    return RunResult(status, message, traj, plan.step, steps, nfev, seconds, events, sc, plan, compile_seconds)
