@@ -27,26 +27,6 @@ def _load(arg: str, duration: float | None = None, step: float | None = None):
     return sc
 
 
-def _unit(v) -> list[float]:
-    """The wall normal as the simulation uses it: normalised (the wall is ``n . X = position``)."""
-    norm = sum(x * x for x in v) ** 0.5
-    return [x / norm for x in v]
-
-
-def _figure_info(sc) -> dict:
-    w = sc.environment
-    info = {"name": sc.name, "task_axes": list(sc.task_axes),
-            "wall": None if w is None else {"position": w.position, "normal": _unit(w.normal)},
-            "torque_limit_local": list(sc.local.torque_limit), "torque_limit_remote": list(sc.remote.torque_limit)}
-    if sc.uses_urdf:
-        info["local_link_points"] = sc.local.chain().link_points
-        info["remote_link_points"] = sc.remote.chain().link_points
-    else:
-        info["local_link_lengths"] = list(sc.local.link_lengths)
-        info["remote_link_lengths"] = list(sc.remote.link_lengths)
-    return info
-
-
 def run_to_directory(sc, out: Path, *, figures: bool = True, progress: bool | None = None,
                      max_memory: int | None = None) -> tuple[dict, object]:
     """Check ``out``, simulate, and save the run there atomically (:func:`bilateral.results.save_run`)."""
@@ -126,8 +106,21 @@ def _cmd_stability(args) -> int:
     return 0 if cert.holds else 4
 
 
+def _scenario_text(arg: str) -> tuple[str, Path]:
+    """The text of a scenario as written (a shipped one's or a file's) and its folder."""
+    from importlib import resources
+
+    if arg in SCENARIOS:
+        folder = resources.files("bilateral.scenarios")
+        return folder.joinpath(f"{arg}.toml").read_text(), Path(str(folder))
+    return Path(arg).read_text(encoding="utf-8"), Path(arg).resolve().parent
+
+
+def _change(old: float, new: float) -> str:
+    return f"{old:.6g} -> {new:.6g} ({(new - old) / old * 100:+.1f} %)" if old else f"{old:.6g} -> {new:.6g}"
+
+
 def _cmd_tune(args) -> int:
-    from bilateral.scenario import scenario_to_dict
     from bilateral.stability import tune
 
     sc = _load(args.scenario)
@@ -135,17 +128,56 @@ def _cmd_tune(args) -> int:
         tuned, cert = tune(sc, args.margin)
     except ValueError as exc:
         print(f"bilateral tune: {exc}", file=sys.stderr)
-        return 4
-    c = tuned.controller
+        return EXIT_NOT_CERTIFIED
+    old, c = sc.controller, tuned.controller
     print(f"gains meeting Theorem 1 with a {args.margin * 100:g} % margin for {sc.name}:")
-    print(f"  phi = {c.phi[0]:.6g}  sigma_local = {c.sigma_local[0]:.6g}  sigma_remote = {c.sigma_remote[0]:.6g}")
+    for name, before, after in (("phi", old.phi, c.phi), ("sigma_local", old.sigma_local, c.sigma_local),
+                                ("sigma_remote", old.sigma_remote, c.sigma_remote)):
+        print(f"  {name:13s} " + ", ".join(_change(b, a) for b, a in zip(before, after)))
     print(_certificate_table(cert))
     if args.write:
-        import tomli_w
+        from bilateral.writers import retuned_toml, write_text_atomic
 
-        Path(args.write).write_text(tomli_w.dumps(scenario_to_dict(tuned)))
-        print(f"  wrote {args.write}")
-    return 0
+        target = Path(args.write)
+        text, folder = _scenario_text(args.scenario)
+        new_text = retuned_toml(text, c, source_dir=folder, target_dir=target.resolve().parent)
+        write_text_atomic(target, new_text)
+        if load_scenario(target).controller != c:  # the written file must give the tuned gains back
+            raise RuntimeError(f"{target}: the written scenario does not give the tuned gains back")
+        print(f"  wrote {target} (only the controller gains changed)")
+    return EXIT_OK
+
+
+def _cmd_init(args) -> int:
+    from importlib import resources
+
+    name = Path(args.name).name.removesuffix(".toml")
+    target = Path(args.name if args.name.endswith(".toml") else f"{args.name}.toml")
+    if target.exists() and not args.force:
+        print(f"bilateral init: {target} exists; choose another name or pass --force", file=sys.stderr)
+        return EXIT_USAGE
+    text = resources.files("bilateral.templates").joinpath("scenario.toml").read_text().replace("__NAME__", name)
+    from bilateral.writers import write_text_atomic
+
+    write_text_atomic(target, text)
+    load_scenario(target)  # the template is a valid scenario
+    print(f"wrote {target}: a commented scenario; next: bilateral stability {target}; "
+          f"bilateral run {target} --out runs/{name}")
+    return EXIT_OK
+
+
+def _cmd_show(args) -> int:
+    import tomli_w
+
+    from bilateral.scenario import scenario_to_dict
+
+    if args.as_written:
+        print(_scenario_text(args.scenario)[0], end="")
+        return EXIT_OK
+    sc = _load(args.scenario)
+    print(f"# {sc.name}, resolved (every default filled in; rerunnable as is)")
+    print(tomli_w.dumps(scenario_to_dict(sc)), end="")
+    return EXIT_OK
 
 
 def _cmd_list(args) -> int:
@@ -209,9 +241,10 @@ def _cmd_sweep(args) -> int:
     print(f"{summary['points']} points ({summary['resumed']} already done, {summary['computed']} computed) "
           f"in {summary['seconds']:.1f} s: " + ", ".join(f"{k} {v}" for k, v in sorted(summary["statuses"].items())))
     if not args.no_figures:
-        from bilateral.sweep_plots import write_sweep_figures
+        from bilateral.plots import write_sweep_figures
 
-        paths = write_sweep_figures(results_table(Path(args.out)), [a.path for a in spec.axes], Path(args.out))
+        paths = write_sweep_figures(results_table(Path(args.out)), [a.path for a in spec.axes], Path(args.out),
+                                    color=args.color, scenario_name=sc.name)
         print("  figures: " + ", ".join(p.name for p in paths))
     print(f"  wrote {args.out}/results.parquet")
     return 0
@@ -334,7 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("scenario", help=scenario_help)
     t.add_argument("--margin", type=_fraction, default=0.05,
                    help="relative margin on both conditions, in [0, 1) (default 0.05)")
-    t.add_argument("--write", metavar="FILE", help="write the tuned scenario to this TOML file")
+    t.add_argument("--write", metavar="FILE", help="write the scenario with the tuned gains to this TOML file "
+                   "(the file as written, only the gains changed)")
     t.set_defaults(func=_cmd_tune)
 
     sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask, resumable",
@@ -352,6 +386,14 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--batch-size", type=_positive_int, help="points per task (default: ~4 tasks per worker, at most 64)")
     sw.add_argument("--duration", type=float, help="override the duration [s]")
     sw.add_argument("--no-figures", action="store_true", help="skip the sweep figures")
+    sw.add_argument("--color", default="status", metavar="COLUMN",
+                    choices=("status", "final_position_error", "time_to_converge_1mm", "peak_position_error",
+                             "saturated_fraction_local", "saturated_fraction_remote", "lyapunov_largest_increase",
+                             "margin_31_local", "margin_31_remote", "margin_38", "point_seconds"),
+                    help="what the heatmap's cells show: status (default: the outcome, or the fraction converged), "
+                         "or a results column on a colour bar: final_position_error, time_to_converge_1mm, "
+                         "peak_position_error, saturated_fraction_local, saturated_fraction_remote, "
+                         "lyapunov_largest_increase, margin_31_local, margin_31_remote, margin_38, point_seconds")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
 
@@ -364,6 +406,18 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--duration", type=float, help="override the duration [s]")
     cp.add_argument("--quiet", action="store_true", help="no progress bar")
     cp.set_defaults(func=_cmd_compare)
+
+    it = sub.add_parser("init", help="write a commented scenario template to start from",
+                        epilog=_examples("bilateral init my-setup", "bilateral run my-setup.toml --out runs/mine"))
+    it.add_argument("name", help="name of the scenario; the file NAME.toml is written in the current folder")
+    it.add_argument("--force", action="store_true", help="overwrite an existing file")
+    it.set_defaults(func=_cmd_init)
+
+    sh = sub.add_parser("show", help="print a scenario resolved (defaults filled in), or as written",
+                        epilog=_examples("bilateral show paper-s3", "bilateral show paper-s3 --as-written"))
+    sh.add_argument("scenario", help=scenario_help)
+    sh.add_argument("--as-written", action="store_true", help="the file as written, with its comments")
+    sh.set_defaults(func=_cmd_show)
 
     ls = sub.add_parser("list", help="registered scenarios, models, profiles, controllers",
                         epilog=_examples("bilateral list"))

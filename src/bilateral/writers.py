@@ -15,7 +15,7 @@ import tomli_w
 from bilateral.scenario import Scenario, scenario_to_dict
 from bilateral.sim.trajectory import Trajectory
 
-__all__ = ["read_trajectory", "write_json", "write_scenario", "write_text_atomic", "write_trajectory"]
+__all__ = ["read_trajectory", "write_json", "write_scenario", "retuned_toml", "write_text_atomic", "write_trajectory"]
 
 
 def write_trajectory(traj: Trajectory, path: Path) -> Path:
@@ -73,3 +73,29 @@ def write_scenario(sc: Scenario, path: Path) -> Path:
     """The resolved scenario, rerunnable as is."""
     path.write_text(f"# resolved scenario (from {sc.source or sc.name})\n" + tomli_w.dumps(scenario_to_dict(sc)))
     return path
+
+
+def retuned_toml(text: str, controller, *, source_dir: Path | None = None, target_dir: Path | None = None) -> str:
+    """The scenario file ``text`` with only the controller gains replaced by ``controller``'s
+    (a :class:`bilateral.scenario.ControllerSpec`): comments, layout and every other value stay
+    as the user wrote them (tomlkit). A gain written as one number stays one number when the new
+    gains are uniform. When the file moves (``target_dir`` differs from ``source_dir``), relative
+    ``urdf`` and trace ``file`` paths are rewritten as absolute paths, so they still resolve."""
+    import tomlkit
+
+    doc = tomlkit.parse(text)
+    ctrl = doc["controller"]
+    gain_key = "kp" if controller.kind == "pd" else "phi"
+    for key, values in ((gain_key, controller.phi), ("sigma_local", controller.sigma_local),
+                        ("sigma_remote", controller.sigma_remote)):
+        values = [float(v) for v in values]
+        uniform = all(v == values[0] for v in values)
+        ctrl[key] = values[0] if uniform and not isinstance(ctrl.get(key), list) else values
+    if source_dir is not None and target_dir is not None and Path(source_dir).resolve() != Path(target_dir).resolve():
+        tables = [(doc.get("local"), "urdf"), (doc.get("remote"), "urdf")]
+        channel = doc.get("channel", {})
+        tables += [(channel.get("forward"), "file"), (channel.get("backward"), "file")]
+        for table, key in tables:
+            if table is not None and isinstance(table.get(key), str) and not Path(table[key]).is_absolute():
+                table[key] = str((Path(source_dir) / table[key]).resolve())
+    return tomlkit.dumps(doc)

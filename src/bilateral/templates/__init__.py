@@ -1,0 +1,1 @@
+"""Templates written by ``bilateral init`` (package data)."""
