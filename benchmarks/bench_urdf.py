@@ -25,10 +25,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def pinocchio_seconds(chain, q, qd, repeats=5000) -> float:
     best = np.inf
+    data = chain.create_data()
     for _ in range(5):
         t0 = time.perf_counter()
         for _ in range(repeats):
-            chain.raw_terms(q, qd)
+            chain.raw_terms(data, q, qd)
         best = min(best, (time.perf_counter() - t0) / repeats)
     return best
 

@@ -69,7 +69,12 @@ def test_contact_error_is_bounded_and_the_table_force_balances_the_operator():
 
 def test_panda_wall_gets_a_theorem_1_verdict_with_numeric_bounds():
     cert = certify(load_scenario("panda-wall"))
-    assert cert.verdict.startswith(("Theorem 1 holds", "Theorem 1 is not certified", "no gains satisfy"))
+    # every joint's limit exceeds its own gravity load (Property 4 per joint), but (38) needs
+    # B_min > Omega_max across joints: the wrist's 12 N m against joint 2's ~57 N m leaves no gain
+    assert all(c.holds for c in cert.conditions if c.name.startswith("gravity"))
+    c38 = next(c for c in cert.conditions if c.name == "(38)")
+    assert c38.bound < 0 and not c38.holds
+    assert cert.verdict == f"no gains satisfy Theorem 1: condition (38) bound is {c38.bound:.4g} <= 0"
     local, remote = cert.robots
     assert remote.dof == 7 and remote.task_dim == 3
     assert "numeric estimate over the URDF joint limits" in remote.method

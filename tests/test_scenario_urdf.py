@@ -49,7 +49,7 @@ def test_missing_urdf_file_names_the_field_and_where_it_looked():
 def test_unknown_frame_names_the_file_and_the_frame(tmp_path):
     raw = _raw()
     raw["remote"]["end_effector"] = "tool0"
-    _err(raw, r"remote: .*planar3r.urdf: no frame 'tool0' \(frames: .*end_effector")
+    _err(raw, r"remote.end_effector: .*planar3r.urdf: no frame 'tool0' \(frames: .*end_effector")
 
 
 def test_a_urdf_that_does_not_parse_names_the_file(tmp_path):
@@ -57,7 +57,7 @@ def test_a_urdf_that_does_not_parse_names_the_file(tmp_path):
     bad.write_text("<robot name='x'><link name='a'></robot>")
     raw = _raw()
     raw["local"]["urdf"] = str(bad)
-    _err(raw, r"local: .*broken.urdf: the URDF does not parse")
+    _err(raw, r"local.urdf: .*broken.urdf: the URDF does not parse")
 
 
 def test_joint_without_limits_is_refused_naming_the_joint(tmp_path):

@@ -31,11 +31,32 @@ def test_paper_s1_through_urdf_arms_matches_the_planar_kernel_to_1e8_m():
     assert np.nanmax(np.abs(a.trajectory.data - b.trajectory.data)) < 1e-8
 
 
+def _best_seconds(f, repeats: int) -> float:
+    import time
+
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            f()
+        best = min(best, (time.perf_counter() - t0) / repeats)
+    return best
+
+
 def test_urdf_rhs_cost_is_measured_per_call():
+    # one right-hand side = both robots' Pinocchio calls + one compiled call, so its cost lies
+    # between the two Pinocchio calls timed alone (the same best-of-5 rule) and a few times
+    # that: RESULTS.md measures 15.5 us = 1.7 x the 8.9 us of Pinocchio for these arms. A
+    # cost per `repeats` calls (x200) or per call divided twice (/200) falls far outside.
     sc = load_scenario(DATA / "paper-s1-urdf.toml")
     res = simulate(replace(sc, duration=0.05), progress=False)
-    cost = seconds_per_rhs(res.plan, sc.local.chain(), sc.remote.chain(), repeats=200)
-    assert 1e-7 < cost < 1e-3
+    local, remote = sc.local.chain(), sc.remote.chain()
+    cost = seconds_per_rhs(res.plan, local, remote, repeats=200)
+    y, n, m = res.plan.y0, local.dof, remote.dof
+    ld, rd = local.create_data(), remote.create_data()
+    ql, qdl, qr, qdr = y[:n], y[n:2 * n], y[2 * n:2 * n + m], y[2 * n + m:2 * n + 2 * m]
+    pinocchio = _best_seconds(lambda: (local.raw_terms(ld, ql, qdl), remote.raw_terms(rd, qr, qdr)), 200)
+    assert pinocchio < cost < 4.0 * pinocchio
 
 
 @pytest.mark.parametrize("n,m,z", [(2, 3, 2), (3, 7, 3), (7, 7, 2)])
@@ -102,3 +123,42 @@ def test_lyapunov_v1_v3_of_a_3d_urdf_run_match_an_independent_numpy_evaluation()
     assert np.allclose(res.trajectory["lyapunov_v1"], v1, rtol=1e-9, atol=1e-12)
     assert np.allclose(res.trajectory["lyapunov_v3"], v3, rtol=1e-9, atol=1e-12)
     assert v1.max() > 1e-4 and v3.max() > 1e-4  # both parts are exercised by the push
+
+
+def _joint_states(res, n, m):
+    tr = res.trajectory
+    return np.concatenate([tr.block("local_q", n), tr.block("local_qd", n), tr.block("remote_q", m),
+                           tr.block("remote_qd", m)], axis=1)
+
+
+@pytest.mark.parametrize("name", ["haptic-haptic", "panda-panda"])
+def test_two_robots_from_one_urdf_file_match_the_independent_numpy_loop(name):
+    # issue #8: both sides load the same file, hence share one model; each must still run on
+    # its own Pinocchio Data. The reference loop computes each robot's terms with its own Data.
+    from bilateral.sim.reference import ReferenceLoop
+
+    sc = load_scenario(DATA / f"{name}.toml")
+    assert sc.local.urdf == sc.remote.urdf
+    res = simulate(sc, progress=False)
+    assert res.status == "finished"
+    # the robots start apart (0.1 rad in several joints) and the operator moves the local one
+    err = np.linalg.norm(res.trajectory.positions("local") - res.trajectory.positions("remote"), axis=1)
+    assert err[0] > 0.02 and err.min() > 1e-3
+    _, states = ReferenceLoop(sc, res.plan).run()
+    n, m = sc.local.dof, sc.remote.dof
+    q_ref = states[res.plan.record_index][:, :2 * n + 2 * m]
+    # the same model in another implementation (NumPy loop, pinv null space): round-off only,
+    # measured 3e-15 rad (haptic, 450 steps) and 8e-17 rad (Panda, 700 steps); with the two
+    # robots on one shared Data the difference was 0.87 rad
+    assert np.abs(_joint_states(res, n, m) - q_ref).max() < 1e-11
+
+
+def test_a_same_file_pair_runs_exactly_as_a_pair_of_byte_identical_copies(tmp_path):
+    sc = load_scenario(DATA / "haptic-haptic.toml")
+    copy = tmp_path / "haptic3-copy.urdf"
+    copy.write_bytes(Path(sc.remote.urdf).read_bytes())
+    two_files = replace(sc, remote=replace(sc.remote, urdf=str(copy)))
+    a, b = simulate(sc, progress=False), simulate(two_files, progress=False)
+    assert a.status == b.status == "finished"
+    # same model values, same operations: bit for bit (NaN-free columns compared exactly)
+    np.testing.assert_array_equal(a.trajectory.data, b.trajectory.data)

@@ -183,7 +183,9 @@ def test_urdf_arm_through_pinocchio_gives_the_planar_closed_form():
     urdf = UrdfChain(str(DATA / "planar3r.urdf"), "end_effector", ("x", "y"), (0.0, -9.81, 0.0))
     lower, upper = urdf.position_limits  # +-3.14159265 rad
     zero = np.zeros(3)
-    est = numeric_suprema(lambda q: urdf.terms(q, zero)[2], lambda q: urdf.terms(q, zero)[4], lower, upper)
+    data = urdf.create_data()  # this computation's Pinocchio buffers
+    est = numeric_suprema(lambda q: urdf.terms(q, zero, data=data)[2], lambda q: urdf.terms(q, zero, data=data)[4],
+                          lower, upper)
     exact = closed_form(PAPER_3R)
     assert np.allclose(as_vector(est), exact, rtol=1e-6, atol=0)
     assert np.all(as_vector(est) <= exact * (1 + 1e-9))

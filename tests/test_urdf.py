@@ -80,3 +80,42 @@ def test_paper_s1_through_the_urdf_arms_matches_the_planar_kernel():
     tr = res.trajectory
     ours = np.stack([tr["local_x"], tr["local_y"], tr["remote_x"], tr["remote_y"]], axis=1)
     assert np.max(np.abs(X - ours)) < 1e-8
+
+
+def test_two_datas_of_one_model_hold_independent_terms():
+    # Pinocchio's rule (issue #8): one model, one Data per computation. Terms computed in one
+    # Data stay valid while another robot on the same model computes in its own.
+    chain = UrdfChain(str(DATA / "planar3r.urdf"), "end_effector", ("x", "y"), (0.0, -9.81, 0.0))
+    planar = PlanarChain((0.38,) * 3, (0.3,) * 3, 9.81)
+    first, second = chain.create_data(), chain.create_data()
+    q1, qd1 = np.array([0.3, -0.4, 1.1]), np.array([0.5, -0.2, 0.1])
+    q2, qd2 = np.array([-1.2, 0.7, 0.2]), np.array([-0.3, 0.9, 0.4])
+    views = chain.raw_terms(first, q1, qd1)  # Pinocchio's buffers, not copies
+    chain.raw_terms(second, q2, qd2)
+    chain.terms(q2, qd2)  # and a convenience call with its own fresh Data
+    M_upper, C, G, X3, J6, _ = views
+    M, C1, G1, X1, J1, _ = planar.terms(q1, qd1)
+    assert np.allclose(np.triu(M_upper), np.triu(M), atol=1e-12)
+    assert np.allclose(C, C1, atol=1e-12) and np.allclose(G, G1, atol=1e-12)
+    assert np.allclose(X3[:2], X1, atol=1e-12) and np.allclose(J6[:2], J1, atol=1e-12)
+
+
+def test_computations_leave_the_chain_unchanged_and_suprema_are_cached_by_description(tmp_path):
+    chain = UrdfChain(str(DATA / "planar2r.urdf"), "end_effector", ("x", "y"), (0.0, -9.81, 0.0))
+    before = dict(vars(chain))
+    chain.terms([0.1, 0.2], [0.3, 0.4])
+    chain.link_points([0.1, 0.2])
+    bounds = chain.gravity_bounds()
+    assert vars(chain).keys() == before.keys() and all(vars(chain)[k] is v for k, v in before.items())
+    # the same description (path, bytes, frame, axes, gravity) shares one estimate
+    again = UrdfChain(str(DATA / "planar2r.urdf"), "end_effector", ("x", "y"), (0.0, -9.81, 0.0))
+    assert again == chain and again.suprema() is chain.suprema()
+    # Property 4 for the paper's 2R arm: Omega = g (m1 + m2) l1 + g m2 l2 ... per joint, stretched
+    g, m, l = 9.81, 0.3, 0.38
+    assert np.allclose(bounds, [g * m * l * 3, g * m * l], rtol=1e-6)
+    # a byte-identical copy is another file: equal bytes, but its own description
+    copy = tmp_path / "planar2r.urdf"
+    copy.write_bytes((DATA / "planar2r.urdf").read_bytes())
+    other = UrdfChain(str(copy), "end_effector", ("x", "y"), (0.0, -9.81, 0.0))
+    assert other.source_sha256 == chain.source_sha256 and other != chain
+    assert np.array_equal(other.gravity_bounds(), bounds)

@@ -32,16 +32,19 @@ def reference_v1_v3(sc: Scenario, traj: Trajectory) -> tuple[np.ndarray, np.ndar
 
     Only quadratic-family sub-tasks are supported here (``zeta_r`` needs ``grad f``).
     """
+    from bilateral.robots.urdf import robot_terms
+
     local, remote = sc.local.chain(), sc.remote.chain()
     n, m = local.dof, remote.dof
+    local_terms, remote_terms = robot_terms(local), robot_terms(remote)  # one Data per robot
     ql, qdl = traj.block("local_q", n), traj.block("local_qd", n)
     qr, qdr = traj.block("remote_q", m), traj.block("remote_qd", m)
     st = sc.subtask
     Q, c = quadratic_cost_matrices(st.kind, m, {"Q": st.Q, "c": st.c, "center": st.center, "weight": st.weight})
     v1 = np.empty(len(traj))
     for i in range(len(traj)):
-        Ml = local.terms(ql[i], qdl[i])[0]
-        Mr, _, _, _, J, _ = remote.terms(qr[i], qdr[i])
+        Ml = local_terms(ql[i], qdl[i])[0]
+        Mr, _, _, _, J, _ = remote_terms(qr[i], qdr[i])
         psi = -(Q @ qr[i] + c)
         zeta = psi - np.linalg.pinv(J) @ (J @ psi)
         phir = qdr[i] - zeta

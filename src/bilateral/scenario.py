@@ -8,8 +8,10 @@ whitelisted parser of :mod:`bilateral.expression`.
 
 from __future__ import annotations
 
+import difflib
 import functools
 import math
+import warnings
 import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -29,6 +31,7 @@ __all__ = [
     "RobotSpec",
     "Scenario",
     "ScenarioError",
+    "ScenarioWarning",
     "SolverSpec",
     "UrdfRobotSpec",
     "SubtaskSpec",
@@ -41,6 +44,7 @@ ROBOT_MODELS = ("planar", "planar-rods", "urdf")
 TASK_AXES = ("x", "y", "z")
 CONTROLLER_KINDS = ("npd", "pd")
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3", "panda-wall")
+MAX_FILE_BYTES = 16 * 2**20  # a scenario file is a few kB; beyond this it is not one
 
 
 class ScenarioError(ValueError):
@@ -58,7 +62,9 @@ def _table(raw: Any, path: str, allowed: set[str], required: set[str] = frozense
         _fail(where, raw, "a table")
     unknown = sorted(set(raw) - allowed)
     if unknown:
-        raise ScenarioError(f"{where}: unknown key {unknown[0]!r}; allowed keys: {', '.join(sorted(allowed))}")
+        close = difflib.get_close_matches(str(unknown[0]), sorted(allowed), n=1, cutoff=0.6)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ScenarioError(f"{where}: unknown key {unknown[0]!r}{hint}; allowed keys: {', '.join(sorted(allowed))}")
     missing = sorted(required - set(raw))
     if missing:
         raise ScenarioError(f"{where}: missing required key {missing[0]!r}")
@@ -74,7 +80,10 @@ def _number(raw: Any, path: str, *, lo: float | None = None, lo_open: bool = Fal
     u = f" ({unit})" if unit else ""
     if isinstance(raw, bool) or not isinstance(raw, (int, float)):
         _fail(path, raw, f"a number{u}")
-    v = float(raw)
+    try:
+        v = float(raw)
+    except OverflowError:
+        _fail(path, raw, f"a finite number{u}")
     if not math.isfinite(v):
         _fail(path, raw, f"a finite number{u}")
     if lo is not None and (v <= lo if lo_open else v < lo):
@@ -84,9 +93,10 @@ def _number(raw: Any, path: str, *, lo: float | None = None, lo_open: bool = Fal
     return v
 
 
-def _int(raw: Any, path: str, *, lo: int = 0) -> int:
-    if isinstance(raw, bool) or not isinstance(raw, int) or raw < lo:
-        _fail(path, raw, f"an integer >= {lo}")
+def _int(raw: Any, path: str, *, lo: int = 0, hi: int = 2**63 - 1) -> int:
+    if isinstance(raw, bool) or not isinstance(raw, int) or not lo <= raw <= hi:
+        shown = raw if not isinstance(raw, int) or abs(raw) < 10**30 else f"<an integer of {len(str(abs(raw)))} digits>"
+        raise ScenarioError(f"{path} = {shown}: expected an integer in [{lo}, {hi}]")
     return int(raw)
 
 
@@ -94,7 +104,9 @@ def _string(raw: Any, path: str, choices: tuple[str, ...] | None = None) -> str:
     if not isinstance(raw, str):
         _fail(path, raw, "a string" + (f", one of {', '.join(choices)}" if choices else ""))
     if choices is not None and raw not in choices:
-        _fail(path, raw, f"one of {', '.join(repr(c) for c in choices)}")
+        close = difflib.get_close_matches(raw, choices, n=1, cutoff=0.6)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        _fail(path, raw, f"one of {', '.join(repr(c) for c in choices)}{hint}")
     return raw
 
 
@@ -182,12 +194,27 @@ class UrdfRobotSpec:
         return len(self.q0)
 
     def chain(self):
-        """The robot model (a :class:`bilateral.robots.urdf.UrdfChain`, loaded once)."""
+        """The robot model (a :class:`bilateral.robots.urdf.UrdfChain`, loaded once per file
+        version). Immutable and possibly shared (both robots from one file get the same
+        object); each computation makes its own Pinocchio Data (``chain.create_data()``)."""
         return _urdf_chain(self.urdf, self.end_effector, self.task_axes, self.gravity)
 
 
-@functools.lru_cache(maxsize=32)
 def _urdf_chain(urdf: str, end_effector: str, task_axes: tuple[str, ...], gravity: tuple[float, float, float]):
+    """The :class:`bilateral.robots.urdf.UrdfChain` of a URDF robot, cached: a chain is a model
+    only (a Pinocchio Model, no Data), so sharing it between robots and runs is safe. The key
+    includes the file's modification time and size, so an edited file is loaded again."""
+    try:
+        st = Path(urdf).stat()
+        version = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        version = None  # UrdfChain reports the missing file
+    return _load_urdf_chain(urdf, end_effector, task_axes, gravity, version)
+
+
+@functools.lru_cache(maxsize=32)
+def _load_urdf_chain(urdf: str, end_effector: str, task_axes: tuple[str, ...], gravity: tuple[float, float, float],
+                     version: tuple[int, int] | None):
     from bilateral.robots.urdf import UrdfChain
 
     return UrdfChain(urdf, end_effector, task_axes, gravity)
@@ -320,7 +347,7 @@ def _urdf_robot(t: dict, path: str, base_dir: Path | None) -> UrdfRobotSpec:
     try:
         chain = _urdf_chain(str(resolved), frame, axes, gravity)
     except UrdfError as exc:
-        raise ScenarioError(f"{path}: {exc}") from None
+        raise ScenarioError(f"{_join(path, exc.argument)}: {exc}") from None
     n = chain.dof
     lower, upper = chain.position_limits
     missing = [i for i in range(n) if not (math.isfinite(lower[i]) and math.isfinite(upper[i])
@@ -348,6 +375,10 @@ def _urdf_robot(t: dict, path: str, base_dir: Path | None) -> UrdfRobotSpec:
         if not lower[i] <= v <= upper[i]:
             _fail(f"{path}.q0[{i}]", v, f"an angle inside the URDF limits of joint {chain.joint_names[i]!r} "
                                          f"[{lower[i]:g}, {upper[i]:g}] rad")
+    try:
+        chain.check_mass_matrix(q0)  # positive definite at the start, not only at sampled poses
+    except UrdfError as exc:
+        raise ScenarioError(f"{_join(path, 'q0')} = {list(q0)}: {exc}") from None
     qd0 = _vector(t.get("qd0", [0.0] * n), _join(path, "qd0"), n, unit="rad/s")
     return UrdfRobotSpec("urdf", str(resolved), frame, axes, gravity, limit, q0, qd0, from_urdf)
 
@@ -365,7 +396,23 @@ def _robot(raw: Any, path: str, base_dir: Path | None = None) -> RobotSpec | Urd
     limit = _scalar_or_vector(t["torque_limit"], _join(path, "torque_limit"), n, lo=0.0, lo_open=True, unit="N m")
     q0 = _vector(t["q0"], _join(path, "q0"), n, unit="rad")
     qd0 = _vector(t.get("qd0", [0.0] * n), _join(path, "qd0"), n, unit="rad/s")
-    return RobotSpec(model, lengths, masses, gravity, limit, q0, qd0)
+    spec = RobotSpec(model, lengths, masses, gravity, limit, q0, qd0)
+    _check_planar_mass_matrix(spec, path)
+    return spec
+
+
+def _check_planar_mass_matrix(spec: RobotSpec, path: str) -> None:
+    """``M(q0)`` must be numerically positive definite: lengths and masses so small (or so
+    disparate) that ``M`` underflows or loses rank would make the dynamics (eq. 1) singular."""
+    import numpy as np
+
+    M = spec.chain().terms(spec.q0, [0.0] * spec.dof)[0]
+    eig = np.linalg.eigvalsh(M) if np.all(np.isfinite(M)) else np.array([math.nan])
+    if not (np.all(np.isfinite(eig)) and eig[0] > 1e-12 * eig[-1] > 0):
+        raise ScenarioError(
+            f"{path}.link_lengths = {list(spec.link_lengths)}, {path}.link_masses = {list(spec.link_masses)}: "
+            f"the joint-space mass matrix M(q0) is singular or ill-conditioned (eigenvalues {eig[0]:.3g} .. "
+            f"{eig[-1]:.3g} kg m^2); expected lengths [m] and masses [kg] of a physical arm")
 
 
 def _delay(raw: Any, path: str, seed: int, base_dir: Path | None, horizon: float):
@@ -570,8 +617,29 @@ def parse_scenario(raw: dict, *, source: str = "", base_dir: Path | None = None)
     zero = {"kind": "constant", "value": 0.0}
     operator = {a: _force(ot.get(a, zero), f"operator.{a}") for a in TASK_AXES}
     environment = _environment(top.get("environment"), "environment", z)
-    return Scenario(name, duration, seed, solver, local, remote, forward, backward, controller, subtask,
-                    operator["x"], operator["y"], environment, source, operator["z"])
+    sc = Scenario(name, duration, seed, solver, local, remote, forward, backward, controller, subtask,
+                  operator["x"], operator["y"], environment, source, operator["z"])
+    _warn_likely_slips(sc)
+    return sc
+
+
+class ScenarioWarning(UserWarning):
+    """A valid scenario with a value that is probably a slip (units, degrees)."""
+
+
+def _warn_likely_slips(sc: Scenario) -> None:
+    """Warnings for valid values that are likely slips: a delay longer than the run (given in
+    milliseconds?), an initial joint angle beyond +-2 pi (given in degrees?)."""
+    for path, prof in (("channel.forward", sc.forward), ("channel.backward", sc.backward)):
+        d_max = prof.bounds(sc.duration).maximum
+        if d_max >= sc.duration:
+            warnings.warn(f"{path}: the delay reaches {d_max:g} s, not shorter than the run ({sc.duration:g} s): "
+                          "delays are in seconds (milliseconds?)", ScenarioWarning, stacklevel=3)
+    for side, robot in (("local", sc.local), ("remote", sc.remote)):
+        for i, q in enumerate(robot.q0):
+            if abs(q) > 2 * math.pi:
+                warnings.warn(f"{side}.q0[{i}] = {q:g} rad is beyond +-2 pi: angles are in radians (degrees?)",
+                              ScenarioWarning, stacklevel=3)
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -587,11 +655,24 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         path = Path(name_or_path)
         if not path.is_file():
             raise ScenarioError(f"scenario {key!r}: neither a shipped scenario ({', '.join(SCENARIOS)}) nor a file")
-        text, source, base_dir = path.read_text(), str(path), path.parent
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise ScenarioError(f"{path}: {path.stat().st_size} bytes; expected a scenario file of at most "
+                                f"{MAX_FILE_BYTES} bytes")
+        try:
+            text = path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason}); "
+                                "expected a UTF-8 TOML file") from None
+        source, base_dir = str(path), path.parent
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    except ValueError as exc:  # e.g. an integer beyond Python's 4300-digit conversion limit
+        raise ScenarioError(f"{source}: not valid TOML here: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not valid TOML here: nested too deeply (a scenario nests at most a "
+                            "few levels)") from None
     return parse_scenario(raw, source=source, base_dir=base_dir)
 
 

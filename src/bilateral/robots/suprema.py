@@ -368,7 +368,8 @@ def robot_suprema(robot, lower=None, upper=None, **kwargs) -> Suprema:
     Parameters
     ----------
     robot : PlanarChain or UrdfChain
-        Anything with ``dof`` and ``terms``; ``G`` [N m] and ``J`` [m/rad] are taken at ``qd = 0``.
+        Anything with ``dof`` and ``terms``; ``G`` [N m] and ``J`` [m/rad] are taken at ``qd = 0``
+        (a URDF robot's through a Pinocchio Data of this computation's own).
     lower, upper : (n,) array_like, optional
         Joint limits [rad]; default: ``robot.position_limits`` (e.g. a URDF's ``<limit>``).
     **kwargs
@@ -381,13 +382,16 @@ def robot_suprema(robot, lower=None, upper=None, **kwargs) -> Suprema:
         plo, phi = robot.position_limits
         lower = plo if lower is None else lower
         upper = phi if upper is None else upper
+    from bilateral.robots.urdf import robot_terms
+
     zero = np.zeros(robot.dof)
+    robot_terms_at = robot_terms(robot)
     cache: dict[str, object] = {"q": None, "terms": None}
 
     def terms(q):
         key = np.asarray(q, dtype=float).tobytes()
         if cache["q"] != key:  # the sample loop asks for G and J at the same q in turn
-            cache["q"], cache["terms"] = key, robot.terms(q, zero)
+            cache["q"], cache["terms"] = key, robot_terms_at(q, zero)
         return cache["terms"]
 
     return numeric_suprema(lambda q: terms(q)[2], lambda q: terms(q)[4], lower, upper, **kwargs)

@@ -92,8 +92,9 @@ def _fastest_modes(local, remote, sigma_local, sigma_remote, environment, sample
             Ms = np.empty((samples, n, n))
             Js = np.empty((samples, chain.task_dim, n))
             zero = np.zeros(n)
+            data = chain.create_data()  # this computation's own Pinocchio buffers
             for k in range(samples):
-                Ms[k], _, _, _, Js[k], _ = chain.terms(qs[k], zero)
+                Ms[k], _, _, _, Js[k], _ = chain.terms(qs[k], zero, data=data)
         else:
             qs = rng.uniform(-np.pi, np.pi, (samples, n))
             qs[0] = spec.q0

@@ -15,6 +15,7 @@ from bilateral.channel import delay_value
 from bilateral.controllers.npd import npd_torque_numpy
 from bilateral import forces as fo
 from bilateral.forces import force_value, wall_force
+from bilateral.robots.urdf import robot_terms
 from bilateral.scenario import Scenario
 from bilateral.sim.kernel import hermite_root
 from bilateral.sim.plan import Plan, compile_plan
@@ -33,7 +34,8 @@ class ReferenceLoop:
     def __init__(self, sc: Scenario, plan: Plan | None = None, *, local=None, remote=None):
         """``local``/``remote`` replace the scenario's robot models by any object with the
         robot interface (``dof``, ``terms``), e.g. a :class:`bilateral.robots.urdf.UrdfChain`
-        of the same arm."""
+        of the same arm. Each run gives each robot its own Pinocchio Data
+        (:func:`bilateral.robots.urdf.robot_terms`), also when both are one model."""
         self.sc = sc
         self.plan = plan or compile_plan(sc)
         self.local = local if local is not None else sc.local.chain()
@@ -76,8 +78,8 @@ class ReferenceLoop:
     def rhs(self, t: float, y: np.ndarray, i: int, store: bool) -> np.ndarray:
         n, m, p, sc = self.n, self.m, self.plan, self.sc
         ql, qdl, qr, qdr = y[:n], y[n:2 * n], y[2 * n:2 * n + m], y[2 * n + m:]
-        Ml, Cl, Gl, Xl, Jl, _ = self.local.terms(ql, qdl)
-        Mr, Cr, Gr, Xr, Jr, Jdr = self.remote.terms(qr, qdr)
+        Ml, Cl, Gl, Xl, Jl, _ = self.local_terms(ql, qdl)
+        Mr, Cr, Gr, Xr, Jr, Jdr = self.remote_terms(qr, qdr)
         if store:
             self.hist_x[0][i], self.hist_xd[0][i] = Xl, Jl @ qdl
             self.hist_x[1][i], self.hist_xd[1][i] = Xr, Jr @ qdr
@@ -106,6 +108,7 @@ class ReferenceLoop:
         tg = self.plan.t_grid
         N = len(tg) - 1 if steps is None else min(steps, len(tg) - 1)
         z = self.z
+        self.local_terms, self.remote_terms = robot_terms(self.local), robot_terms(self.remote)
         self.hist_x = [np.zeros((N + 1, z)), np.zeros((N + 1, z))]
         self.hist_xd = [np.zeros((N + 1, z)), np.zeros((N + 1, z))]
         y = self.plan.y0[: 2 * self.n + 2 * self.m].copy()
@@ -140,7 +143,7 @@ class ReferenceLoop:
     def _penetration(self, y) -> tuple[float, float]:
         """Wall penetration [m] and its rate [m/s] of the remote tip."""
         n, m = self.n, self.m
-        _, _, _, X, J, _ = self.remote.terms(y[2 * n:2 * n + m], y[2 * n + m:])
+        _, _, _, X, J, _ = self.remote_terms(y[2 * n:2 * n + m], y[2 * n + m:])
         w = self.plan.env_params
         normal = w[1:1 + self.z]
         return float(w[0] - normal @ X), float(-normal @ (J @ y[2 * n + m:]))

@@ -1,7 +1,8 @@
 """The simulation path for URDF manipulators (2- or 3-D task space): Pinocchio per
 right-hand side, everything else compiled.
 
-Each right-hand side calls Pinocchio once per robot (:meth:`UrdfChain.raw_terms`: ``crba``,
+Each right-hand side calls Pinocchio once per robot (:meth:`UrdfChain.raw_terms` with that
+robot's own ``pinocchio.Data``, made per run by :func:`run_spatial_plan`: ``crba``,
 ``computeCoriolisMatrix``, ``computeGeneralizedGravity``, the frame Jacobian and its time
 variation) and then one compiled function, :func:`spatial_rhs`, that symmetrises ``M``, picks
 the task rows, evaluates the sub-task (quadratic family or the spatial manipulability of
@@ -234,6 +235,10 @@ class _Loop:
     def __init__(self, plan, local, remote):
         self.p = plan
         self.local, self.remote = local, remote
+        # one Pinocchio Data per robot and per loop: the robots may share one model (the same
+        # URDF on both sides), never their buffers (see bilateral.robots.urdf)
+        self.local_data, self.remote_data = local.create_data(), remote.create_data()
+        self.local_terms, self.remote_terms = local.raw_terms, remote.raw_terms
         n, m, z = plan.n, plan.m, plan.z
         self.n, self.m, self.z = n, m, z
         N = plan.t_grid.shape[0] - 1
@@ -254,8 +259,8 @@ class _Loop:
 
     def rhs(self, t, y, dy, i, store, y_base=None, coef=0.0, y_next=None):
         """One right-hand side (see :func:`spatial_rhs`); returns the penetration rate."""
-        lt = self.local.raw_terms(y[self.sl[0]], y[self.sl[1]])
-        rt = self.remote.raw_terms(y[self.sr[0]], y[self.sr[1]])
+        lt = self.local_terms(self.local_data, y[self.sl[0]], y[self.sl[1]])
+        rt = self.remote_terms(self.remote_data, y[self.sr[0]], y[self.sr[1]])
         self.nfev += 1
         return spatial_rhs(t, y, dy, i, store, *lt, *rt, *self.constants,
                            y if y_base is None else y_base, coef, dy if y_next is None else y_next)
@@ -328,6 +333,9 @@ class _Loop:
 
 def run_spatial_plan(plan, local, remote, out, bar=None) -> tuple[int, int, int, int, float, int]:
     """Integrate a plan of URDF robots into the preallocated rows ``out``.
+
+    ``local`` and ``remote`` are :class:`bilateral.robots.urdf.UrdfChain` models (possibly the
+    same object: the same URDF on both sides); the run creates one ``pinocchio.Data`` per robot.
 
     Returns ``(status, step_index, rows_recorded, contact_events, seconds, nfev)`` with the
     kernel's status codes."""
