@@ -1,4 +1,5 @@
-"""Tests of the safe delay-profile expression language (``bilateral.expression``)."""
+"""Tests of the safe delay-profile expression language (front end
+``bilateral.expression_parser``, compiled evaluator ``bilateral.expression``)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,9 @@ import dataclasses
 import inspect
 import math
 import pickle
+import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -15,6 +19,7 @@ from hypothesis import strategies as st
 from numba import njit
 
 from bilateral import expression as ex
+from bilateral import expression_parser
 from bilateral.expression import (
     MAX_LENGTH,
     MAX_NESTING,
@@ -369,6 +374,119 @@ def test_constant_folding_leaves_one_constant_for_t_free_trees(tree):
         _assert_matches(float(expr.program[1]), reference_eval(tree, 0.0), render(tree)[0])
 
 
+def _numpy_min(a, b):
+    return np.where(np.isnan(a) | np.isnan(b), np.nan, np.where(a <= b, a, b))
+
+
+def _numpy_max(a, b):
+    return np.where(np.isnan(a) | np.isnan(b), np.nan, np.where(a >= b, a, b))
+
+
+NUMPY_UNARY = {
+    "sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos,
+    "atan": np.arctan, "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp,
+    "log": np.log, "sqrt": np.sqrt, "abs": np.abs,
+}  # fmt: skip
+NUMPY_BINARY = {
+    "+": np.add, "-": np.subtract, "*": np.multiply, "/": np.divide, "^": np.power,
+    "**": np.power, "pow": np.power, "min": _numpy_min, "max": _numpy_max, "atan2": np.arctan2,
+}  # fmt: skip
+
+
+def numpy_eval(node, t: np.ndarray, largest: np.ndarray) -> np.ndarray:
+    """The tree evaluated with NumPy over all times at once; ``largest`` collects the
+    largest finite |intermediate value| at each time (the scale of rounding errors)."""
+    kind = node[0]
+    if kind == "t":
+        value = t
+    elif kind in ("num", "const"):
+        value = np.full_like(t, node[1] if kind == "num" else {"pi": np.pi, "e": np.e}[node[1]])
+    elif kind == "neg":
+        value = -numpy_eval(node[1], t, largest)
+    elif kind in ("pos", "paren"):
+        value = numpy_eval(node[1], t, largest)
+    elif kind == "fn1":
+        value = NUMPY_UNARY[node[1]](numpy_eval(node[2], t, largest))
+    else:
+        a, b = numpy_eval(node[2], t, largest), numpy_eval(node[3], t, largest)
+        value = NUMPY_BINARY[node[1]](a, b)
+    np.fmax(largest, np.where(np.isfinite(value), np.abs(value), 0.0), out=largest)
+    return value
+
+
+@HYPOTHESIS
+@given(tree=TREES, ts=TIMES)
+def test_random_expression_trees_match_a_direct_numpy_evaluation(tree, ts):
+    source, _ = render(tree)
+    t = np.array(ts)
+    largest = np.zeros_like(t)
+    with np.errstate(all="ignore"):
+        want = numpy_eval(tree, t, largest)
+    got = parse_expression(source)(t)
+    # Same non-finite values exactly; finite ones to 1e-12 of the value or of the largest
+    # intermediate (a cancellation's rounding), NumPy's and libm's last bits may differ.
+    assert np.array_equal(np.isnan(got), np.isnan(want)), source
+    assert np.array_equal(got[np.isinf(want)], want[np.isinf(want)]), source
+    finite = np.isfinite(want)
+    got, want, largest, t = got[finite], want[finite], largest[finite], t[finite]
+    bad = ~(np.abs(got - want) <= 1e-12 * largest)  # largest >= |want| (an intermediate too)
+    assert not bad.any(), f"{source!r} at t={t[bad]}: got {got[bad]}, NumPy {want[bad]}"
+
+
+@HYPOTHESIS
+@given(tree=TREES)
+def test_caret_and_double_star_are_the_same_operator(tree):
+    source, _ = render(tree)
+    program = parse_expression(source).program
+    for variant in (source.replace("^", "**"), source.replace("**", "^")):
+        assert np.array_equal(parse_expression(variant).program, program, equal_nan=True), variant
+
+
+# -------------------------------------------------------------- hypothesis: hostile strings
+HOSTILE_PIECES = [
+    "t", "pi", "e", "1", "2.5", ".5", "1e-3", "1e999", "0x1f", "1_0", "1j", "2t", "True", "None",
+    "sin", "atan2", "pow", "x", "__import__", "os", "lambda", "if", "else", "for", "in", "not",
+    "and", "or", "is", "await", "yield", "exec", "eval", "__class__", "(", ")", "((", "))", "[",
+    "]", "{", "}", ",", ":", ";", ".", "...", "+", "-", "*", "/", "**", "^", "//", "%", "@", "~",
+    "|", "&", "<<", "=", "==", ":=", "<", "!", "'", '"', "'a'", 'f"{t}"', "#", "\\", "\\\n",
+    " ", "\t", "\n", "\r", "\x00", "\x0c", "é", "²", "\U0001d461", "\u00a0", "-" * 70,
+    "(" * 70, "sin(" * 70, "^-" * 70,
+]  # fmt: skip
+
+
+@st.composite
+def _spliced(draw):
+    """A whitelisted expression with a few characters replaced by a hostile piece."""
+    source = render(draw(TREES))[0]
+    start = draw(st.integers(min_value=0, max_value=len(source)))
+    end = draw(st.integers(min_value=start, max_value=min(len(source), start + 3)))
+    return source[:start] + draw(st.sampled_from(HOSTILE_PIECES)) + source[end:]
+
+
+HOSTILE = st.one_of(
+    _spliced(),
+    st.lists(st.sampled_from(HOSTILE_PIECES), max_size=30).map("".join),
+    st.text(max_size=60),
+    st.text(alphabet="t12e.()+-*/^,sinpow ", max_size=80),
+)
+_IDENTIFIER = re.compile(r"(?<![\w.])[A-Za-z_]\w*")
+
+
+@HYPOTHESIS
+@given(source=HOSTILE)
+def test_hostile_strings_raise_nothing_but_expression_error(source):
+    try:
+        expr = parse_expression(source)
+    except ExpressionError as error:
+        assert str(error)
+        assert error.position is None or 0 <= error.position <= len(source)
+        return
+    # Accepted text uses only whitelisted names and evaluates without raising.
+    assert set(_IDENTIFIER.findall(source)) <= {"t", "pi", "e", *UNARY_NAMES, *BINARY_NAMES}
+    with np.errstate(all="ignore"):
+        assert isinstance(expr(0.5), float) and isinstance(expr.derivative(0.5), float)
+
+
 # ------------------------------------------------------------------------- derivatives
 SMOOTH_TABLE = [
     ("0.05 + 0.05*sin(0.7*t)^2", np.linspace(-3, 3, 13)),
@@ -444,50 +562,71 @@ def test_derivative_of_array_preserves_shape():
 
 # ---------------------------------------------------------------------------- rejection
 REJECTED = [
-    # (source, offending token, position)
-    ("__import__('os')", "__import__", 0),
-    ("os.system", "os", 0),
-    ("t.real", ".", 1),
-    ("[1]", "[", 0),
-    ('"a"', '"', 0),
-    ("'a'", "'", 0),
-    ("lambda: 1", "lambda", 0),
-    ("x", "x", 0),
-    ("T", "T", 0),
-    ("sin()", "sin", 0),
-    ("sin(1,2)", "sin", 0),
-    ("atan2(t)", "atan2", 0),
-    ("1 +", "end of input", 3),
-    ("(t", "end of input", 2),
-    ("t)", ")", 1),
-    ("", "end of input", 0),
-    ("   ", "end of input", 3),
-    ("1, 2", ",", 1),
-    ("sin t", "t", 4),
-    ("sin", "end of input", 3),
-    ("t(1)", "(", 1),
-    ("2pi", "2pi", 0),
-    ("2t", "2t", 0),
-    ("1.2.3", "1.2.3", 0),
-    ("1e", "1e", 0),
-    ("1e999", "1e999", 0),
-    ("t == 1", "=", 2),
-    ("t; 1", ";", 1),
-    ("t if t else 1", "if", 2),
-    ("exec('1')", "exec", 0),
-    ("{}", "{", 0),
-    ("t @ t", "@", 2),
-    ("t²", "²", 1),
-    ("3 * * t", "*", 4),
-    ("sin(1 2)", "2", 6),
-    ("()", ")", 1),
+    # (source, offending construct as reported, its position, a word the message names it by)
+    ("__import__('os')", "__import__", 0, "unknown name"),
+    ("os.system", "os", 0, "unknown name"),
+    ("__import__('os').system('true')", "__import__", 0, "unknown name"),
+    ("t.real", "t.real", 0, "attribute access"),
+    ("[1]", "[1]", 0, "list"),
+    ("t[0]", "t[0]", 0, "subscript"),
+    ('"a"', '"a"', 0, "string"),
+    ("'a'", "'a'", 0, "string"),
+    ("lambda: 1", "lambda: 1", 0, "lambda"),
+    ("x", "x", 0, "unknown name"),
+    ("T", "T", 0, "unknown name"),
+    ("True", "True", 0, "unknown name"),
+    ("sin()", "sin", 0, "takes 1 argument, got 0"),
+    ("sin(1,2)", "sin", 0, "takes 1 argument, got 2"),
+    ("atan2(t)", "atan2", 0, "takes 2 arguments, got 1"),
+    ("sin(t, )", "sin(t, )", 0, "trailing comma"),
+    ("sin(x=1)", "x=1", 4, "keyword argument"),
+    ("sin(*t)", "*t", 4, "unpacking"),
+    ("sin(t for t in t)", "(t for t in t)", 3, "comprehension"),
+    ("1 +", "end of input", 3, "unexpected"),
+    ("(t", "end of input", 2, "expected ')' to close '('"),
+    ("t)", ")", 1, "no '(' to close"),
+    ("", "end of input", 0, "empty expression"),
+    ("   ", "end of input", 3, "empty expression"),
+    ("1, 2", "1, 2", 0, "tuple"),
+    ("()", "()", 0, "tuple"),
+    ("sin t", "t", 4, "unexpected"),
+    ("sin", "sin", 0, "must be called"),
+    ("t(1)", "t", 0, "call of"),
+    ("(1)(2)", "1", 1, "call of"),
+    ("2pi", "2pi", 0, "malformed number"),
+    ("2t", "2t", 0, "malformed number"),
+    ("1.2.3", "1.2.3", 0, "malformed number"),
+    ("1e", "1e", 0, "malformed number"),
+    ("1_000", "1_000", 0, "malformed number"),
+    ("0x1f", "0x1f", 0, "malformed number"),
+    ("1j", "1j", 0, "malformed number"),
+    ("1e999", "1e999", 0, "overflows double precision"),
+    ("t == 1", "t == 1", 0, "comparison"),
+    ("t or 1", "t or 1", 0, "boolean operator"),
+    ("not t", "not", 0, "operator"),
+    ("~t", "~", 0, "operator"),
+    ("t // 2", "//", 2, "operator"),
+    ("t % 2", "%", 2, "operator"),
+    ("t @ t", "@", 2, "operator"),
+    ("(t) | 1", "|", 4, "operator"),
+    ("t; 1", ";", 1, "unexpected"),
+    ("t if t else 1", "t if t else 1", 0, "conditional expression"),
+    ("exec('1')", "exec", 0, "unknown name"),
+    ("{}", "{}", 0, "dict"),
+    ("t # comment", "#", 2, "unexpected character"),
+    ("t \\\n+ 1", "\\", 2, "unexpected character"),
+    ("t\x00", "\x00", 1, "unexpected character"),
+    ("t²", "²", 1, "unexpected character"),
+    ("\U0001d461", "\U0001d461", 0, "unexpected character"),  # MATHEMATICAL ITALIC SMALL T
+    ("3 * * t", "*", 4, "unexpected"),
+    ("sin(1 2)", "1", 4, "unexpected"),
 ]
 
 
 @pytest.mark.parametrize(
-    ("source", "token", "position"), REJECTED, ids=[row[0] or "<empty>" for row in REJECTED]
+    ("source", "token", "position", "names"), REJECTED, ids=[row[0] or "<empty>" for row in REJECTED]
 )
-def test_rejected_input_names_offending_token_and_position(source, token, position):
+def test_rejected_input_names_offending_construct_and_position(source, token, position, names):
     with pytest.raises(ExpressionError) as info:
         parse_expression(source)
     error = info.value
@@ -495,6 +634,7 @@ def test_rejected_input_names_offending_token_and_position(source, token, positi
     message = str(error)
     assert f"position {position}" in message
     assert (token if token == "end of input" else repr(token)) in message
+    assert names in message
     assert error.position == position
     assert error.token == token
 
@@ -535,7 +675,8 @@ def test_deep_nesting_is_rejected_with_the_position_of_the_first_too_deep_token(
 
 
 def test_pathological_nesting_cannot_exhaust_python_recursion():
-    for source in ["(" * 400 + "t" + ")" * 400, "-" * 900 + "t", "2^" * 450 + "t"]:
+    for source in ["(" * 400 + "t" + ")" * 400, "-" * 900 + "t", "2^" * 450 + "t",
+                   "-" * (MAX_LENGTH - 1) + "t", "sin(" * 199 + "t" + ")" * 199]:
         with pytest.raises(ExpressionError, match="nested too deeply"):
             parse_expression(source)
 
@@ -554,16 +695,46 @@ def test_non_string_source_is_a_type_error():
         parse_expression(0.05)  # type: ignore[arg-type]
 
 
-def test_module_never_evaluates_code():
-    """Static guard: the module calls none of eval/exec/compile/__import__ and imports no ast."""
-    tree = ast.parse(inspect.getsource(ex))
-    nodes = list(ast.walk(tree))
-    called = {n.func.id for n in nodes if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
-    assert not called & {"eval", "exec", "compile", "__import__", "getattr"}
-    imports = [n for n in nodes if isinstance(n, ast.Import | ast.ImportFrom)]
-    imported = {alias.name for n in imports for alias in n.names}
-    imported |= {n.module for n in nodes if isinstance(n, ast.ImportFrom)}
-    assert "ast" not in imported
+def test_parsing_never_executes_the_text(tmp_path):
+    """Payloads that would leave a folder behind if any part of them ran are refused, and
+    nothing is left behind."""
+    target = tmp_path / "created"
+    payloads = [
+        f"__import__('os').mkdir('{target}')",
+        f"sin(__import__('os').mkdir('{target}'))",
+        f"(lambda: __import__('os').mkdir('{target}'))()",
+        f"[__import__('os').mkdir('{target}') for t in [1]]",
+        f"t if __import__('os').mkdir('{target}') else t",
+        f"exec(\"__import__('os').mkdir('{target}')\")",
+        "t.__class__.__base__.__subclasses__()",
+    ]
+    for payload in payloads:
+        with pytest.raises(ExpressionError):
+            parse_expression(payload)
+    assert not target.exists()
+
+
+def test_no_module_of_the_language_calls_eval_exec_compile_or_import():
+    """Static guard over both modules; the front end also never looks an attribute up by a
+    name (no getattr), so no text can reach one."""
+    for module, forbidden in [(ex, set()), (expression_parser, {"getattr"})]:
+        nodes = list(ast.walk(ast.parse(inspect.getsource(module))))
+        called = {n.func.id for n in nodes if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+        assert not called & ({"eval", "exec", "compile", "__import__"} | forbidden), module.__name__
+
+
+def test_front_end_names_stay_importable_from_the_evaluator_module():
+    for name in ("Expression", "ExpressionError", "parse_expression", "MAX_LENGTH", "MAX_NESTING"):
+        assert getattr(ex, name) is getattr(expression_parser, name)
+    assert expression_parser.MAX_STACK == ex.MAX_STACK
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        ex.nope  # noqa: B018
+    # Either module may be imported first (they import each other's names).
+    code = ("import bilateral.expression_parser as p; from bilateral.expression import Expression, "
+            "parse_expression; assert parse_expression('2*t')(1.5) == 3.0 and Expression is p.Expression")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+                         check=False)
+    assert out.returncode == 0, out.stderr
 
 
 # ------------------------------------------------------------ program encoding and folding

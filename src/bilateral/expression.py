@@ -1,45 +1,37 @@
-"""Safe math expressions of time ``t`` for user-written delay profiles.
+"""Compiled evaluation of delay-profile expressions: the opcode table and the numba stack
+machine that runs a postfix program without any Python per evaluation.
 
-Scenario files describe time-varying delays with short formulas such as
-``expr = "0.05 + 0.05*abs(sin(0.7*t))"`` (``t`` and the result in seconds). Such
-text is never handed to ``eval``/``exec``/``compile`` or to Python's ``ast``: a
-small hand-written tokenizer and recursive-descent parser accept a whitelisted
-grammar and compile it to a flat postfix program, which a numba-compiled stack
-machine evaluates without any Python per evaluation.
-
-Grammar (Python precedence; ``^`` and ``**`` are both power)::
-
-    expr    := term (('+' | '-') term)*
-    term    := unary (('*' | '/') unary)*
-    unary   := ('+' | '-') unary | power
-    power   := primary (('^' | '**') unary)?        # right-associative
-    primary := NUMBER | 't' | 'pi' | 'e' | '(' expr ')'
-             | FUNC '(' expr (',' expr)* ')'
-
-so ``-t**2 == -(t**2)``, ``2^3^2 == 512`` and ``2**-t`` is allowed. Functions:
-``sin cos tan asin acos atan sinh cosh tanh exp log sqrt abs`` (one argument),
-``min max atan2 pow`` (two arguments). Everything else raises
-:class:`ExpressionError` naming the offending token and its 0-based character
-position.
+The front end that turns text such as ``"0.05 + 0.05*abs(sin(0.7*t))"`` into a program
+(whitelist, parser, :class:`~bilateral.expression_parser.Expression`,
+:func:`~bilateral.expression_parser.parse_expression`, :class:`ExpressionError`) lives in
+the pure-Python module :mod:`bilateral.expression_parser`; its names stay importable from
+here. This module holds only what the simulation kernel compiles, so editing the front end
+recompiles nothing (see :mod:`bilateral.jit`).
 
 Program encoding (relied upon by the simulation kernel): a read-only 1-D
 ``float64`` array of pairs ``[opcode0, operand0, opcode1, operand1, ...]``; the
 operand is the pushed value for ``OP_CONST`` and ``0.0`` otherwise. Binary
 operators pop ``b`` (top) then ``a`` and push ``a op b``; ``OP_ATAN2`` pushes
-``atan2(a, b)``. Subexpressions that do not involve ``t`` are folded to a single
-``OP_CONST`` using the compiled evaluator itself, so folded and unfolded
-programs have identical semantics. Evaluation follows IEEE/numpy conventions:
-domain errors give ``nan``, division by zero gives ``inf``/``nan``, and no
-exception is ever raised inside the compiled code.
+``atan2(a, b)``. Evaluation follows IEEE/numpy conventions: domain errors give
+``nan``, division by zero gives ``inf``/``nan``, and no exception is ever raised
+inside the compiled code.
 """
 
 from __future__ import annotations
 
-import re
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from bilateral.jit import njit
+
+if TYPE_CHECKING:
+    from bilateral.expression_parser import (
+        MAX_LENGTH,
+        MAX_NESTING,
+        Expression,
+        ExpressionError,
+        parse_expression,
+    )
 
 __all__ = [
     "MAX_LENGTH",
@@ -72,6 +64,7 @@ __all__ = [
     "Expression",
     "ExpressionError",
     "evaluate_program",
+    "evaluate_program_into",
     "evaluate_program_with_derivative",
     "parse_expression",
 ]
@@ -104,49 +97,6 @@ OP_ATAN2 = 23
 
 MAX_STACK = 64
 """Evaluation stack size; programs needing a deeper stack are rejected."""
-MAX_LENGTH = 1000
-"""Maximum length of an expression's source text, in characters."""
-MAX_NESTING = 64
-"""Maximum nesting of parentheses, function calls, unary signs and exponents."""
-
-_UNARY_FUNCTIONS = {
-    "sin": OP_SIN,
-    "cos": OP_COS,
-    "tan": OP_TAN,
-    "asin": OP_ASIN,
-    "acos": OP_ACOS,
-    "atan": OP_ATAN,
-    "sinh": OP_SINH,
-    "cosh": OP_COSH,
-    "tanh": OP_TANH,
-    "exp": OP_EXP,
-    "log": OP_LOG,
-    "sqrt": OP_SQRT,
-    "abs": OP_ABS,
-}
-_BINARY_FUNCTIONS = {"min": OP_MIN, "max": OP_MAX, "atan2": OP_ATAN2, "pow": OP_POW}
-_FUNCTIONS = {**_UNARY_FUNCTIONS, **_BINARY_FUNCTIONS}
-_CONSTANTS = {"pi": np.pi, "e": np.e}
-_ALLOWED = "t, pi, e and functions " + ", ".join(_FUNCTIONS)
-
-
-class ExpressionError(ValueError):
-    """A delay-profile expression that is not in the whitelisted grammar.
-
-    Parameters
-    ----------
-    message : str
-        Human-readable description naming the offending token and position.
-    position : int or None
-        0-based character offset of the offending token in the source text.
-    token : str or None
-        The offending token's text (``"end of input"`` at the end).
-    """
-
-    def __init__(self, message: str, position: int | None = None, token: str | None = None):
-        super().__init__(message)
-        self.position = position
-        self.token = token
 
 
 # ------------------------------------------------------------------ compiled evaluator
@@ -458,420 +408,15 @@ def _derivative_many(program, ts, out):
         out[i] = _run_dual(program, ts[i], stack)[1]
 
 
-# ------------------------------------------------------------------------ tokenizer
-_NUMBER = re.compile(r"(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
-_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-_NUMBER_TAIL = re.compile(r"[A-Za-z0-9_.]+")
-_WHITESPACE = " \t\r\n"
-_OPERATORS = ("**", "+", "-", "*", "/", "^", "(", ")", ",")
+# ------------------------------------------------------- front-end names, kept importable
+_FRONT_END = frozenset({"MAX_LENGTH", "MAX_NESTING", "Expression", "ExpressionError", "parse_expression"})
 
 
-@dataclass(frozen=True)
-class _Token:
-    kind: str  # "num", "t", "const", "func", "op", "end"
-    text: str
-    pos: int
-    value: float = 0.0
+def __getattr__(name: str):
+    """The front end's names, from :mod:`bilateral.expression_parser` (imported on first use:
+    that module imports the opcodes and the evaluator from this one)."""
+    if name in _FRONT_END:
+        from bilateral import expression_parser
 
-
-def _describe(tok: _Token) -> str:
-    return "end of input" if tok.kind == "end" else repr(tok.text)
-
-
-def _tokenize(source: str) -> list[_Token]:
-    tokens: list[_Token] = []
-    i, n = 0, len(source)
-    while i < n:
-        ch = source[i]
-        if ch in _WHITESPACE:
-            i += 1
-            continue
-        m = _NUMBER.match(source, i)
-        if m:
-            end = m.end()
-            tail = _NUMBER_TAIL.match(source, end)
-            if tail:
-                bad = source[i : tail.end()]
-                raise ExpressionError(
-                    f"malformed number {bad!r} at position {i}; numbers look like "
-                    "2, 0.5, .5 or 1e-3, and products need '*' (2*t, not 2t)",
-                    i,
-                    bad,
-                )
-            text = source[i:end]
-            value = float(text)
-            if not np.isfinite(value):
-                raise ExpressionError(
-                    f"number {text!r} at position {i} overflows double precision", i, text
-                )
-            tokens.append(_Token("num", text, i, value))
-            i = end
-            continue
-        m = _NAME.match(source, i)
-        if m:
-            name = m.group()
-            if name == "t":
-                tokens.append(_Token("t", name, i))
-            elif name in _CONSTANTS:
-                tokens.append(_Token("const", name, i, _CONSTANTS[name]))
-            elif name in _FUNCTIONS:
-                tokens.append(_Token("func", name, i))
-            else:
-                raise ExpressionError(
-                    f"unknown name {name!r} at position {i}; allowed: {_ALLOWED}", i, name
-                )
-            i = m.end()
-            continue
-        for op in _OPERATORS:
-            if source.startswith(op, i):
-                tokens.append(_Token("op", op, i))
-                i += len(op)
-                break
-        else:
-            raise ExpressionError(
-                f"unexpected character {ch!r} at position {i}; allowed are numbers, "
-                f"+ - * / ^ ** ( ) , and the names {_ALLOWED}",
-                i,
-                ch,
-            )
-    tokens.append(_Token("end", "", n))
-    return tokens
-
-
-# --------------------------------------------------------------------------- parser
-# A fragment is a postfix code list of (opcode, operand, source position).
-_Fragment = list[tuple[int, float, int]]
-
-
-def _fold(code: _Fragment) -> float:
-    program = np.array([x for op, arg, _ in code for x in (op, arg)], dtype=np.float64)
-    return float(evaluate_program(program, 0.0))
-
-
-def _is_const(frag: _Fragment) -> bool:
-    return len(frag) == 1 and frag[0][0] == OP_CONST
-
-
-def _combine(op: int, pos: int, *operands: _Fragment) -> _Fragment:
-    code = [entry for frag in operands for entry in frag] + [(op, 0.0, pos)]
-    if all(_is_const(frag) for frag in operands):
-        return [(OP_CONST, _fold(code), pos)]
-    return code
-
-
-class _Parser:
-    def __init__(self, source: str):
-        self.source = source
-        self.tokens = _tokenize(source)
-        self.index = 0
-        self.depth = 0
-
-    # token helpers
-    @property
-    def tok(self) -> _Token:
-        return self.tokens[self.index]
-
-    def _at(self, *ops: str) -> bool:
-        return self.tok.kind == "op" and self.tok.text in ops
-
-    def _advance(self) -> _Token:
-        tok = self.tok
-        self.index += 1
-        return tok
-
-    def _error(self, message: str, tok: _Token) -> ExpressionError:
-        token = "end of input" if tok.kind == "end" else tok.text
-        return ExpressionError(message, tok.pos, token)
-
-    def _enter(self, tok: _Token) -> None:
-        self.depth += 1
-        if self.depth > MAX_NESTING:
-            raise self._error(
-                f"expression nested too deeply at {_describe(tok)} at position {tok.pos}; "
-                f"maximum nesting depth is {MAX_NESTING}",
-                tok,
-            )
-
-    def _leave(self) -> None:
-        self.depth -= 1
-
-    # grammar
-    def parse(self) -> _Fragment:
-        if self.tok.kind == "end":
-            raise self._error(
-                f"empty expression: found end of input at position {self.tok.pos}; "
-                "expected a number, t, pi, e, a function call or '('",
-                self.tok,
-            )
-        frag = self._expr()
-        if self.tok.kind != "end":
-            raise self._error(
-                f"unexpected {_describe(self.tok)} at position {self.tok.pos}; "
-                "expected an operator or end of input",
-                self.tok,
-            )
-        return frag
-
-    def _expr(self) -> _Fragment:
-        frag = self._term()
-        while self._at("+", "-"):
-            tok = self._advance()
-            rhs = self._term()
-            frag = _combine(OP_ADD if tok.text == "+" else OP_SUB, tok.pos, frag, rhs)
-        return frag
-
-    def _term(self) -> _Fragment:
-        frag = self._unary()
-        while self._at("*", "/"):
-            tok = self._advance()
-            rhs = self._unary()
-            frag = _combine(OP_MUL if tok.text == "*" else OP_DIV, tok.pos, frag, rhs)
-        return frag
-
-    def _unary(self) -> _Fragment:
-        if self._at("+", "-"):
-            tok = self._advance()
-            self._enter(tok)
-            operand = self._unary()
-            self._leave()
-            return operand if tok.text == "+" else _combine(OP_NEG, tok.pos, operand)
-        return self._power()
-
-    def _power(self) -> _Fragment:
-        base = self._primary()
-        if self._at("^", "**"):
-            tok = self._advance()
-            self._enter(tok)
-            exponent = self._unary()
-            self._leave()
-            return _combine(OP_POW, tok.pos, base, exponent)
-        return base
-
-    def _primary(self) -> _Fragment:
-        tok = self.tok
-        if tok.kind == "num" or tok.kind == "const":
-            self._advance()
-            return [(OP_CONST, tok.value, tok.pos)]
-        if tok.kind == "t":
-            self._advance()
-            return [(OP_T, 0.0, tok.pos)]
-        if tok.kind == "func":
-            return self._call()
-        if self._at("("):
-            self._advance()
-            self._enter(tok)
-            frag = self._expr()
-            self._close(tok)
-            self._leave()
-            return frag
-        raise self._error(
-            f"unexpected {_describe(tok)} at position {tok.pos}; "
-            "expected a number, t, pi, e, a function call or '('",
-            tok,
-        )
-
-    def _close(self, opener: _Token) -> None:
-        if not self._at(")"):
-            raise self._error(
-                f"expected ')' to close {opener.text!r} at position {opener.pos}, "
-                f"found {_describe(self.tok)} at position {self.tok.pos}",
-                self.tok,
-            )
-        self._advance()
-
-    def _call(self) -> _Fragment:
-        name = self._advance()
-        if not self._at("("):
-            raise self._error(
-                f"function {name.text!r} at position {name.pos} must be followed by '(', "
-                f"found {_describe(self.tok)} at position {self.tok.pos}",
-                self.tok,
-            )
-        paren = self._advance()
-        self._enter(paren)
-        args: list[_Fragment] = []
-        if not self._at(")"):
-            args.append(self._expr())
-            while self._at(","):
-                self._advance()
-                args.append(self._expr())
-        self._close(paren)
-        self._leave()
-        arity = 1 if name.text in _UNARY_FUNCTIONS else 2
-        if len(args) != arity:
-            plural = "argument" if arity == 1 else "arguments"
-            raise self._error(
-                f"function {name.text!r} at position {name.pos} takes {arity} {plural}, "
-                f"got {len(args)}",
-                name,
-            )
-        return _combine(_FUNCTIONS[name.text], name.pos, *args)
-
-
-def _check_program(program: np.ndarray, positions: list[int] | None = None) -> int:
-    """Validate a program's structure and return its maximum stack depth."""
-    if program.ndim != 1 or program.shape[0] % 2 or program.shape[0] == 0:
-        raise ExpressionError("program must be a non-empty 1-D array of (opcode, operand) pairs")
-    sp = depth = 0
-    for k in range(program.shape[0] // 2):
-        code = program[2 * k]
-        if not (np.isfinite(code) and code == int(code) and OP_CONST <= code <= OP_ATAN2):
-            raise ExpressionError(f"unknown opcode {float(code)!r} at program entry {k}")
-        op = int(code)
-        needed = 0 if op in (OP_CONST, OP_T) else (1 if OP_NEG <= op <= OP_ABS else 2)
-        if sp < needed:
-            raise ExpressionError(f"stack underflow at program entry {k}")
-        sp += 1 - needed
-        if sp > MAX_STACK:
-            where = f"position {positions[k]}" if positions else f"program entry {k}"
-            raise ExpressionError(
-                f"expression needs an evaluation stack deeper than MAX_STACK = {MAX_STACK} "
-                f"(exceeded at {where}); simplify it or reduce nesting",
-                positions[k] if positions else None,
-            )
-        depth = max(depth, sp)
-    if sp != 1:
-        raise ExpressionError(f"program leaves {sp} values on the stack instead of 1")
-    return depth
-
-
-# ------------------------------------------------------------------------ public API
-@dataclass(frozen=True, eq=False)
-class Expression:
-    """A compiled expression of time ``t`` [s].
-
-    Parameters
-    ----------
-    source : str
-        The expression text.
-    program : numpy.ndarray
-        Postfix program (see module docstring); stored as a read-only
-        ``float64`` copy after validation.
-
-    Notes
-    -----
-    Construct with :func:`parse_expression`. Instances compare equal when
-    source and program are equal, are hashable and picklable.
-    """
-
-    source: str
-    program: np.ndarray
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.source, str):
-            raise TypeError(f"source must be str, got {type(self.source).__name__}")
-        program = np.array(self.program, dtype=np.float64, copy=True)
-        _check_program(program)
-        program.flags.writeable = False
-        object.__setattr__(self, "program", program)
-
-    @property
-    def stack_depth(self) -> int:
-        """Maximum evaluation stack depth of the program (<= ``MAX_STACK``)."""
-        return _check_program(self.program)
-
-    @property
-    def is_constant(self) -> bool:
-        """True when the expression does not depend on ``t`` (folded to one constant)."""
-        return bool(self.program.shape[0] == 2 and self.program[0] == OP_CONST)
-
-    def __call__(self, t: float | np.ndarray) -> float | np.ndarray:
-        """Evaluate at time(s) ``t``.
-
-        Parameters
-        ----------
-        t : float or array_like
-            Time(s) [s].
-
-        Returns
-        -------
-        float or numpy.ndarray
-            Value(s) (seconds for a delay profile): a float for scalar ``t``,
-            otherwise a ``float64`` array of ``t``'s shape.
-        """
-        ts = np.asarray(t, dtype=np.float64)
-        if ts.ndim == 0:
-            return float(evaluate_program(self.program, float(ts)))
-        flat = np.ascontiguousarray(ts).reshape(-1)
-        out = np.empty(flat.shape[0], dtype=np.float64)
-        _evaluate_many(self.program, flat, out)
-        return out.reshape(ts.shape)
-
-    def derivative(self, t: float | np.ndarray) -> float | np.ndarray:
-        """Exact time derivative at time(s) ``t`` (forward-mode dual numbers).
-
-        Parameters
-        ----------
-        t : float or array_like
-            Time(s) [s].
-
-        Returns
-        -------
-        float or numpy.ndarray
-            ``d expr / dt`` (s/s for a delay profile): a float for scalar ``t``,
-            otherwise a ``float64`` array of ``t``'s shape. See
-            :func:`evaluate_program_with_derivative` for the conventions at
-            kinks (``abs``, ``min``, ``max``).
-        """
-        ts = np.asarray(t, dtype=np.float64)
-        if ts.ndim == 0:
-            return float(evaluate_program_with_derivative(self.program, float(ts))[1])
-        flat = np.ascontiguousarray(ts).reshape(-1)
-        out = np.empty(flat.shape[0], dtype=np.float64)
-        _derivative_many(self.program, flat, out)
-        return out.reshape(ts.shape)
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, Expression):
-            return NotImplemented
-        return self.source == other.source and np.array_equal(
-            self.program, other.program, equal_nan=True
-        )
-
-    def __hash__(self) -> int:
-        return hash((self.source, self.program.tobytes()))
-
-    def __reduce__(self):
-        return (Expression, (self.source, np.array(self.program)))
-
-
-def parse_expression(source: str) -> Expression:
-    """Parse and compile a delay-profile expression of time ``t``.
-
-    Parameters
-    ----------
-    source : str
-        Expression text, at most ``MAX_LENGTH`` (1000) characters, in the
-        grammar of the module docstring, e.g. ``"0.05 + 0.05*abs(sin(0.7*t))"``
-        with ``t`` in seconds.
-
-    Returns
-    -------
-    Expression
-        The compiled expression; ``t``-free subexpressions are constant-folded.
-
-    Raises
-    ------
-    ExpressionError
-        For anything outside the grammar (unknown names, ``.``, ``[``, quotes,
-        wrong arity, unbalanced parentheses, trailing tokens, empty input, text
-        longer than ``MAX_LENGTH``, nesting deeper than ``MAX_NESTING``, a stack
-        deeper than ``MAX_STACK``). The message names the offending token and
-        its 0-based character position; ``.position`` and ``.token`` hold them.
-    TypeError
-        If ``source`` is not a ``str``.
-    """
-    if not isinstance(source, str):
-        raise TypeError(f"expression must be a str, got {type(source).__name__}")
-    if len(source) > MAX_LENGTH:
-        raise ExpressionError(
-            f"expression too long: {len(source)} characters, maximum is {MAX_LENGTH} "
-            f"(text from position {MAX_LENGTH} on, starting {source[MAX_LENGTH:][:10]!r}, "
-            "is over the limit)",
-            MAX_LENGTH,
-            source[MAX_LENGTH:][:10],
-        )
-    code = _Parser(source).parse()
-    program = np.array([x for op, arg, _ in code for x in (op, arg)], dtype=np.float64)
-    _check_program(program, [pos for _, _, pos in code])
-    return Expression(source, program)
+        return getattr(expression_parser, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

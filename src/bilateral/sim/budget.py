@@ -121,8 +121,13 @@ def check(sc: Scenario, step: float | None = None, max_memory: int | None = None
     limit = default_memory_limit() if max_memory is None else max_memory
     if budget.total > limit:
         h = step if step is not None else (sc.solver.step or sc.solver.record_every)
+        drivers = {"trajectory": "duration, solver.record_every", "delay history": "duration, solver.step",
+                   "time grid": "duration, solver.step", "workspace sampling": "local/remote.link_lengths",
+                   "random delay": "channel.forward/backward.components"}
+        largest = max(budget.parts, key=budget.parts.__getitem__)
+        steps = f"{budget.steps:,}" if budget.steps < 10**15 else f"{budget.steps:.3g}"
         raise ResourceError(
-            f"the run needs about {_gib(budget.total)} ({budget.describe()}; {budget.steps:,} steps of "
+            f"{drivers[largest]}: the run needs about {_gib(budget.total)} ({budget.describe()}; {steps} steps of "
             f"{h:.3g} s over duration = {sc.duration:g} s, local {sc.local.dof} and remote {sc.remote.dof} "
             f"joints), above the limit of {_gib(limit)}: shorten duration, raise solver.record_every or "
             "solver.step, use fewer links or random-delay components, or raise the limit (--max-memory GiB, "
