@@ -53,10 +53,12 @@ def _converged_text(t: float | None) -> str:
 def _cmd_run(args) -> int:
     sc = _load(args.scenario, args.duration, args.step)
     out = Path(args.out)
-    summary, _ = run_to_directory(sc, out, figures=not args.no_figures, progress=None if not args.quiet else False,
-                                  max_memory=_gib_to_bytes(args.max_memory))
+    summary, result = run_to_directory(sc, out, figures=not args.no_figures,
+                                       progress=None if not args.quiet else False,
+                                       max_memory=_gib_to_bytes(args.max_memory))
     print(f"{sc.name}: {summary['message']}  (step {summary['step']:.4g} s, {summary['steps']} steps, "
           f"kernel {summary['kernel_seconds']:.3f} s)")
+    print(f"  step set by {result.plan.step_reason}")
     if "final_position_error" in summary:
         print(f"  final |X_l - X_r| = {summary['final_position_error'] * 1e3:.4f} mm, "
               f"final |STE| = {summary['final_ste_norm']:.3e} rad/s, "

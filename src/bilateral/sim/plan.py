@@ -25,7 +25,7 @@ from bilateral.scenario import Scenario
 from bilateral.shaping import ALL_SHAPING_CODES
 from bilateral.subtask import SUBTASK_CODES, quadratic_cost_matrices
 
-__all__ = ["Plan", "StepWarning", "compile_plan", "default_step", "fastest_modes"]
+__all__ = ["Plan", "StepWarning", "compile_plan", "default_step", "fastest_modes", "step_reason"]
 
 RK4_REAL_LIMIT = 2.785
 RK4_IMAG_LIMIT = 2.828
@@ -44,6 +44,7 @@ class Modes:
 
     damping_rate: float
     contact_frequency: float
+    damping_robot: str = ""  # "local" or "remote": whose damping mode is the fastest
 
     def stability_limit(self) -> float:
         """Largest RK4 step [s] that is stable on both modes."""
@@ -80,6 +81,7 @@ def _fastest_modes(local, remote, sigma_local, sigma_remote, environment, sample
     rng = np.random.default_rng(12345)
     rate = 0.0
     omega = 0.0
+    fastest = ""
     for spec, sigma, is_remote in ((local, sigma_local, False), (remote, sigma_remote, True)):
         chain = spec.chain()
         n = chain.dof
@@ -106,14 +108,16 @@ def _fastest_modes(local, remote, sigma_local, sigma_remote, environment, sample
         s_half = np.sqrt(np.asarray(sigma, dtype=float))
         # eig(M^{-1} Sigma) = eig(S^{1/2} M^{-1} S^{1/2}), symmetric
         sym = s_half[None, :, None] * Minv * s_half[None, None, :]
-        rate = max(rate, float(np.linalg.eigvalsh(sym)[:, -1].max()))
+        robot_rate = float(np.linalg.eigvalsh(sym)[:, -1].max())
+        if robot_rate > rate:
+            rate, fastest = robot_rate, ("remote" if is_remote else "local")
         if is_remote and environment is not None:
             nrm = np.asarray(environment.normal, dtype=float)
             nrm = nrm / np.linalg.norm(nrm)
             Jn = np.einsum("j,kji->ki", nrm, Js)
             inv_mass = np.einsum("ki,kij,kj->k", Jn, Minv, Jn)
             omega = max(omega, float(np.sqrt(environment.stiffness * inv_mass.max())))
-    return Modes(rate, omega)
+    return Modes(rate, omega, fastest)
 
 
 def default_step(sc: Scenario, modes: Modes | None = None) -> float:
@@ -126,6 +130,27 @@ def default_step(sc: Scenario, modes: Modes | None = None) -> float:
         h = min(h, CONTACT_PHASE_PER_STEP / modes.contact_frequency)
     per = math.ceil(sc.solver.record_every / h - 1e-9)
     return sc.solver.record_every / per
+
+
+def step_reason(sc: Scenario, step: float, modes: Modes | None = None) -> str:
+    """Why the step is what it is, in words: which limit binds (the RK4 stability of which
+    robot's joint-damping mode ``eig(M^{-1} Sigma)``, the wall's contact mode, the output
+    interval or the user's ``solver.step``)."""
+    if sc.solver.step is not None:
+        return f"solver.step = {sc.solver.step:g} s, as set"
+    modes = modes or fastest_modes(sc)
+    damping = STEP_SAFETY * RK4_REAL_LIMIT / modes.damping_rate
+    contact = math.inf
+    if modes.contact_frequency > 0:
+        contact = min(STEP_SAFETY * RK4_IMAG_LIMIT, CONTACT_PHASE_PER_STEP) / modes.contact_frequency
+    if sc.solver.record_every <= min(damping, contact):
+        return f"solver.record_every = {sc.solver.record_every:g} s (the output interval)"
+    if contact < damping:
+        return (f"the wall's contact mode on the remote arm, omega = sqrt(k n^T J M^-1 J^T n) = "
+                f"{modes.contact_frequency:.3g} rad/s ({CONTACT_PHASE_PER_STEP:g} rad per step)")
+    return (f"RK4 stability on the {modes.damping_robot} arm's joint-damping mode, max eig(M^-1 Sigma) = "
+            f"{modes.damping_rate:.3g} 1/s over the workspace (h lambda <= {STEP_SAFETY:g} x {RK4_REAL_LIMIT:g}); "
+            "lower sigma or heavier links allow a longer step")
 
 
 def breakpoints(sc: Scenario) -> list[float]:
@@ -196,6 +221,7 @@ class Plan:
     z: int = 2
     task_rows: tuple[int, ...] = (0, 1)
     ops: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    step_reason: str = ""
 
 
 def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
@@ -250,4 +276,5 @@ def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
         dmax_fwd=sc.forward.bounds(sc.duration).maximum, dmax_bwd=sc.backward.bounds(sc.duration).maximum,
         rate_limit=float(sc.solver.divergence_rate), n=n, m=m,
         z=len(axes), task_rows=tuple("xyz".index(a) for a in axes), ops=tuple(ops),
+        step_reason=step_reason(sc, step, modes),
     )
