@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
+import numpy as np
 import pytest
+from matplotlib.colors import to_rgb
 from PIL import Image
 
 from bilateral.compare import CONTROLLER_VARIANTS, compare, controller_variant, write_comparison
+from bilateral.plots import COMPARISON_FIGURES, FigureContext, style, write_comparison_figures
 from bilateral.scenario import SubtaskSpec, load_scenario
 from bilateral.sim.run import simulate
 
@@ -29,11 +32,18 @@ def results(sc):
     return compare(sc, CONTROLLER_VARIANTS)
 
 
-def _check_png(path):
+def _check_png(path, controllers=()):
+    """A PNG with drawn data: coloured pixels (none in a figure of only axes and text) and
+    the colour of each controller in ``controllers``."""
     with Image.open(path) as im:
         im.load()
         assert im.format == "PNG"
         assert im.width > 400 and im.height > 300
+        rgb = np.asarray(im.convert("RGB"), dtype=np.int64)
+    assert ((rgb.max(axis=-1) - rgb.min(axis=-1)) > 60).mean() > 0.001, path.name
+    for name in controllers:
+        target = np.round(np.asarray(to_rgb(style.CONTROLLER_COLORS[name])) * 255)
+        assert np.all(np.abs(rgb - target) <= 12, axis=-1).sum() > 100, (path.name, name)
 
 
 # ----------------------------------------------------------------------------- variants
@@ -109,7 +119,7 @@ def test_write_comparison_writes_every_file(sc, results, tmp_path):
     for p in expected:
         assert p.is_file() and p.stat().st_size > 0, p
     for f in FIGURES:
-        _check_png(out / f)
+        _check_png(out / f, CONTROLLER_VARIANTS)
     report = json.loads((out / "comparison.json").read_text())
     assert report["scenario"] == sc.name
     assert list(report["controllers"]) == list(CONTROLLER_VARIANTS)
@@ -164,3 +174,16 @@ def test_write_comparison_rejects_bad_input(sc, results, tmp_path):
         write_comparison(sc, {}, tmp_path)
     with pytest.raises(ValueError, match="folder name"):
         write_comparison(sc, {"a/b": results["npd"]}, tmp_path)
+
+
+def test_comparison_figures_from_the_results_alone(sc, results, tmp_path):
+    """The figures read the runs' scenarios: no base scenario needed; the title names it."""
+    paths = write_comparison_figures(results, tmp_path)
+    assert [p.name for p in paths] == list(COMPARISON_FIGURES) == list(FIGURES)
+    for p in paths:
+        _check_png(p, CONTROLLER_VARIANTS)
+    ctx = FigureContext.from_scenario(replace(sc, name="renamed"))
+    only_pd = write_comparison_figures({"pd": results["pd"]}, tmp_path / "pd", context=ctx)
+    _check_png(only_pd[0], ["pd"])
+    with pytest.raises(ValueError, match="empty"):
+        write_comparison_figures({}, tmp_path)

@@ -1,14 +1,25 @@
-"""Tests of :mod:`bilateral.plots` on a synthetic trajectory."""
+"""Tests of :mod:`bilateral.plots` (the figures of one run) on a synthetic trajectory of a
+planar two-link / three-link pair, and on a short simulated run."""
 
 from __future__ import annotations
 
 import pathlib
+import subprocess
+import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from matplotlib.colors import to_rgb
+from matplotlib.figure import Figure
 from PIL import Image
 
-from bilateral import plots
+from bilateral import forces, plots
+from bilateral.plots import animation, style
+from bilateral.plots.workspace import forward_kinematics
+from bilateral.scenario import load_scenario
+from bilateral.sim.run import RunResult, simulate
+from bilateral.sim.trajectory import Trajectory
 
 LOCAL_LINKS = [0.5, 0.4]
 REMOTE_LINKS = [0.4, 0.35, 0.25]
@@ -35,7 +46,7 @@ def _fk_tip(q: np.ndarray, lengths: list[float]) -> np.ndarray:
 
 
 def make_trajectory(rows: int = 2000, t_end: float = 20.0, with_wall: bool = True):
-    """Synthetic trajectory with every simulator column, and its ``info``.
+    """Synthetic trajectory with every simulator column: ``(columns, data, wall_x)``.
 
     Joints move sinusoidally; end-effector positions are the forward
     kinematics of the joint angles; with a wall, the remote end-effector
@@ -90,68 +101,190 @@ def make_trajectory(rows: int = 2000, t_end: float = 20.0, with_wall: bool = Tru
         else:
             columns.extend(f"{name}{i}" for i in range(1, block.shape[1] + 1))
     data = np.column_stack([b for _, b in blocks]).astype(np.float64)
-    info = {
-        "name": "synthetic",
-        "local_link_lengths": LOCAL_LINKS,
-        "remote_link_lengths": REMOTE_LINKS,
-        "wall": {"position": wall_x, "normal": [1.0, 0.0]} if with_wall else None,
-        "torque_limit_local": TORQUE_LIMIT_LOCAL,
-        "torque_limit_remote": TORQUE_LIMIT_REMOTE,
-    }
-    return tuple(columns), data, info
+    return tuple(columns), data, (wall_x if with_wall else None)
 
 
-def _drop(columns, data, name):
+def synthetic_scenario(wall_x: float | None):
+    """paper-s3 with the synthetic robots' link lengths and torque limits, and a wall at
+    ``x = wall_x`` (none if None)."""
+    sc = load_scenario("paper-s3")
+    local = replace(sc.local, link_lengths=tuple(LOCAL_LINKS), link_masses=(0.3,) * 2,
+                    torque_limit=tuple(TORQUE_LIMIT_LOCAL), q0=(0.0,) * 2, qd0=(0.0,) * 2)
+    remote = replace(sc.remote, link_lengths=tuple(REMOTE_LINKS), link_masses=(0.3,) * 3,
+                     torque_limit=tuple(TORQUE_LIMIT_REMOTE), q0=(0.0,) * 3, qd0=(0.0,) * 3)
+    wall = None if wall_x is None else forces.Wall(wall_x, (2.0, 0.0), 1.0e4)  # normal not unit
+    return replace(sc, name="synthetic", local=local, remote=remote, environment=wall)
+
+
+def as_result(columns, data, scenario) -> RunResult:
+    return RunResult(status="finished", message="finished", trajectory=Trajectory(tuple(columns), data),
+                     step=1e-3, steps=len(data), nfev=4 * len(data), wall_seconds=0.0, scenario=scenario)
+
+
+def make_result(rows: int = 2000, t_end: float = 20.0, with_wall: bool = True) -> RunResult:
+    columns, data, wall_x = make_trajectory(rows, t_end, with_wall)
+    return as_result(columns, data, synthetic_scenario(wall_x))
+
+
+def _drop(result: RunResult, name: str) -> RunResult:
+    columns = result.trajectory.columns
     i = columns.index(name)
-    return columns[:i] + columns[i + 1:], np.delete(data, i, axis=1)
+    trajectory = Trajectory(columns[:i] + columns[i + 1:], np.delete(result.trajectory.data, i, axis=1))
+    return replace(result, trajectory=trajectory)
+
+
+# --------------------------------------------------------------------------- #
+# Reading the drawn pixels
+# --------------------------------------------------------------------------- #
+def _rgb(path: pathlib.Path) -> np.ndarray:
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"), dtype=np.int64)
+
+
+def _near(rgb: np.ndarray, color, tol: int = 40) -> np.ndarray:
+    """Mask of the pixels within ``tol`` (per channel) of ``color``."""
+    target = np.round(np.asarray(to_rgb(color)) * 255).astype(np.int64)
+    return np.all(np.abs(rgb - target) <= tol, axis=-1)
+
+
+def _pixel(fig: Figure, ax, x: float, y: float) -> tuple[int, int]:
+    """(row, column) in the saved PNG of the data point (x, y) of ``ax`` (after the save,
+    so the constrained layout is final; the PNG is saved at the figure's dpi)."""
+    px, py = ax.transData.transform((x, y))
+    height = int(round(fig.get_figheight() * fig.dpi))
+    return height - 1 - int(round(py)), int(round(px))
+
+
+def _window(rgb: np.ndarray, row: int, col: int, half: int = 2) -> np.ndarray:
+    return rgb[max(row - half, 0):row + half + 1, max(col - half, 0):col + half + 1]
+
+
+#: Colours each figure must show in quantity (its data, not its frame or text).
+DATA_COLORS = {
+    "operator_force.png": [style.AXIS_COLORS["x"], style.AXIS_COLORS["y"]],
+    "positions.png": [style.LOCAL_COLOR, style.REMOTE_COLOR],
+    "paths.png": [style.LOCAL_COLOR, style.REMOTE_COLOR],
+    "ste.png": list(style.JOINT_COLORS[:3]),
+    "contact_force.png": ["tab:orange"],
+    "snapshots.png": [style.LOCAL_COLOR, style.REMOTE_COLOR],
+    "lyapunov.png": ["tab:purple"],
+    "torques.png": list(style.JOINT_COLORS[:3]),
+}
+#: Pixels of each data colour a figure must show (a curve across the panel has thousands).
+MIN_PIXELS_PER_COLOR = 150
+#: Fraction of coloured (not grey) pixels: 0 in a figure with only axes, grid, ticks and text.
+MIN_COLORED_FRACTION = 0.001
+
+
+def _capture_figures(mp: pytest.MonkeyPatch) -> dict[str, Figure]:
+    """Record, by file name, every figure saved while ``mp`` is active."""
+    figures: dict[str, Figure] = {}
+    savefig = Figure.savefig
+
+    def spy(fig, fname, *args, **kwargs):
+        figures[pathlib.Path(fname).name] = fig
+        return savefig(fig, fname, *args, **kwargs)
+
+    mp.setattr(Figure, "savefig", spy)
+    return figures
 
 
 @pytest.fixture(scope="module")
 def with_wall(tmp_path_factory):
-    columns, data, info = make_trajectory()
+    """Every figure of the synthetic run with a wall, and the matplotlib figure of each PNG."""
     out = tmp_path_factory.mktemp("figures")
-    return out, plots.write_figures(columns, data, info, out)
+    result = make_result()
+    with pytest.MonkeyPatch.context() as mp:
+        figures = _capture_figures(mp)
+        written = plots.write_figures(result, out)
+    return out, written, figures, result
 
 
+# --------------------------------------------------------------------------- #
+# Files
+# --------------------------------------------------------------------------- #
 def test_write_figures_returns_every_file(with_wall):
-    out, written = with_wall
+    out, written, _, _ = with_wall
     assert [p.name for p in written] == ALL_NAMES
     assert all(p.parent == out and p.is_file() for p in written)
 
 
 @pytest.mark.parametrize("name", PNG_NAMES)
-def test_png_is_valid(with_wall, name):
-    out, _ = with_wall
+def test_png_has_the_size_and_the_data_colours_of_its_figure(with_wall, name):
+    out, _, _, _ = with_wall
     path = out / name
     with Image.open(path) as im:
         assert im.format == "PNG"
         im.verify()
-    with Image.open(path) as im:
-        width, height = im.size
-        im.load()
+    rgb = _rgb(path)
     # figsize 8 x 4.5 in at 110 dpi = 880 x 495 px.
-    assert 800 <= width <= 960
-    assert 440 <= height <= 560
-    assert path.stat().st_size > 10_000  # not a blank canvas
+    assert rgb.shape == (495, 880, 3)
+    colored = (rgb.max(axis=-1) - rgb.min(axis=-1)) > 60
+    assert colored.mean() > MIN_COLORED_FRACTION, f"{name}: {colored.mean():.4f} of the pixels coloured"
+    for color in DATA_COLORS[name]:
+        assert _near(rgb, color, tol=12).sum() > MIN_PIXELS_PER_COLOR, (name, color)
+
+
+def test_paths_draw_the_wall_line_at_its_position(with_wall):
+    """The black wall line is where the wall is (x = wall_x), over the whole plot height,
+    and the solid side (hatched grey) is left of it: the remote end-effector starts right."""
+    out, _, figures, result = with_wall
+    fig = figures["paths.png"]
+    (ax,) = fig.axes
+    rgb = _rgb(out / "paths.png")
+    wall_x = result.scenario.environment.position
+    assert result.trajectory["remote_x"][0] > wall_x
+    y0, y1 = ax.get_ylim()
+    for y in np.linspace(y0, y1, 9)[1:-1]:
+        row, col = _pixel(fig, ax, wall_x, y)
+        assert _near(_window(rgb, row, col, 1), "k", tol=60).any(), (y, row, col)
+        # Off the line: the solid side is shaded, the free side is white (or a grid line).
+        _, col_solid = _pixel(fig, ax, wall_x - 0.05 * (ax.get_xlim()[1] - ax.get_xlim()[0]), y)
+        solid = _window(rgb, row, col_solid, 3)
+        assert not np.all(solid >= 250), (y, "solid side not shaded")
+
+
+def test_positions_draw_the_local_curve_through_its_samples(with_wall):
+    out, _, figures, result = with_wall
+    fig = figures["positions.png"]
+    ax_x = fig.axes[0]
+    rgb = _rgb(out / "positions.png")
+    tr = result.trajectory
+    t, lx, rx = tr.t, tr["local_x"], tr["remote_x"]
+    span = np.ptp(np.r_[lx, rx])
+    samples = [i for i in range(50, len(t) - 50, 97) if abs(lx[i] - rx[i]) > 0.1 * span]
+    assert len(samples) >= 5
+    for i in samples:
+        row, col = _pixel(fig, ax_x, t[i], lx[i])
+        assert _near(_window(rgb, row, col), style.LOCAL_COLOR, tol=45).any(), (i, t[i])
+    # and not where there is no curve: between the curves, halfway, is background
+    i = max(samples, key=lambda k: abs(lx[k] - rx[k]))
+    row, col = _pixel(fig, ax_x, t[i], 0.5 * (lx[i] + rx[i]))
+    assert not _near(_window(rgb, row, col, 1), style.LOCAL_COLOR, tol=45).any()
 
 
 def test_gif_is_animated(with_wall):
-    out, _ = with_wall
+    out, _, _, _ = with_wall
     path = out / "animation.gif"
     with Image.open(path) as im:
         assert im.format == "GIF"
-        assert 1 < im.n_frames <= plots.GIF_MAX_FRAMES
+        assert 1 < im.n_frames <= animation.GIF_MAX_FRAMES
         width, height = im.size
         assert 320 <= width <= 800
         assert 240 <= height <= 600
+        first = np.asarray(im.convert("RGB"), dtype=np.int64)
         im.seek(im.n_frames - 1)
-        im.load()
+        last = np.asarray(im.convert("RGB"), dtype=np.int64)
     assert path.stat().st_size < 3_000_000
+    for frame in (first, last):
+        assert _near(frame, style.LOCAL_COLOR, tol=40).sum() > 50
+        assert _near(frame, style.REMOTE_COLOR, tol=40).sum() > 50
+    assert np.any(first != last)  # the robots moved
 
 
 def test_no_wall_skips_contact_force(tmp_path):
-    columns, data, info = make_trajectory(rows=60, t_end=3.0, with_wall=False)
-    written = plots.write_figures(columns, data, info, tmp_path)
+    result = make_result(rows=60, t_end=3.0, with_wall=False)
+    written = plots.write_figures(result, tmp_path)
     assert [p.name for p in written] == [n for n in ALL_NAMES if n != "contact_force.png"]
     assert not (tmp_path / "contact_force.png").exists()
     with Image.open(tmp_path / "animation.gif") as im:
@@ -159,17 +292,14 @@ def test_no_wall_skips_contact_force(tmp_path):
 
 
 def test_contact_force_requires_wall(tmp_path):
-    columns, data, info = make_trajectory(rows=50, with_wall=False)
     with pytest.raises(ValueError, match="wall"):
-        plots.plot_contact_force(columns, data, info, tmp_path / "c.png")
+        plots.plot_contact_force(make_result(rows=50, with_wall=False), tmp_path / "c.png")
 
 
 @pytest.mark.parametrize("name", ["remote_q2", "lyapunov", "ste3", "coordination_fy"])
 def test_missing_column_raises_key_error(tmp_path, name):
-    columns, data, info = make_trajectory(rows=50)
-    columns, data = _drop(columns, data, name)
     with pytest.raises(KeyError, match=name):
-        plots.write_figures(columns, data, info, tmp_path)
+        plots.write_figures(_drop(make_result(rows=50), name), tmp_path)
     assert list(tmp_path.iterdir()) == []  # checked before anything is written
 
 
@@ -188,39 +318,35 @@ def test_missing_column_raises_key_error(tmp_path, name):
     ],
 )
 def test_single_plot_missing_column(tmp_path, func, name):
-    columns, data, info = make_trajectory(rows=50)
-    columns, data = _drop(columns, data, name)
     with pytest.raises(KeyError, match=name):
-        func(columns, data, info, tmp_path / "x.png")
+        func(_drop(make_result(rows=50), name), tmp_path / "x.png")
 
 
 def test_single_plot_writes_requested_path(tmp_path):
-    columns, data, info = make_trajectory(rows=200)
     target = tmp_path / "sub" / "v.png"
-    assert plots.plot_lyapunov(columns, data, info, target) == target
+    assert plots.plot_lyapunov(make_result(rows=200), target) == target
     with Image.open(target) as im:
         assert im.format == "PNG"
 
 
 def test_bad_shapes_raise_value_error(tmp_path):
-    columns, data, info = make_trajectory(rows=50)
-    with pytest.raises(ValueError, match="columns"):
-        plots.write_figures(columns[:-1], data, info, tmp_path)
+    result = make_result(rows=50)
     with pytest.raises(ValueError, match="rows"):
-        plots.write_figures(columns, data[:1], info, tmp_path)
-
-
-def test_no_pyplot_figures_left_open(with_wall):
-    import matplotlib.pyplot as plt
-
-    assert plt.get_fignums() == []
+        plots.write_figures(replace(result, trajectory=Trajectory(result.trajectory.columns,
+                                                                  result.trajectory.data[:1])), tmp_path)
+    columns = list(result.trajectory.columns)
+    columns[-1] = columns[0]
+    with pytest.raises(ValueError, match="duplicate column name 't'"):
+        plots.write_figures(replace(result, trajectory=Trajectory(tuple(columns), result.trajectory.data)),
+                            tmp_path)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_forward_kinematics_matches_columns():
-    columns, data, info = make_trajectory(rows=20)
+    columns, data, _ = make_trajectory(rows=20)
     idx = {c: i for i, c in enumerate(columns)}
     q = data[:, [idx["remote_q1"], idx["remote_q2"], idx["remote_q3"]]]
-    joints = plots._forward_kinematics(q, REMOTE_LINKS)
+    joints = forward_kinematics(q, REMOTE_LINKS)
     assert joints.shape == (20, 4, 2)
     np.testing.assert_allclose(joints[:, 0], 0.0)
     np.testing.assert_allclose(joints[:, -1, 0], data[:, idx["remote_x"]])
@@ -229,6 +355,102 @@ def test_forward_kinematics_matches_columns():
 
 
 def test_paths_accepts_path_string(tmp_path: pathlib.Path):
-    columns, data, info = make_trajectory(rows=100)
-    out = plots.plot_paths(columns, data, info, str(tmp_path / "p.png"))
+    out = plots.plot_paths(make_result(rows=100), str(tmp_path / "p.png"))
     assert isinstance(out, pathlib.Path) and out.is_file()
+
+
+# --------------------------------------------------------------------------- #
+# The result-object API
+# --------------------------------------------------------------------------- #
+def test_figure_context_from_scenario_reads_wall_limits_and_geometry():
+    sc = synthetic_scenario(0.1)
+    ctx = plots.FigureContext.from_scenario(sc)
+    assert ctx.name == "synthetic"
+    assert ctx.task_axes == ("x", "y")
+    assert ctx.wall == plots.WallPlane(0.1, (1.0, 0.0))  # normal (2, 0) normalised, position kept
+    assert ctx.torque_limit_local == tuple(TORQUE_LIMIT_LOCAL)
+    assert ctx.torque_limit_remote == tuple(TORQUE_LIMIT_REMOTE)
+    assert ctx.local_link_lengths == tuple(LOCAL_LINKS)
+    assert ctx.remote_link_lengths == tuple(REMOTE_LINKS)
+    assert ctx.local_link_points is None and ctx.remote_link_points is None
+    assert plots.FigureContext.from_scenario(synthetic_scenario(None)).wall is None
+    with pytest.raises(AttributeError):
+        ctx.name = "other"  # frozen
+
+
+def test_wall_plane_normalises_and_rejects_a_zero_normal():
+    wall = plots.WallPlane(0.3, (3.0, 4.0))
+    assert wall.normal == pytest.approx((0.6, 0.8))
+    assert wall.position == 0.3
+    with pytest.raises(ValueError, match="non-zero"):
+        plots.WallPlane(0.0, (0.0, 0.0))
+
+
+def test_figure_titles_name_the_scenario_of_the_result(with_wall):
+    _, _, figures, _ = with_wall
+    fig = figures["operator_force.png"]
+    assert fig.axes[0].get_title().startswith("synthetic: ")
+    assert figures["torques.png"].get_suptitle().startswith("synthetic: ")
+
+
+def test_explicit_context_overrides_the_scenario(tmp_path, monkeypatch):
+    monkeypatch.setattr(animation, "GIF_MAX_FRAMES", 10)
+    result = make_result(rows=80)
+    ctx = replace(plots.FigureContext.from_scenario(result.scenario), name="renamed", wall=None)
+    figures = _capture_figures(monkeypatch)
+    written = plots.write_figures(result, tmp_path, context=ctx)
+    assert "contact_force.png" not in [p.name for p in written]
+    assert figures["positions.png"].get_suptitle().startswith("renamed: ")
+    with Image.open(tmp_path / "animation.gif") as im:
+        assert im.n_frames == 10
+
+
+def test_result_without_scenario_needs_a_context(tmp_path):
+    result = replace(make_result(rows=50), scenario=None)
+    with pytest.raises(ValueError, match="context"):
+        plots.write_figures(result, tmp_path)
+    ctx = plots.FigureContext(name="bare", local_link_lengths=LOCAL_LINKS, remote_link_lengths=REMOTE_LINKS)
+    assert plots.plot_positions(result, tmp_path / "p.png", context=ctx).is_file()
+
+
+def test_write_figures_of_a_simulated_run(tmp_path):
+    """The real path: simulate a short paper-s3 run and draw it from the RunResult alone."""
+    sc = load_scenario("paper-s3").with_changes({"duration": 0.3})
+    result = simulate(sc, progress=False)
+    written = plots.write_figures(result, tmp_path)
+    assert [p.name for p in written] == ALL_NAMES
+    rgb = _rgb(tmp_path / "paths.png")
+    assert _near(rgb, style.REMOTE_COLOR, tol=12).sum() > MIN_PIXELS_PER_COLOR
+
+
+# --------------------------------------------------------------------------- #
+# The core library does not import matplotlib
+# --------------------------------------------------------------------------- #
+_PROBE = """
+import sys
+for name in sys.argv[1:]:
+    __import__(name)
+loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("matplotlib", "mpl_toolkits"))
+print(" ".join(loaded))
+"""
+
+
+def _plotting_modules_imported_by(*modules: str) -> list[str]:
+    """The matplotlib modules in ``sys.modules`` of a fresh interpreter after importing
+    ``modules`` (nothing else imported first)."""
+    done = subprocess.run([sys.executable, "-c", _PROBE, *modules], capture_output=True, text=True,
+                          timeout=120, check=True)
+    return done.stdout.split()
+
+
+def test_core_library_does_not_import_matplotlib():
+    assert _plotting_modules_imported_by("bilateral.scenario", "bilateral.sim.run", "bilateral.stability",
+                                         "bilateral.compare") == []
+
+
+def test_the_import_probe_sees_matplotlib_and_the_plots_never_import_pyplot():
+    """The probe above can fail: importing the plots package shows matplotlib (with the Agg
+    backend), and it is not pyplot, so no figure is ever registered with pyplot."""
+    loaded = _plotting_modules_imported_by("bilateral.plots")
+    assert "matplotlib" in loaded and "matplotlib.backends.backend_agg" in loaded
+    assert "matplotlib.pyplot" not in loaded

@@ -9,13 +9,20 @@ from __future__ import annotations
 
 import math
 import pathlib
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from PIL import Image
 
+from matplotlib.colors import to_rgb
+from matplotlib.figure import Figure
+
 from bilateral import plots
-from bilateral.sim.trajectory import trajectory_columns
+from bilateral.plots import FigureContext, WallPlane, animation, style, workspace
+from bilateral.scenario import load_scenario
+from bilateral.sim.run import RunResult
+from bilateral.sim.trajectory import Trajectory, trajectory_columns
 
 N_LOCAL = 3
 N_REMOTE = 7
@@ -74,7 +81,8 @@ def columns_for(n: int, m: int, axes: tuple[str, ...]) -> tuple[str, ...]:
 
 def make_run(axes: tuple[str, ...] = ("x", "y", "z"), rows: int = 300, t_end: float = 6.0,
              with_wall: bool = True, wall_normal=None, diverge: int = 0):
-    """Columns, data and info of a synthetic run with link-point callables.
+    """A synthetic run (a RunResult without a scenario) and its FigureContext, with
+    link-point callables.
 
     The remote end-effector crosses the wall part of the time (penalty force along
     the normal, ``penetration = position - n . X``); with ``diverge > 0`` the last
@@ -136,16 +144,27 @@ def make_run(axes: tuple[str, ...] = ("x", "y", "z"), rows: int = 300, t_end: fl
     data = np.column_stack([values[c] for c in columns]).astype(np.float64)
     if diverge:
         data[-diverge:, 1:] = np.nan
-    info = {
-        "name": f"synthetic-{''.join(axes)}",
-        "task_axes": list(axes),
-        "local_link_points": local_link_points,
-        "remote_link_points": remote_link_points,
-        "wall": {"position": position, "normal": list(wall_normal)} if with_wall else None,
-        "torque_limit_local": [6.0] * N_LOCAL,
-        "torque_limit_remote": 10.0,
-    }
-    return columns, data, info
+    ctx = FigureContext(
+        name=f"synthetic-{''.join(axes)}",
+        task_axes=axes,
+        local_link_points=local_link_points,
+        remote_link_points=remote_link_points,
+        wall=WallPlane(position, tuple(wall_normal)) if with_wall else None,
+        torque_limit_local=(6.0,) * N_LOCAL,
+        torque_limit_remote=(10.0,),  # one value for every joint
+    )
+    return result_of(columns, data), ctx
+
+
+def result_of(columns, data) -> RunResult:
+    return RunResult(status="finished", message="finished", trajectory=Trajectory(tuple(columns), data),
+                     step=1e-3, steps=len(data), nfev=4 * len(data), wall_seconds=0.0)
+
+
+def drop(result: RunResult, name: str) -> RunResult:
+    columns = result.trajectory.columns
+    i = columns.index(name)
+    return result_of(columns[:i] + columns[i + 1:], np.delete(result.trajectory.data, i, axis=1))
 
 
 def planar_run(rows: int = 200, task_axes=None):
@@ -170,12 +189,12 @@ def planar_run(rows: int = 200, task_axes=None):
         data[:, index[f"{side}_x"]], data[:, index[f"{side}_y"]] = tip[:, 0], tip[:, 1]
     wall_x = float(np.quantile(tips[1][:, 0], 0.3))
     data[:, index["env_fx"]] = 2000.0 * np.maximum(0.0, wall_x - tips[1][:, 0])
-    info = {"name": "planar", "local_link_lengths": lengths_l, "remote_link_lengths": lengths_r,
-            "wall": {"position": wall_x, "normal": [1.0, 0.0]},
-            "torque_limit_local": [1.0, 1.0], "torque_limit_remote": [1.0, 1.0, 1.0]}
+    ctx = dict(name="planar", local_link_lengths=lengths_l, remote_link_lengths=lengths_r,
+               wall=WallPlane(wall_x, (1.0, 0.0)), torque_limit_local=(1.0, 1.0),
+               torque_limit_remote=(1.0, 1.0, 1.0))
     if task_axes is not None:
-        info["task_axes"] = task_axes
-    return columns, data, info
+        ctx["task_axes"] = task_axes
+    return result_of(columns, data), FigureContext(**ctx)
 
 
 # --------------------------------------------------------------------------- #
@@ -184,40 +203,55 @@ def planar_run(rows: int = 200, task_axes=None):
 @pytest.fixture
 def few_frames(monkeypatch):
     """Cap the GIF at 20 frames: keeps the slow animation tests short."""
-    monkeypatch.setattr(plots, "GIF_MAX_FRAMES", 20)
+    monkeypatch.setattr(animation, "GIF_MAX_FRAMES", 20)
     return 20
 
 
 @pytest.fixture
 def captured(monkeypatch):
-    """Figures saved by :mod:`bilateral.plots`, keyed by file name."""
-    figures: dict[str, object] = {}
-    save = plots._save
+    """Figures saved as PNG, keyed by file name."""
+    figures: dict[str, Figure] = {}
+    savefig = Figure.savefig
 
-    def spy(fig, path):
-        figures[pathlib.Path(path).name] = fig
-        return save(fig, path)
+    def spy(fig, fname, *args, **kwargs):
+        figures[pathlib.Path(fname).name] = fig
+        return savefig(fig, fname, *args, **kwargs)
 
-    monkeypatch.setattr(plots, "_save", spy)
+    monkeypatch.setattr(Figure, "savefig", spy)
     return figures
 
 
+def _count_near(rgb: np.ndarray, color, tol: int = 12) -> int:
+    target = np.round(np.asarray(to_rgb(color)) * 255).astype(np.int64)
+    return int(np.all(np.abs(rgb - target) <= tol, axis=-1).sum())
+
+
+#: Figures that draw both robots (or both end-effectors) in their own colours.
+BOTH_ROBOTS = {"positions.png", "paths.png", "snapshots.png"}
+
+
 def _check_png(path: pathlib.Path) -> None:
+    """A PNG of the standard size with drawn data: coloured pixels (a figure of only axes,
+    grid and text has none) and, where both robots are drawn, both robots' colours."""
     with Image.open(path) as im:
         assert im.format == "PNG"
         im.verify()
     with Image.open(path) as im:
-        width, height = im.size
-        im.load()
-    assert 800 <= width <= 960 and 440 <= height <= 560, (path.name, im.size)
-    assert path.stat().st_size > 10_000, path.name
+        rgb = np.asarray(im.convert("RGB"), dtype=np.int64)
+    height, width, _ = rgb.shape
+    assert 800 <= width <= 960 and 440 <= height <= 560, (path.name, rgb.shape)
+    colored = (rgb.max(axis=-1) - rgb.min(axis=-1)) > 60
+    assert colored.mean() > 0.001, (path.name, colored.mean())
+    if path.name in BOTH_ROBOTS:
+        for color in (style.LOCAL_COLOR, style.REMOTE_COLOR):
+            assert _count_near(rgb, color) > 100, (path.name, color)
 
 
 def _check_gif(path: pathlib.Path) -> int:
     with Image.open(path) as im:
         assert im.format == "GIF"
         frames = im.n_frames
-        assert 1 < frames <= plots.GIF_MAX_FRAMES
+        assert 1 < frames <= animation.GIF_MAX_FRAMES
         width, height = im.size
         assert 320 <= width <= 800 and 240 <= height <= 600
         im.seek(frames - 1)
@@ -231,9 +265,9 @@ def _check_gif(path: pathlib.Path) -> int:
 # --------------------------------------------------------------------------- #
 @pytest.fixture(scope="module")
 def xyz_run(tmp_path_factory):
-    columns, data, info = make_run(("x", "y", "z"))
+    result, ctx = make_run(("x", "y", "z"))
     out = tmp_path_factory.mktemp("xyz")
-    return out, plots.write_figures(columns, data, info, out)
+    return out, plots.write_figures(result, out, context=ctx)
 
 
 def test_xyz_writes_every_file(xyz_run):
@@ -247,9 +281,9 @@ def test_xyz_writes_every_file(xyz_run):
 
 
 def test_xyz_paths_and_snapshots_are_3d(tmp_path, captured):
-    columns, data, info = make_run(("x", "y", "z"), rows=120)
-    plots.plot_paths(columns, data, info, tmp_path / "paths.png")
-    plots.plot_snapshots(columns, data, info, tmp_path / "snapshots.png")
+    result, ctx = make_run(("x", "y", "z"), rows=120)
+    plots.plot_paths(result, tmp_path / "paths.png", context=ctx)
+    plots.plot_snapshots(result, tmp_path / "snapshots.png", context=ctx)
     (ax,) = captured["paths.png"].axes
     assert ax.name == "3d"
     assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_zlabel()) == ("X [m]", "Y [m]", "Z [m]")
@@ -260,15 +294,15 @@ def test_xyz_paths_and_snapshots_are_3d(tmp_path, captured):
     for a in snap_axes:
         assert a.get_zlabel() == "Z [m]"
         # path + SNAPSHOT_COUNT_3D arms + base
-        assert len(a.lines) == 1 + plots.SNAPSHOT_COUNT_3D + 1
+        assert len(a.lines) == 1 + workspace.SNAPSHOT_COUNT_3D + 1
     # Same limits in both panels, covering the data.
     assert snap_axes[0].get_xlim3d() == snap_axes[1].get_xlim3d()
     assert snap_axes[0].get_zlim3d() == snap_axes[1].get_zlim3d()
 
 
 def test_xyz_camera_sees_the_wall_nearly_edge_on(tmp_path, captured):
-    columns, data, info = make_run(("x", "y", "z"), rows=80, wall_normal=[1.0, 0.0, 0.0])
-    plots.plot_paths(columns, data, info, tmp_path / "paths.png")
+    result, ctx = make_run(("x", "y", "z"), rows=80, wall_normal=[1.0, 0.0, 0.0])
+    plots.plot_paths(result, tmp_path / "paths.png", context=ctx)
     (ax,) = captured["paths.png"].axes
     elev, azim = math.radians(ax.elev), math.radians(ax.azim)
     eye = np.array([math.cos(elev) * math.cos(azim), math.cos(elev) * math.sin(azim),
@@ -276,20 +310,20 @@ def test_xyz_camera_sees_the_wall_nearly_edge_on(tmp_path, captured):
     grazing = math.degrees(math.asin(abs(float(eye @ np.array([1.0, 0.0, 0.0])))))
     assert 0.0 < grazing < 25.0
     # From the free side: the remote end-effector starts there (n . X - position > 0).
-    idx = columns.index("remote_x")
-    assert (data[0, idx] - info["wall"]["position"]) * float(eye[0]) > 0.0
-    # A floor: looked at from above, at a grazing elevation.
-    assert plots._camera({"position": 0.0, "normal": [0, 0, 1]}, np.array([0, 0, 1.0])) == (
-        plots.CAMERA_ELEV, plots.CAMERA_AZIM)
-    assert plots._camera(None, np.zeros(3)) == (plots.CAMERA_ELEV, plots.CAMERA_AZIM)
+    assert (result.trajectory["remote_x"][0] - ctx.wall.position) * float(eye[0]) > 0.0
+    # A floor: looked at from above, at a grazing elevation; from below for a ceiling.
+    floor = WallPlane(0.0, (0.0, 0.0, 1.0))
+    assert workspace.camera(floor, np.array([0, 0, 1.0])) == (workspace.CAMERA_ELEV, workspace.CAMERA_AZIM)
+    assert workspace.camera(floor, np.array([0, 0, -1.0])) == (-workspace.CAMERA_ELEV, workspace.CAMERA_AZIM)
+    assert workspace.camera(None, np.zeros(3)) == (workspace.CAMERA_ELEV, workspace.CAMERA_AZIM)
 
 
 def test_xyz_time_series_loop_over_axes(tmp_path, captured):
-    columns, data, info = make_run(("x", "y", "z"), rows=100)
-    plots.plot_positions(columns, data, info, tmp_path / "positions.png")
-    plots.plot_operator_force(columns, data, info, tmp_path / "operator_force.png")
-    plots.plot_torques(columns, data, info, tmp_path / "torques.png")
-    plots.plot_contact_force(columns, data, info, tmp_path / "contact_force.png")
+    result, ctx = make_run(("x", "y", "z"), rows=100)
+    plots.plot_positions(result, tmp_path / "positions.png", context=ctx)
+    plots.plot_operator_force(result, tmp_path / "operator_force.png", context=ctx)
+    plots.plot_torques(result, tmp_path / "torques.png", context=ctx)
+    plots.plot_contact_force(result, tmp_path / "contact_force.png", context=ctx)
     assert [a.get_ylabel() for a in captured["positions.png"].axes] == ["X [m]", "Y [m]", "Z [m]"]
     (ax,) = captured["operator_force.png"].axes
     labels = [line.get_label() for line in ax.lines if not line.get_label().startswith("_")]
@@ -303,15 +337,15 @@ def test_xyz_time_series_loop_over_axes(tmp_path, captured):
 
 
 def test_xyz_animation_frame_count(tmp_path, few_frames):
-    columns, data, info = make_run(("x", "y", "z"), rows=15, t_end=3.0)
-    path = plots.plot_animation(columns, data, info, tmp_path / "a.gif")
+    result, ctx = make_run(("x", "y", "z"), rows=15, t_end=3.0)
+    path = plots.plot_animation(result, tmp_path / "a.gif", context=ctx)
     with Image.open(path) as im:
         assert im.n_frames == 15  # fewer rows than GIF_MAX_FRAMES: one frame per row
-    columns, data, info = make_run(("x", "y", "z"), rows=400, with_wall=False)
-    path = plots.plot_animation(columns, data, info, tmp_path / "b.gif")
+    result, ctx = make_run(("x", "y", "z"), rows=400, with_wall=False)
+    path = plots.plot_animation(result, tmp_path / "b.gif", context=ctx)
     with Image.open(path) as im:
         assert im.n_frames == few_frames
-        assert im.info["duration"] == plots.GIF_FRAME_MS
+        assert im.info["duration"] == animation.GIF_FRAME_MS
 
 
 # --------------------------------------------------------------------------- #
@@ -319,9 +353,9 @@ def test_xyz_animation_frame_count(tmp_path, few_frames):
 # --------------------------------------------------------------------------- #
 @pytest.fixture(scope="module")
 def xz_run(tmp_path_factory):
-    columns, data, info = make_run(("x", "z"))
+    result, ctx = make_run(("x", "z"))
     out = tmp_path_factory.mktemp("xz")
-    return out, plots.write_figures(columns, data, info, out)
+    return out, plots.write_figures(result, out, context=ctx)
 
 
 def test_xz_writes_every_file(xz_run):
@@ -334,10 +368,10 @@ def test_xz_writes_every_file(xz_run):
 
 
 def test_xz_planar_figures_are_labelled_by_axis(tmp_path, captured):
-    columns, data, info = make_run(("x", "z"), rows=120)
-    plots.plot_paths(columns, data, info, tmp_path / "paths.png")
-    plots.plot_snapshots(columns, data, info, tmp_path / "snapshots.png")
-    plots.plot_positions(columns, data, info, tmp_path / "positions.png")
+    result, ctx = make_run(("x", "z"), rows=120)
+    plots.plot_paths(result, tmp_path / "paths.png", context=ctx)
+    plots.plot_snapshots(result, tmp_path / "snapshots.png", context=ctx)
+    plots.plot_positions(result, tmp_path / "positions.png", context=ctx)
     (ax,) = captured["paths.png"].axes
     assert ax.name == "rectilinear"
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("X [m]", "Z [m]")
@@ -349,12 +383,13 @@ def test_xz_planar_figures_are_labelled_by_axis(tmp_path, captured):
 
 
 def test_xz_snapshots_project_the_link_points(tmp_path, captured):
-    columns, data, info = make_run(("x", "z"), rows=50)
-    plots.plot_snapshots(columns, data, info, tmp_path / "s.png")
+    result, ctx = make_run(("x", "z"), rows=50)
+    columns, data = result.trajectory.columns, result.trajectory.data
+    plots.plot_snapshots(result, tmp_path / "s.png", context=ctx)
     _, ax_r = captured["s.png"].axes
     arms = [line for line in ax_r.lines if len(line.get_xdata()) == N_REMOTE + 1]
-    assert len(arms) == plots.SNAPSHOT_COUNT
-    rows = plots._evenly_spaced_rows(data[:, 0], plots.SNAPSHOT_COUNT)
+    assert len(arms) == workspace.SNAPSHOT_COUNT
+    rows = workspace.evenly_spaced_rows(data[:, 0], workspace.SNAPSHOT_COUNT)
     q = data[rows[-1], [columns.index(f"remote_q{i + 1}") for i in range(N_REMOTE)]]
     expected = remote_link_points(q)[:, [0, 2]]
     np.testing.assert_allclose(arms[-1].get_xdata(), expected[:, 0])
@@ -369,8 +404,8 @@ def test_xz_snapshots_project_the_link_points(tmp_path, captured):
 # --------------------------------------------------------------------------- #
 @pytest.mark.parametrize("axes", [("x", "y", "z"), ("x", "z")])
 def test_diverged_run_nan_tail(tmp_path, axes, few_frames):
-    columns, data, info = make_run(axes, rows=200, diverge=40)
-    written = plots.write_figures(columns, data, info, tmp_path)  # callables assert finite q
+    result, ctx = make_run(axes, rows=200, diverge=40)
+    written = plots.write_figures(result, tmp_path, context=ctx)  # callables assert finite q
     assert [p.name for p in written] == ALL_NAMES
     for p in written:
         if p.suffix == ".png":
@@ -380,42 +415,47 @@ def test_diverged_run_nan_tail(tmp_path, axes, few_frames):
 
 @pytest.mark.parametrize("name", ["remote_z", "env_fz", "coordination_fx", "remote_q7", "ste7"])
 def test_missing_3d_column_raises_before_writing(tmp_path, name):
-    columns, data, info = make_run(("x", "y", "z"), rows=30)
-    i = columns.index(name)
-    columns, data = columns[:i] + columns[i + 1:], np.delete(data, i, axis=1)
+    result, ctx = make_run(("x", "y", "z"), rows=30)
     with pytest.raises(KeyError, match=name):
-        plots.write_figures(columns, data, info, tmp_path)
+        plots.write_figures(drop(result, name), tmp_path, context=ctx)
     assert list(tmp_path.iterdir()) == []
 
 
-def test_bad_task_axes_and_wall_normal(tmp_path):
-    columns, data, info = make_run(("x", "y", "z"), rows=30)
+def test_bad_task_axes_wall_normal_and_geometry_are_refused_by_the_context():
+    _, ctx = make_run(("x", "y", "z"), rows=30)
     with pytest.raises(ValueError, match="task_axes"):
-        plots.write_figures(columns, data, {**info, "task_axes": ["z", "x"]}, tmp_path)
+        replace(ctx, task_axes=("z", "x"))
+    with pytest.raises(ValueError, match="task_axes"):
+        replace(ctx, task_axes=("x",))
     with pytest.raises(ValueError, match="3 components"):
-        plots.write_figures(columns, data, {**info, "wall": {"position": 0.0, "normal": [1, 0]}},
-                            tmp_path)
-    with pytest.raises(KeyError, match="remote_link_points"):
-        plots.write_figures(columns, data, {**info, "remote_link_points": None}, tmp_path)
-    assert list(tmp_path.iterdir()) == []
+        replace(ctx, wall=WallPlane(0.0, (1.0, 0.0)))
+    with pytest.raises(ValueError, match="remote_link_points or remote_link_lengths"):
+        replace(ctx, remote_link_points=None)
+    with pytest.raises(ValueError, match="torque_limit_local has 2 entries, expected 3"):
+        replace(ctx, torque_limit_local=(1.0, 2.0)).torque_limits("local", 3)
 
 
-def test_planar_run_default_axes_unchanged(tmp_path, few_frames):
-    """Link-length runs without ``task_axes`` behave as before; explicit ("x", "y") is the same."""
-    columns, data, info = planar_run()
-    written = plots.write_figures(columns, data, info, tmp_path / "default")
+def test_planar_context_defaults_to_the_x_y_plane(tmp_path, few_frames):
+    """A link-length context without ``task_axes`` is the (x, y) plane, and draws every figure."""
+    result, ctx = planar_run()
+    assert ctx == planar_run(task_axes=("x", "y"))[1]
+    assert ctx.task_axes == ("x", "y")
+    written = plots.write_figures(result, tmp_path, context=ctx)
     assert [p.name for p in written] == ALL_NAMES
     for p in written:
         if p.suffix == ".png":
             _check_png(p)
-    columns, data, info_xy = planar_run(task_axes=["x", "y"])
-    plots.write_figures(columns, data, info_xy, tmp_path / "explicit")
-    for name in ALL_NAMES:
-        with Image.open(tmp_path / "default" / name) as a, Image.open(tmp_path / "explicit" / name) as b:
-            assert np.array_equal(np.asarray(a.convert("RGB")), np.asarray(b.convert("RGB"))), name
 
 
-def test_no_pyplot_figures_left_open(xyz_run, xz_run):
-    import matplotlib.pyplot as plt
-
-    assert plt.get_fignums() == []
+def test_context_of_a_urdf_scenario_uses_its_link_points():
+    """panda-wall: the URDF robots' ``chain().link_points``, three task axes, a unit normal."""
+    sc = load_scenario("panda-wall")
+    ctx = FigureContext.from_scenario(sc)
+    assert ctx.task_axes == ("x", "y", "z")
+    assert ctx.local_link_lengths is None and ctx.remote_link_lengths is None
+    assert math.isclose(float(np.linalg.norm(ctx.wall.normal)), 1.0)
+    assert ctx.wall.position == sc.environment.position
+    assert ctx.torque_limit_remote == tuple(sc.remote.torque_limit)
+    pts = ctx.remote_link_points(np.asarray(sc.remote.q0))
+    assert pts.shape == (sc.remote.dof + 1, 3)
+    np.testing.assert_allclose(pts[-1], sc.remote.chain().link_points(np.asarray(sc.remote.q0))[-1])

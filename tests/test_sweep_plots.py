@@ -1,12 +1,18 @@
-"""Tests of :mod:`bilateral.sweep_plots` on synthetic sweep tables."""
+"""Tests of :mod:`bilateral.plots.sweep` on synthetic sweep tables."""
 
 from __future__ import annotations
 
+import pathlib
+
 import numpy as np
 import pytest
+from matplotlib.colors import LogNorm, to_rgba
+from matplotlib.figure import Figure
 from PIL import Image
 
-from bilateral import sweep_plots as sp
+from bilateral import cli
+from bilateral.plots import style
+from bilateral.plots import sweep as sp
 
 PHI, AMP = "controller.phi", "channel.forward.amplitude"
 METRICS = ("final_position_error", "time_to_converge_1mm", "peak_position_error")
@@ -21,6 +27,8 @@ def _table(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         "saturated_fraction_local": rng.uniform(0.0, 1.0, n),
         "saturated_fraction_remote": rng.uniform(0.0, 1.0, n),
         "lyapunov_largest_increase": rng.uniform(0.0, 0.1, n),
+        "margin_38": rng.uniform(-0.5, 0.5, n),
+        "message": np.array(["finished"] * n, dtype=object),
         "theorem1_holds": np.zeros(n, dtype=bool),
         "seed": np.zeros(n, dtype=np.int64),
     }
@@ -196,3 +204,165 @@ def test_errors(tmp_path):
     missing = {k: v for k, v in t.items() if k != "peak_position_error"}
     with pytest.raises(KeyError, match="'peak_position_error'"):
         sp.plot_sweep_line(missing, PHI, tmp_path / "l.png")
+
+
+# ----------------------------------------------------------------------------- heatmap colour
+@pytest.fixture
+def captured(monkeypatch):
+    """Figures saved as PNG, keyed by file name."""
+    figures: dict[str, Figure] = {}
+    savefig = Figure.savefig
+
+    def spy(fig, fname, *args, **kwargs):
+        figures[pathlib.Path(fname).name] = fig
+        return savefig(fig, fname, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
+    return figures
+
+
+def _cell_values(t: dict, name: str, reduce=np.median) -> np.ndarray:
+    """The (amplitude, phi) grid of ``reduce`` over each cell's finite values of ``name``."""
+    xs, ys = np.unique(t[PHI]), np.unique(t[AMP])
+    grid = np.full((ys.size, xs.size), np.nan)
+    for r, y in enumerate(ys):
+        for c, x in enumerate(xs):
+            v = np.asarray(t[name], dtype=float)[(t[PHI] == x) & (t[AMP] == y)]
+            v = v[np.isfinite(v)]
+            if v.size:
+                grid[r, c] = reduce(v)
+    return grid
+
+
+def _main_axes(fig: Figure):
+    """The heatmap's axes and, if there is one, its colour bar's."""
+    main = [a for a in fig.axes if a.get_label() != "<colorbar>"]
+    bars = [a for a in fig.axes if a.get_label() == "<colorbar>"]
+    assert len(main) == 1
+    return main[0], (bars[0] if bars else None)
+
+
+@pytest.mark.parametrize("metric", ["final_position_error", "time_to_converge_1mm", "peak_position_error",
+                                    "margin_38"])
+def test_heatmap_colored_by_a_metric_shows_each_cells_value_on_a_colour_bar(tmp_path, captured, metric):
+    t = grid_table()
+    sp.plot_sweep_heatmap(t, PHI, AMP, tmp_path / "h.png", color=metric)
+    ax, bar = _main_axes(captured["h.png"])
+    assert bar is not None and bar.get_ylabel().startswith(sp.METRIC_LABELS[metric])
+    image = ax.images[0]
+    shown = np.ma.filled(image.get_array().astype(float), np.nan)
+    np.testing.assert_array_equal(np.isnan(shown), np.isnan(_cell_values(t, metric)))
+    np.testing.assert_allclose(shown, _cell_values(t, metric), equal_nan=True)
+    assert metric in ax.get_title()
+
+
+def test_metric_colour_scale_is_log_only_for_positive_values_over_two_decades(tmp_path, captured):
+    t = grid_table()
+    spread = np.linspace(0.0, 1.0, t[PHI].size)
+    cases = {
+        "wide": (10.0 ** (-6.0 + 4.0 * spread), True),  # four decades
+        "two-decades": (10.0 ** (2.0 * spread), False),  # max / min = 100 exactly: not more
+        "signed": (1e-3 * (spread - 0.5), False),  # spans decades but crosses zero
+    }
+    for case, (values, log) in cases.items():
+        t["final_position_error"] = values
+        sp.plot_sweep_heatmap(t, PHI, AMP, tmp_path / f"{case}.png", color="final_position_error")
+        ax, bar = _main_axes(captured[f"{case}.png"])
+        assert isinstance(ax.images[0].norm, LogNorm) is log, case
+        assert bar.get_ylabel().endswith("(log scale)") is log, case
+
+
+def test_metric_heatmap_with_several_points_per_cell_shows_the_median(tmp_path, captured):
+    t = grid_table(seeds=8)
+    sp.plot_sweep_heatmap(t, PHI, AMP, tmp_path / "h.png", color="peak_position_error")
+    ax, _ = _main_axes(captured["h.png"])
+    shown = np.ma.filled(ax.images[0].get_array().astype(float), np.nan)
+    np.testing.assert_allclose(shown, _cell_values(t, "peak_position_error"), equal_nan=True)
+    assert not np.allclose(shown, _cell_values(t, "peak_position_error", np.mean), equal_nan=True)
+    assert "median" in ax.get_title()
+
+
+def test_status_colour_stays_categorical(tmp_path, captured):
+    t = grid_table()
+    sp.plot_sweep_heatmap(t, PHI, AMP, tmp_path / "h.png", color="status")
+    ax, bar = _main_axes(captured["h.png"])
+    assert bar is None
+    rgba = ax.images[0].get_array()
+    xs, ys = np.unique(t[PHI]), np.unique(t[AMP])
+    for i in range(t[PHI].size):
+        r, c = int(np.searchsorted(ys, t[AMP][i])), int(np.searchsorted(xs, t[PHI][i]))
+        np.testing.assert_allclose(rgba[r, c], to_rgba(style.STATUS_COLORS[t["status"][i]]))
+    labels = [text.get_text() for text in captured["h.png"].legends[0].get_texts()]
+    assert [lab.split(" ")[0] for lab in labels[:4]] == list(sp.STATUSES)
+
+
+def test_unknown_or_non_numeric_colour_is_refused_before_writing(tmp_path):
+    t = grid_table()
+    with pytest.raises(ValueError, match="'margin_99' is not a column") as info:
+        sp.write_sweep_figures(t, [PHI, AMP], tmp_path, color="margin_99")
+    for available in ("status", "final_position_error", "time_to_converge_1mm", "margin_38"):
+        assert available in str(info.value)
+    assert "theorem1_holds" not in str(info.value)  # booleans are drawn as the hatched region
+    with pytest.raises(ValueError, match="'message' is not numeric"):
+        sp.write_sweep_figures(t, [PHI], tmp_path, color="message")
+    assert not list(tmp_path.iterdir())
+
+
+def test_sweep_figures_name_their_scenario(tmp_path, captured):
+    sp.write_sweep_figures(grid_table(seeds=2), [PHI, AMP], tmp_path, color="margin_38", scenario_name="paper-s1")
+    ax, _ = _main_axes(captured["sweep_heatmap.png"])
+    assert ax.get_title().startswith("paper-s1 sweep: ")
+    assert captured["sweep_distributions.png"].get_suptitle().startswith("paper-s1 sweep distributions")
+    sp.write_sweep_figures(line_table(), [PHI], tmp_path / "line", scenario_name="paper-s2")
+    assert captured["sweep_line.png"].get_suptitle().startswith("paper-s2 sweep over controller.phi")
+    sp.write_sweep_figures(line_table(), [PHI], tmp_path / "unnamed")
+    assert captured["sweep_line.png"].get_suptitle().startswith("sweep over")
+
+
+def test_empty_and_all_failed_tables_colored_by_a_metric(tmp_path):
+    empty = {k: np.asarray(v)[:0] for k, v in grid_table().items()}
+    _check_png(sp.plot_sweep_heatmap(empty, PHI, AMP, tmp_path / "e.png", color="final_position_error"))
+    _check_png(sp.plot_sweep_heatmap(all_failed_table(), PHI, AMP, tmp_path / "f.png",
+                                     color="time_to_converge_1mm"))
+
+
+# ----------------------------------------------------------------------------- the CLI's --color
+def _sweep_parser_color():
+    sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
+    return next(a for a in sub.choices["sweep"]._actions if a.dest == "color")
+
+
+def test_cli_color_choices_are_the_library_choices_and_named_in_the_help():
+    action = _sweep_parser_color()
+    assert tuple(action.choices) == sp.COLOR_CHOICES
+    assert action.default == "status"
+    for choice in sp.COLOR_CHOICES:
+        assert choice in action.help
+
+
+def test_cli_sweep_rejects_an_unknown_color(tmp_path, capsys):
+    code = cli.main(["sweep", "paper-s1", "--vary", f"{PHI}=1,2", "--out", str(tmp_path / "s"),
+                     "--color", "margin_99"])
+    assert code == cli.EXIT_USAGE
+    assert "margin_99" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
+
+
+def test_cli_sweep_draws_the_heatmap_in_the_chosen_color_with_the_scenario_name(tmp_path, monkeypatch, captured):
+    """``bilateral sweep ... --color margin_38``: the heatmap of the sweep's results table is
+    coloured by ``margin_38`` and titled with the scenario (the sweep itself is stubbed)."""
+    from bilateral import sweep_runner
+
+    table = grid_table()
+    monkeypatch.setattr(sweep_runner, "run_sweep", lambda spec, out, **kw: {
+        "points": 30, "resumed": 0, "computed": 30, "seconds": 0.0, "statuses": {"converged": 30}})
+    monkeypatch.setattr(sweep_runner, "results_table", lambda out: table)
+    code = cli.main(["sweep", "paper-s1", "--vary", f"{PHI}=0.5,1,2,4,8,16", "--vary", f"{AMP}=0:0.2:5",
+                     "--set", "channel.forward.offset=0.3", "--out", str(tmp_path), "--color", "margin_38",
+                     "--quiet"])
+    assert code == 0
+    ax, bar = _main_axes(captured["sweep_heatmap.png"])
+    assert bar.get_ylabel().startswith(sp.METRIC_LABELS["margin_38"])
+    assert ax.get_title().startswith("paper-s1 sweep: margin_38")
+    np.testing.assert_allclose(np.ma.filled(ax.images[0].get_array().astype(float), np.nan),
+                               _cell_values(table, "margin_38"))

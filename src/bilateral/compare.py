@@ -15,26 +15,21 @@ overlaid figures and ``comparison.json``::
         compare_lyapunov.png    V(t)
         comparison.json         one entry per controller
 
-Figures follow :mod:`bilateral.plots` (object-oriented matplotlib on the Agg canvas, legends
-outside the axes, 110 dpi). A diverged run is written and plotted as far as it got; its end
-is marked with a cross.
+The figures are drawn by :mod:`bilateral.plots.compare` (imported only when figures are
+written, so this module does not import matplotlib). A diverged run is written and plotted
+as far as it got; its end is marked with a cross.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
-from bilateral import plots as _plots
 from bilateral.scenario import Scenario, SubtaskSpec
 from bilateral.shaping import LINEAR
 from bilateral.sim.run import RunResult
-from bilateral.sim.trajectory import position_error
 
 __all__ = [
     "CONTROLLER_VARIANTS",
@@ -46,17 +41,6 @@ __all__ = [
 
 #: Names accepted by :func:`controller_variant`.
 CONTROLLER_VARIANTS = ("npd", "pd", "npd-nosubtask")
-
-#: Colour of each known controller in the comparison figures; other names cycle through
-#: :data:`_EXTRA_COLORS`.
-CONTROLLER_COLORS = {"npd": "tab:blue", "pd": "tab:red", "npd-nosubtask": "tab:green"}
-_EXTRA_COLORS = ("tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
-#: Floor of the log-scale position error [m], so an exact zero stays on the plot.
-ERROR_LOG_FLOOR = 1e-12
-#: Figure size of ``compare_torques.png`` [in] (one panel per joint needs more room).
-TORQUE_FIGSIZE = (9.6, 5.4)
-
-_TIME_LABEL = "time $t$ [s]"
 
 
 # ----------------------------------------------------------------------------- variants
@@ -240,10 +224,12 @@ def write_comparison(sc: Scenario, results: Mapping[str, RunResult], out_dir: st
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     entries: dict[str, dict] = {}
+    resolved: dict[str, RunResult] = {}
     for name, result in results.items():
         variant = _scenario_of(sc, name, result)
         if result.scenario is None:
             result = replace(result, scenario=variant)
+        resolved[name] = result
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
         summary = summarize(result)
@@ -254,177 +240,12 @@ def write_comparison(sc: Scenario, results: Mapping[str, RunResult], out_dir: st
         entries[name] = comparison_entry(summary, variant)
     report: dict = {"scenario": sc.name, "duration": sc.duration, "controllers": entries}
     if figures:
+        from bilateral.plots import FigureContext, write_comparison_figures
+
         t0 = time.perf_counter()
-        runs = [_Run(name, r, i) for i, (name, r) in enumerate(results.items())]
-        figs = [
-            _plot_positions(sc, runs, out / "compare_positions.png"),
-            _plot_error(sc, runs, out / "compare_error.png"),
-            _plot_torques(sc, runs, out / "compare_torques.png"),
-            _plot_lyapunov(sc, runs, out / "compare_lyapunov.png"),
-        ]
+        figs = write_comparison_figures(resolved, out, context=FigureContext.from_scenario(sc))
         written += figs
         report["figures"] = [p.name for p in figs]
         report["figure_seconds"] = time.perf_counter() - t0
     written.append(write_json(report, out / "comparison.json"))
     return written
-
-
-# ----------------------------------------------------------------------------- figures
-class _Run:
-    """One controller's run as the figures need it: name, colour, label, samples."""
-
-    def __init__(self, name: str, result: RunResult, index: int) -> None:
-        self.name = name
-        self.result = result
-        self.traj = result.trajectory
-        self.rows = len(self.traj)
-        if name in CONTROLLER_COLORS:
-            self.color = CONTROLLER_COLORS[name]
-        else:
-            self.color = _EXTRA_COLORS[index % len(_EXTRA_COLORS)]
-        self.diverged = result.status != "finished"
-        # Earlier runs drawn wider, so identical curves stay visible under later ones.
-        self.lw = max(1.0, 2.8 - 0.6 * index)
-        if self.rows == 0:
-            self.label = f"{name} (no samples: {result.message})"
-        elif self.diverged:
-            # "diverged at t = 12.3 s" from the message: the instant, not the last sample's
-            self.label = f"{name} ({result.message.split(':')[0]})"
-        else:
-            self.label = name
-
-    def column(self, name: str) -> np.ndarray:
-        return self.traj[name]
-
-    def mark_end(self, ax, x: np.ndarray, y: np.ndarray) -> None:
-        """A cross at the last finite sample of a diverged run (also shows a 1-row run)."""
-        if not self.diverged or x.size == 0:
-            return
-        ok = np.isfinite(x) & np.isfinite(y)
-        if ok.any():
-            i = np.nonzero(ok)[0][-1]
-            ax.plot([x[i]], [y[i]], ls="", marker="x", ms=8, mew=2.0, color=self.color, zorder=5)
-
-
-def _title(sc: Scenario, what: str) -> str:
-    return f"{sc.name}: {what} by controller"
-
-
-def _plot_positions(sc: Scenario, runs: list[_Run], path: Path) -> Path:
-    axes_names = sc.task_axes
-    fig, axs = _plots._figure(len(axes_names), 1, sharex=True)
-    width, height = fig.get_size_inches()
-    fig.set_size_inches(width, height * max(1.0, len(axes_names) / 2))  # two panels fit the default size
-    ax_x, ax_y = axs[0], axs[-1]
-    for ax, coord in zip(axs, axes_names):
-        for run in runs:
-            if run.rows == 0:
-                ax.plot([], [], color=run.color, label=run.label)
-                continue
-            t = run.traj.t
-            local, remote = run.column(f"local_{coord}"), run.column(f"remote_{coord}")
-            ax.plot(t, local, color=run.color, lw=run.lw, label=run.label)
-            ax.plot(t, remote, color=run.color, lw=run.lw, ls="--")
-            run.mark_end(ax, t, local)
-            run.mark_end(ax, t, remote)
-        ax.plot([], [], color="0.3", lw=1.4, label="local (solid)")
-        ax.plot([], [], color="0.3", lw=1.4, ls="--", label="remote (dashed)")
-        ax.set_ylabel(f"{coord.upper()} [m]")
-        _plots._style(ax)
-    _plots._legend_outside(ax_x)
-    ax_y.set_xlabel(_TIME_LABEL)
-    fig.suptitle(_title(sc, "end-effector positions"))
-    return _plots._save(fig, path)
-
-
-def _plot_error(sc: Scenario, runs: list[_Run], path: Path) -> Path:
-    fig, ax = _plots._figure()
-    for run in runs:
-        if run.rows == 0:
-            ax.plot([], [], color=run.color, label=run.label)
-            continue
-        t = run.traj.t
-        err = position_error(run.traj)
-        err = np.where(np.isfinite(err), np.maximum(err, ERROR_LOG_FLOOR), np.nan)
-        ax.plot(t, err, color=run.color, lw=run.lw, label=run.label)
-        run.mark_end(ax, t, err)
-    ax.axhline(1e-3, color="k", lw=1.0, ls="--", label="1 mm")
-    ax.set_yscale("log")
-    ax.set(xlabel=_TIME_LABEL, ylabel=r"$\|X_l - X_r\|$ [m]",
-           title=_title(sc, "end-effector position error"))
-    _plots._style(ax)
-    _plots._legend_outside(ax)
-    return _plots._save(fig, path)
-
-
-def _plot_torques(sc: Scenario, runs: list[_Run], path: Path) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-
-    n, m = sc.local.dof, sc.remote.dof
-    cols = max(n, m)
-    fig = Figure(figsize=TORQUE_FIGSIZE, dpi=_plots.DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(2, cols, sharex=True, squeeze=False)
-    for row, (side, count, limits) in enumerate((("local", n, sc.local.torque_limit),
-                                                 ("remote", m, sc.remote.torque_limit))):
-        for k in range(cols):
-            ax = axes[row, k]
-            if k >= count:
-                ax.set_axis_off()
-                continue
-            top = abs(float(limits[k]))
-            for run in runs:
-                if run.rows == 0:
-                    continue
-                t, tau = run.traj.t, run.column(f"{side}_tau{k + 1}")
-                ax.plot(t, tau, color=run.color, lw=run.lw)
-                run.mark_end(ax, t, tau)
-                finite = tau[np.isfinite(tau)]
-                if finite.size:
-                    top = max(top, float(np.max(np.abs(finite))))
-            for sign in (1.0, -1.0):
-                ax.axhline(sign * abs(float(limits[k])), color="k", lw=1.0, ls="--")
-            top = 1.15 * top if top > 0.0 else 1.0
-            ax.set_ylim(-top, top)
-            ax.set_title(rf"{side} $\tau_{k + 1}$", fontsize="medium")
-            if k == 0:
-                ax.set_ylabel(f"{side} torque [N·m]")
-            if row == 1 or k >= m:  # no panel below this one
-                ax.set_xlabel(_TIME_LABEL)
-                ax.xaxis.set_tick_params(labelbottom=True)
-            _plots._style(ax)
-    handles = [Line2D([], [], color=run.color, lw=run.lw, label=run.label) for run in runs]
-    handles.append(Line2D([], [], color="k", lw=1.0, ls="--", label=r"$\pm B_i$ (torque limit)"))
-    if any(run.diverged and run.rows for run in runs):
-        handles.append(Line2D([], [], color="0.3", ls="", marker="x", ms=8, mew=2.0, label="run diverged"))
-    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 4), fontsize="small")
-    fig.suptitle(_title(sc, "applied joint torques"))
-    return _plots._save(fig, path)
-
-
-def _plot_lyapunov(sc: Scenario, runs: list[_Run], path: Path) -> Path:
-    from bilateral.lyapunov import largest_increase
-
-    fig, ax = _plots._figure()
-    finite_all = []
-    for run in runs:
-        if run.rows == 0:
-            ax.plot([], [], color=run.color, label=run.label)
-            continue
-        t, v = run.traj.t, run.column("lyapunov")
-        finite = v[np.isfinite(v)]
-        finite_all.append(finite)
-        rise = largest_increase(finite) if finite.size else math.nan
-        ax.plot(t, v, color=run.color, lw=run.lw, label=f"{run.label}\n  largest rise {rise:.3g} J")
-        run.mark_end(ax, t, v)
-    values = np.concatenate(finite_all) if finite_all else np.empty(0)
-    # Log scale only for a positive V spanning decades (a diverged run, or a long decay).
-    if values.size and values.min() > 0.0 and values.max() / values.min() > 1e3:
-        ax.set_yscale("log")
-    ax.set(xlabel=_TIME_LABEL, ylabel="$V$ [J]",
-           title=_title(sc, "Lyapunov–Krasovskii functional V(t)"))
-    _plots._style(ax)
-    _plots._legend_outside(ax)
-    return _plots._save(fig, path)

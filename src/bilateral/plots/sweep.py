@@ -1,5 +1,5 @@
-"""Figures of a parameter sweep: outcome maps, metric-versus-parameter lines and Monte
-Carlo distributions.
+"""Figures of a parameter sweep: outcome (or metric) maps, metric-versus-parameter lines and
+Monte Carlo distributions.
 
 Every function reads a results *table*: a mapping of column name to a 1-D array with one
 entry per sweep point. The columns read are::
@@ -12,13 +12,12 @@ entry per sweep point. The columns read are::
     <varied parameter path>     float (or str for a categorical parameter), e.g.
                                 "controller.phi", "channel.forward.amplitude"
 
-(``saturated_fraction_local``/``_remote``, ``lyapunov_largest_increase`` and ``seed`` may be
-present; they are not drawn.) A missing column raises ``KeyError`` naming it.
+and, for a heatmap coloured by a metric, that column (any numeric column: ``margin_38``,
+``saturated_fraction_local``, ...). A missing column raises ``KeyError`` naming it.
 
-Figures follow :mod:`bilateral.plots`: matplotlib's object-oriented API on the Agg canvas
-(no :mod:`matplotlib.pyplot`), legends outside the axes, 110 dpi, about 8 x 4.5 in. NaN
-values, tables where every point failed, single-point and empty tables are drawn without
-errors or warnings (a panel with nothing to show says so).
+Figures follow :mod:`bilateral.plots.style`. NaN values, tables where every point failed,
+single-point and empty tables are drawn without errors or warnings (a panel with nothing to
+show says so).
 """
 
 from __future__ import annotations
@@ -29,20 +28,19 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import matplotlib
-
-matplotlib.use("Agg")
-
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
-from matplotlib.colors import to_rgba
-from matplotlib.figure import Figure
+from matplotlib.colors import LogNorm, Normalize, to_rgba
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
 
+from . import style as st
+from .style import STATUS_COLORS, THEOREM_COLOR
+
 __all__ = [
+    "COLOR_CHOICES",
     "STATUSES",
     "STATUS_COLORS",
     "plot_sweep_distributions",
@@ -53,18 +51,16 @@ __all__ = [
 
 #: Outcome of a sweep point, in display order.
 STATUSES = ("converged", "bounded", "diverged", "failed")
-#: Colour of each outcome in every sweep figure.
-STATUS_COLORS = {"converged": "#2ca02c", "bounded": "#f0b400", "diverged": "#d62728", "failed": "#8c8c8c"}
-#: Colour of the Theorem 1 region (hatching, outline, shading).
-THEOREM_COLOR = "#1f4e99"
-#: Resolution [dpi] and size [in] of every PNG (as in :mod:`bilateral.plots`).
-DPI = 110
-FIGSIZE = (8.0, 4.5)
-#: Size [in] of the 2 x 2 distribution figure.
-DISTRIBUTION_FIGSIZE = (9.0, 6.0)
+#: The ``color`` of a heatmap: ``"status"`` or one of the numeric columns of a sweep's
+#: ``results.parquet`` (any other numeric column of a table works too).
+COLOR_CHOICES = (
+    "status", "final_position_error", "time_to_converge_1mm", "peak_position_error",
+    "saturated_fraction_local", "saturated_fraction_remote", "lyapunov_largest_increase",
+    "margin_31_local", "margin_31_remote", "margin_38", "point_seconds",
+)
 #: At most this many tick labels per heatmap axis.
 MAX_TICKS = 12
-#: Cells annotated with their value in the fraction-converged heatmap, at most.
+#: Cells annotated with their value in the heatmap (metric or fraction converged), at most.
 MAX_ANNOTATED_CELLS = 144
 #: Cell borders are drawn on heatmaps with at most this many cells per axis.
 MAX_GRID_LINES = 25
@@ -72,6 +68,10 @@ MAX_GRID_LINES = 25
 HIST_BINS = 30
 #: A positive parameter is drawn on a log axis when max / min reaches this ratio.
 LOG_AXIS_RATIO = 100.0
+#: A positive heatmap metric gets a log colour scale when max / min exceeds this ratio.
+LOG_COLOR_RATIO = 100.0
+#: Colour of a heatmap cell whose points have no value of the metric (nan).
+NO_VALUE_COLOR = "0.78"
 
 _MIN_DECADES = 1.2
 
@@ -80,6 +80,17 @@ _METRICS = (
     ("time_to_converge_1mm", "time to 1 mm [s]", False),
     ("peak_position_error", "peak $\\|X_l - X_r\\|$ [m]", False),
 )
+#: Axis and colour-bar labels of the known metrics; other columns are labelled by name.
+METRIC_LABELS = {
+    **{name: label for name, label, _ in _METRICS},
+    "saturated_fraction_local": "fraction of samples saturated (local)",
+    "saturated_fraction_remote": "fraction of samples saturated (remote)",
+    "lyapunov_largest_increase": "largest rise of $V$ [J]",
+    "margin_31_local": "margin of condition (31), local",
+    "margin_31_remote": "margin of condition (31), remote",
+    "margin_38": "margin of condition (38)",
+    "point_seconds": "seconds per point [s]",
+}
 _FILES = {"heatmap": "sweep_heatmap.png", "line": "sweep_line.png",
           "distributions": "sweep_distributions.png"}
 
@@ -188,38 +199,6 @@ def _labels(levels: Sequence[Any]) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- drawing helpers
-def _figure(nrows: int = 1, ncols: int = 1, figsize: tuple[float, float] = FIGSIZE,
-            **subplot_kw: Any) -> tuple[Figure, Any]:
-    fig = Figure(figsize=figsize, dpi=DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.subplots(nrows, ncols, squeeze=True, **subplot_kw)
-
-
-def _save(fig: Figure, path: str | pathlib.Path) -> pathlib.Path:
-    out = pathlib.Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=DPI, format="png")
-    return out
-
-
-def _legend_outside(ax: Axes, **kw: Any) -> None:
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize="small", **kw)
-
-
-def _style(ax: Axes) -> None:
-    ax.grid(True, alpha=0.35)
-
-
-def _note(ax: Axes, text: str, *, clear_y: bool = True, clear_x: bool = False) -> None:
-    """A centred message in an otherwise empty panel; its meaningless ticks removed."""
-    if clear_y:
-        ax.set_yticks([])
-    if clear_x:
-        ax.set_xticks([])
-    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", color="0.35",
-            fontsize="medium", wrap=True)
-
-
 def _status_handles(counts: Mapping[str, int] | None = None) -> list[Patch]:
     def label(s: str) -> str:
         return s if counts is None else f"{s} ({counts.get(s, 0)})"
@@ -255,26 +234,85 @@ def _cells_per_point(*positions: np.ndarray) -> int:
 
 
 # ----------------------------------------------------------------------------- heatmap
-def plot_sweep_heatmap(table: Mapping[str, Any], x: str, y: str, path: str | pathlib.Path) -> pathlib.Path:
-    """Outcome map over two varied parameters.
+def colorable_columns(table: Mapping[str, Any]) -> list[str]:
+    """What a heatmap can be coloured by: ``"status"`` and every numeric column of ``table``
+    (numbers, nan or None; not booleans), in table order."""
+    tb = _Table(table)
+    names = ["status"]
+    for name in table:
+        if name == "status":
+            continue
+        col = tb._get(name)
+        if col.dtype.kind in "fiu" or (col.dtype.kind == "O" and
+                                      all(_is_missing(v) or _is_number(v) for v in col)):
+            names.append(name)
+    return names
+
+
+def _check_color(table: Mapping[str, Any], color: str) -> None:
+    """``ValueError`` naming ``color`` and the available columns unless a heatmap can be
+    coloured by it."""
+    available = colorable_columns(table)
+    if color in available:
+        return
+    why = "is not numeric" if color in table else "is not a column of the sweep table"
+    raise ValueError(f"color {color!r} {why}; available: {', '.join(available)}")
+
+
+def _title(scenario_name: str | None, text: str) -> str:
+    """``text`` (a title starting with "sweep"), preceded by the scenario's name if given."""
+    return f"{scenario_name} {text}" if scenario_name else text
+
+
+def _metric_label(name: str) -> str:
+    return METRIC_LABELS.get(name, name)
+
+
+def _metric_norm(values: np.ndarray) -> tuple[Normalize, bool]:
+    """Colour scale of a metric grid: log when the finite values are positive and span more
+    than :data:`LOG_COLOR_RATIO`, linear otherwise; ``(norm, log)``."""
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return Normalize(0.0, 1.0), False
+    lo, hi = float(v.min()), float(v.max())
+    if lo > 0.0 and hi / lo > LOG_COLOR_RATIO:
+        return LogNorm(lo, hi), True
+    if hi == lo:
+        half = 0.5 * abs(lo) if lo != 0.0 else 0.5
+        lo, hi = lo - half, hi + half
+    return Normalize(lo, hi), False
+
+
+def plot_sweep_heatmap(table: Mapping[str, Any], x: str, y: str, path: str | pathlib.Path, *,
+                       color: str = "status", scenario_name: str | None = None) -> pathlib.Path:
+    """Outcome or metric map over two varied parameters.
 
     The axes are the sorted unique values of columns ``x`` and ``y`` (one cell each, evenly
     spaced whatever the values: a log-spaced sweep reads as a regular grid), labelled with
-    the parameter paths. With one point per cell, a cell's colour is its status
-    (:data:`STATUS_COLORS`, with a legend); with several (seeds, or parameters not on the
-    axes), it is the fraction of its points that converged (0..1 colour scale, annotated
-    in each cell when the grid is small). Cells where ``theorem1_holds`` is True for every
-    point are hatched and the region is outlined. Cells without a point stay blank.
+    the parameter paths. With ``color="status"`` and one point per cell, a cell's colour is
+    its status (:data:`STATUS_COLORS`, with a legend); with several (seeds, or parameters
+    not on the axes), it is the fraction of its points that converged (0..1 colour scale).
+    With ``color`` a numeric column, a cell's colour is the value of its point (the median
+    of its points' finite values), on a colour bar with a log scale when the values are
+    positive and span more than two decades; a cell whose points have no value (nan) is
+    grey. Small grids are annotated with the cells' values. Cells where ``theorem1_holds``
+    is True for every point are hatched and the region is outlined. Cells without a point
+    stay blank.
 
     Parameters
     ----------
     table : mapping of str to array_like
         The sweep table (see the module docstring); needs ``status``,
-        ``theorem1_holds``, ``x`` and ``y``.
+        ``theorem1_holds``, ``x``, ``y`` and ``color``.
     x, y : str
         Columns of the horizontal and the vertical axis (parameter paths).
     path : str or path-like
         PNG to write; missing parent directories are created.
+    color : str, optional
+        ``"status"`` (default) or a numeric column (:data:`COLOR_CHOICES`, e.g.
+        ``"final_position_error"``, ``"margin_38"``).
+    scenario_name : str, optional
+        Named in the title.
 
     Returns
     -------
@@ -286,52 +324,67 @@ def plot_sweep_heatmap(table: Mapping[str, Any], x: str, y: str, path: str | pat
     KeyError
         If a needed column is missing.
     ValueError
-        If ``x == y``, the columns differ in length or a status is unknown.
+        If ``x == y``, the columns differ in length, a status is unknown or ``color`` is not
+        a column a heatmap can be coloured by (the message lists those).
     """
     if x == y:
         raise ValueError(f"x and y are the same column {x!r}; a heatmap needs two parameters")
     tb = _Table(table)
     status, holds = tb.status(), tb.holds()
+    _check_color(table, color)
     px, xlevels, _ = tb.parameter(x)
     py, ylevels, _ = tb.parameter(y)
     nx, ny = max(len(xlevels), 1), max(len(ylevels), 1)
     on_grid = (px >= 0) & (py >= 0)
-    count = np.zeros((ny, nx), dtype=np.int64)
-    converged = np.zeros((ny, nx), dtype=np.int64)
-    holds_all = np.ones((ny, nx), dtype=bool)
-    last_status = np.full((ny, nx), "", dtype=object)
+    cell_of: dict[tuple[int, int], list[int]] = {}
     for i in np.nonzero(on_grid)[0]:
-        r, c = py[i], px[i]
-        count[r, c] += 1
-        converged[r, c] += status[i] == "converged"
-        holds_all[r, c] &= bool(holds[i])
-        last_status[r, c] = status[i]
-    holds_all &= count > 0
+        cell_of.setdefault((int(py[i]), int(px[i])), []).append(int(i))
+    count = np.zeros((ny, nx), dtype=np.int64)
+    holds_all = np.zeros((ny, nx), dtype=bool)
+    for (r, c), members in cell_of.items():
+        count[r, c] = len(members)
+        holds_all[r, c] = bool(np.all(holds[members]))
     several = int(count.max(initial=0)) > 1
 
-    fig, ax = _figure()
+    fig, ax = st.figure()
     extent = (-0.5, nx - 0.5, -0.5, ny - 0.5)
-    if several:
-        with np.errstate(invalid="ignore", divide="ignore"):
-            frac = np.where(count > 0, converged / np.maximum(count, 1), np.nan)
-        image = ax.imshow(np.ma.masked_invalid(frac), origin="lower", extent=extent, aspect="auto",
-                          interpolation="nearest", cmap="viridis", vmin=0.0, vmax=1.0)
-        fig.colorbar(image, ax=ax, label="fraction of points converged", pad=0.02)
-        if nx * ny <= MAX_ANNOTATED_CELLS:
-            for r in range(ny):
-                for c in range(nx):
-                    if count[r, c]:
-                        ax.text(c, r, f"{frac[r, c]:.2f}", ha="center", va="center", fontsize="x-small",
-                                color="white" if frac[r, c] < 0.6 else "black")
-        title = f"fraction converged (up to {_points(int(count.max()))} per cell)"
-    else:
+    handles: list[Any] = []
+    if color == "status" and not several:
         rgba = np.ones((ny, nx, 4))
-        for r in range(ny):
-            for c in range(nx):
-                if count[r, c]:
-                    rgba[r, c] = to_rgba(STATUS_COLORS[last_status[r, c]])
+        for (r, c), members in cell_of.items():
+            rgba[r, c] = to_rgba(STATUS_COLORS[status[members[-1]]])
         ax.imshow(rgba, origin="lower", extent=extent, aspect="auto", interpolation="nearest")
         title = "outcome"
+        handles += _status_handles({s: int(np.sum(status == s)) for s in STATUSES})
+    else:
+        grid = np.full((ny, nx), np.nan)
+        if color == "status":
+            for (r, c), members in cell_of.items():
+                grid[r, c] = float(np.mean(status[members] == "converged"))
+            norm, log, label = Normalize(0.0, 1.0), False, "fraction of points converged"
+            title = f"fraction converged (up to {_points(int(count.max()))} per cell)"
+        else:
+            values = tb.numbers(color)
+            for (r, c), members in cell_of.items():
+                finite = values[members][np.isfinite(values[members])]
+                if finite.size:
+                    grid[r, c] = float(np.median(finite))
+            norm, log = _metric_norm(grid)
+            label = _metric_label(color)
+            title = (f"median {color} (up to {_points(int(count.max()))} per cell)" if several
+                     else color)
+            if np.any((count > 0) & ~np.isfinite(grid)):
+                handles.append(Patch(facecolor=NO_VALUE_COLOR, edgecolor="0.6", label="no value (nan)"))
+        cmap = matplotlib.colormaps[st.SEQUENTIAL_CMAP].with_extremes(bad=NO_VALUE_COLOR)
+        image = ax.imshow(np.ma.masked_invalid(grid), origin="lower", extent=extent, aspect="auto",
+                          interpolation="nearest", cmap=cmap, norm=norm)
+        fig.colorbar(image, ax=ax, label=label + (" (log scale)" if log else ""), pad=0.02)
+        # Cells without a point stay blank, not "no value".
+        blank = np.zeros((ny, nx, 4))
+        blank[count == 0] = (1.0, 1.0, 1.0, 1.0)
+        ax.imshow(blank, origin="lower", extent=extent, aspect="auto", interpolation="nearest")
+        if nx * ny <= MAX_ANNOTATED_CELLS:
+            _annotate_cells(ax, grid, count, norm, cmap, fraction=color == "status")
     _draw_cell_grid(ax, nx, ny)
     _draw_theorem_region(ax, holds_all)
 
@@ -343,18 +396,30 @@ def plot_sweep_heatmap(table: Mapping[str, Any], x: str, y: str, path: str | pat
         axis.set_ticks(ticks, [labels[k] if k < len(labels) else "" for k in ticks])
     ax.tick_params(axis="x", labelrotation=45 if nx > 6 else 0)
     ax.set(xlabel=x, ylabel=y)
-    ax.set_title(f"sweep: {title}, {int(on_grid.sum())} of {_points(tb.size)}", fontsize="medium")
+    ax.set_title(_title(scenario_name, f"sweep: {title}, {int(on_grid.sum())} of {_points(tb.size)}"),
+                 fontsize=st.TITLE_FONTSIZE)
 
-    status_counts = {s: int(np.sum(status == s)) for s in STATUSES}
-    handles = [] if several else _status_handles(status_counts)
     handles.append(_theorem_handle())
     if np.any(count == 0):
         handles.append(Patch(facecolor="white", edgecolor="0.6", label="no point"))
     if not on_grid.any():
-        _note(ax, "no point with both parameters set", clear_x=True)
+        st.note(ax, "no point with both parameters set", clear_x=True)
     # Beside the axes (right of the colorbar when there is one), so no cell is hidden.
-    fig.legend(handles=handles, loc="outside right upper", fontsize="small")
-    return _save(fig, path)
+    fig.legend(handles=handles, loc="outside right upper", fontsize=st.LEGEND_FONTSIZE)
+    return st.save(fig, path)
+
+
+def _annotate_cells(ax: Axes, grid: np.ndarray, count: np.ndarray, norm: Normalize, cmap: Any,
+                    *, fraction: bool) -> None:
+    """Write each cell's value in it, dark on light colours and light on dark ones."""
+    for r, c in zip(*np.nonzero(count)):
+        v = grid[r, c]
+        if not math.isfinite(v):
+            continue
+        red, green, blue, _ = cmap(norm(v))
+        light = 0.299 * red + 0.587 * green + 0.114 * blue > 0.5
+        ax.text(c, r, f"{v:.2f}" if fraction else f"{v:.2g}", ha="center", va="center",
+                fontsize="x-small", color="black" if light else "white", zorder=5)
 
 
 def _draw_cell_grid(ax: Axes, nx: int, ny: int) -> None:
@@ -388,7 +453,8 @@ def _draw_theorem_region(ax: Axes, region: np.ndarray) -> None:
 
 
 # ----------------------------------------------------------------------------- line
-def plot_sweep_line(table: Mapping[str, Any], x: str, path: str | pathlib.Path) -> pathlib.Path:
+def plot_sweep_line(table: Mapping[str, Any], x: str, path: str | pathlib.Path, *,
+                    scenario_name: str | None = None) -> pathlib.Path:
     """Metrics against one varied parameter.
 
     Three panels sharing the horizontal axis: the final position error (log scale when
@@ -408,6 +474,8 @@ def plot_sweep_line(table: Mapping[str, Any], x: str, path: str | pathlib.Path) 
         The varied parameter (column name = parameter path).
     path : str or path-like
         PNG to write.
+    scenario_name : str, optional
+        Named in the title.
 
     Returns
     -------
@@ -432,7 +500,7 @@ def plot_sweep_line(table: Mapping[str, Any], x: str, path: str | pathlib.Path) 
     logx = numeric and _use_log(centers)
     level_holds = np.array([bool(np.all(holds[pos == k])) for k in range(len(levels))], dtype=bool)
 
-    fig, axes = _figure(3, 1, sharex=True, figsize=(FIGSIZE[0], 5.6))
+    fig, axes = st.figure(3, 1, sharex=True, figsize=st.LINE_FIGSIZE)
     several = _cells_per_point(pos) > 1
     for ax, (name, label, log) in zip(axes, _METRICS):
         values = tb.numbers(name)
@@ -465,11 +533,11 @@ def plot_sweep_line(table: Mapping[str, Any], x: str, path: str | pathlib.Path) 
         if use_log:
             ax.set_yscale("log")
         if not shown.any():
-            _note(ax, "no finite value")
+            st.note(ax, "no finite value")
         elif np.any(~ok & np.isfinite(xv)):
             _headroom(ax, use_log)  # keep the nan markers at the top edge clear of the data
         ax.set_ylabel(label, fontsize="small")
-        _style(ax)
+        st.grid(ax)
     if logx:
         axes[-1].set_xscale("log")
     if not numeric:
@@ -487,9 +555,9 @@ def plot_sweep_line(table: Mapping[str, Any], x: str, path: str | pathlib.Path) 
     elif several:
         handles.append(Line2D([], [], ls="", marker="_", ms=14, mew=1.5, color="0.45",
                               label="median per value"))
-    _legend_outside(axes[0], handles=handles)
-    fig.suptitle(f"sweep over {x}: {_points(tb.size)}")
-    return _save(fig, path)
+    st.legend_outside(axes[0], handles=handles)
+    fig.suptitle(_title(scenario_name, f"sweep over {x}: {_points(tb.size)}"))
+    return st.save(fig, path)
 
 
 def _headroom(ax: Axes, log: bool, fraction: float = 0.86) -> None:
@@ -548,7 +616,8 @@ def _set_xlimits(ax: Axes, centers: np.ndarray, logx: bool) -> None:
 
 
 # ----------------------------------------------------------------------------- distributions
-def plot_sweep_distributions(table: Mapping[str, Any], path: str | pathlib.Path) -> pathlib.Path:
+def plot_sweep_distributions(table: Mapping[str, Any], path: str | pathlib.Path, *,
+                             scenario_name: str | None = None) -> pathlib.Path:
     """Distributions over all points of a sweep (a Monte Carlo study).
 
     Four panels: histograms of the time to converge within 1 mm, of the final position
@@ -561,6 +630,8 @@ def plot_sweep_distributions(table: Mapping[str, Any], path: str | pathlib.Path)
         The sweep table; needs ``status`` and the three metrics.
     path : str or path-like
         PNG to write.
+    scenario_name : str, optional
+        Named in the title.
 
     Returns
     -------
@@ -574,7 +645,7 @@ def plot_sweep_distributions(table: Mapping[str, Any], path: str | pathlib.Path)
     """
     tb = _Table(table)
     status = tb.status()
-    fig, axes = _figure(2, 2, figsize=DISTRIBUTION_FIGSIZE)
+    fig, axes = st.figure(2, 2, figsize=st.DISTRIBUTION_FIGSIZE)
     panels = (
         (axes[0, 0], "time_to_converge_1mm", "time to converge within 1 mm [s]", False, "never converged"),
         (axes[0, 1], "final_position_error", "final $\\|X_l - X_r\\|$ [m]", True, "no value"),
@@ -599,14 +670,14 @@ def plot_sweep_distributions(table: Mapping[str, Any], path: str | pathlib.Path)
                 ax.set_xscale("log")
                 _widen_log_axis(ax, bins)
         else:
-            _note(ax, "no finite value", clear_x=True)
+            st.note(ax, "no finite value", clear_x=True)
         missing = tb.size - finite.size - dropped
         extra = f", {missing} {missing_label}" if missing else ""
         if dropped:
             extra += f", {dropped} <= 0 not shown"
         ax.set_title(f"{finite.size} of {_points(tb.size)}{extra}", fontsize="small")
         ax.set(xlabel=label, ylabel="points")
-        _style(ax)
+        st.grid(ax)
     ax = axes[1, 1]
     counts = [int(np.sum(status == s)) for s in STATUSES]
     bars = ax.bar(range(len(STATUSES)), counts, color=[STATUS_COLORS[s] for s in STATUSES],
@@ -616,9 +687,9 @@ def plot_sweep_distributions(table: Mapping[str, Any], path: str | pathlib.Path)
     ax.set_ylim(0.0, max(max(counts), 1) * 1.18)
     ax.set(ylabel="points", title="outcome")
     ax.title.set_fontsize("small")
-    _style(ax)
-    fig.suptitle(f"sweep distributions: {_points(tb.size)}")
-    return _save(fig, path)
+    st.grid(ax)
+    fig.suptitle(_title(scenario_name, f"sweep distributions: {_points(tb.size)}"))
+    return st.save(fig, path)
 
 
 def _widen_log_axis(ax: Axes, bins: np.ndarray) -> None:
@@ -653,12 +724,13 @@ def _bins(values: np.ndarray, log: bool) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- everything
 def write_sweep_figures(table: Mapping[str, Any], varied: Sequence[str],
-                        out_dir: str | pathlib.Path) -> list[pathlib.Path]:
+                        out_dir: str | pathlib.Path, *, color: str = "status",
+                        scenario_name: str | None = None) -> list[pathlib.Path]:
     """Write the figures that suit a sweep into ``out_dir``.
 
-    * two or more varied parameters: ``sweep_heatmap.png`` over the first two (points
-      differing only in the others share a cell, which is then coloured by the fraction
-      converged), plus ``sweep_distributions.png`` when a cell holds several points;
+    * two or more varied parameters: ``sweep_heatmap.png`` over the first two, coloured by
+      ``color`` (points differing only in the others share a cell), plus
+      ``sweep_distributions.png`` when a cell holds several points;
     * one varied parameter (numeric or categorical): ``sweep_line.png``, plus
       ``sweep_distributions.png`` when a value holds several points (seeds);
     * none: ``sweep_distributions.png``.
@@ -671,6 +743,14 @@ def write_sweep_figures(table: Mapping[str, Any], varied: Sequence[str],
         Paths of the varied parameters, each a column of ``table``.
     out_dir : str or path-like
         Directory to write into (created if missing).
+    color : str, optional
+        What the heatmap's cells show: ``"status"`` (default: the outcome, or the fraction
+        converged with several points per cell) or a numeric column such as
+        ``"final_position_error"``, ``"time_to_converge_1mm"``, ``"peak_position_error"``,
+        ``"margin_38"`` (see :data:`COLOR_CHOICES`). Checked whatever the number of varied
+        parameters.
+    scenario_name : str, optional
+        The swept scenario, named in every title.
 
     Returns
     -------
@@ -683,7 +763,9 @@ def write_sweep_figures(table: Mapping[str, Any], varied: Sequence[str],
         If a varied parameter or a needed column is missing from ``table`` (checked
         before anything is written).
     ValueError
-        If ``varied`` repeats a parameter.
+        If ``varied`` repeats a parameter, or ``color`` is not ``"status"`` nor a numeric
+        column of ``table`` (the message names it and the available ones); checked before
+        anything is written.
     """
     varied = list(varied)
     if len(set(varied)) != len(varied):
@@ -692,20 +774,23 @@ def write_sweep_figures(table: Mapping[str, Any], varied: Sequence[str],
     tb.status()
     for name in [*varied, "theorem1_holds", *(m for m, _, _ in _METRICS)]:
         tb._get(name)  # fail before writing anything
+    _check_color(table, color)
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written: list[pathlib.Path] = []
     if len(varied) >= 2:
         px, _, _ = tb.parameter(varied[0])
         py, _, _ = tb.parameter(varied[1])
-        written.append(plot_sweep_heatmap(table, varied[0], varied[1], out / _FILES["heatmap"]))
-        if _cells_per_point(px, py) > 1:
-            written.append(plot_sweep_distributions(table, out / _FILES["distributions"]))
+        written.append(plot_sweep_heatmap(table, varied[0], varied[1], out / _FILES["heatmap"],
+                                          color=color, scenario_name=scenario_name))
+        several = _cells_per_point(px, py) > 1
     elif len(varied) == 1:
         pos, _, _ = tb.parameter(varied[0])
-        written.append(plot_sweep_line(table, varied[0], out / _FILES["line"]))
-        if _cells_per_point(pos) > 1:
-            written.append(plot_sweep_distributions(table, out / _FILES["distributions"]))
+        written.append(plot_sweep_line(table, varied[0], out / _FILES["line"], scenario_name=scenario_name))
+        several = _cells_per_point(pos) > 1
     else:
-        written.append(plot_sweep_distributions(table, out / _FILES["distributions"]))
+        several = True
+    if several:
+        written.append(plot_sweep_distributions(table, out / _FILES["distributions"],
+                                                scenario_name=scenario_name))
     return written
