@@ -45,7 +45,11 @@ def test_out_folder_of_other_files_is_never_replaced(tmp_path, capsys):
     docs.mkdir()
     (docs / "thesis.tex").write_text("precious")
     code, _, err = _run(["run", "paper-s1", "--out", str(docs), *QUICK], capsys)
-    assert code == EXIT_USAGE and "not a bilateral run" in err
+    assert code == EXIT_USAGE and "not a bilateral output" in err
+    assert (docs / "thesis.tex").read_text() == "precious"
+    code, _, err = _run(["compare", "paper-s1", "--controllers", "npd", "--out", str(docs), "--duration", "0.2",
+                         "--quiet"], capsys)
+    assert code == EXIT_USAGE and "no comparison.json" in err
     assert (docs / "thesis.tex").read_text() == "precious"
 
 

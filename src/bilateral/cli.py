@@ -265,6 +265,9 @@ def _cmd_compare(args) -> int:
         print(f"bilateral compare: {exc}", file=sys.stderr)
         return 2
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    from bilateral.results import check_output_dir
+
+    check_output_dir(Path(args.out), "comparison.json")
     try:
         results = compare(sc, names, progress=None if not args.quiet else False)
     except ValueError as exc:

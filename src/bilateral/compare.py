@@ -195,7 +195,8 @@ def write_comparison(sc: Scenario, results: Mapping[str, RunResult], out_dir: st
         Controller name to run, as returned by :func:`compare`. A name becomes a folder
         name, so it must not contain a path separator.
     out_dir : str or path-like
-        Directory to write into (created if missing).
+        Directory to write into (created if missing), replaced atomically as a whole
+        (:func:`bilateral.results.atomic_folder`); a folder of other files is refused.
     figures : bool, optional
         Write the four ``compare_*.png`` figures (default True).
 
@@ -212,8 +213,9 @@ def write_comparison(sc: Scenario, results: Mapping[str, RunResult], out_dir: st
     ValueError
         If ``results`` is empty or a name is not a plain folder name.
     """
+    from bilateral.results import atomic_folder, write_run_files
     from bilateral.summary import summarize
-    from bilateral.writers import write_json, write_scenario, write_trajectory
+    from bilateral.writers import write_json
 
     if not results:
         raise ValueError("results is empty: nothing to write")
@@ -221,31 +223,29 @@ def write_comparison(sc: Scenario, results: Mapping[str, RunResult], out_dir: st
         if not name or name in (".", "..") or "/" in name or "\\" in name:
             raise ValueError(f"controller name {name!r} cannot be a folder name")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     entries: dict[str, dict] = {}
     resolved: dict[str, RunResult] = {}
-    for name, result in results.items():
-        variant = _scenario_of(sc, name, result)
-        if result.scenario is None:
-            result = replace(result, scenario=variant)
-        resolved[name] = result
-        folder = out / name
-        folder.mkdir(parents=True, exist_ok=True)
-        summary = summarize(result)
-        summary["controller_variant"] = name
-        written.append(write_trajectory(result.trajectory, folder / "trajectory.parquet"))
-        written.append(write_json(summary, folder / "summary.json"))
-        written.append(write_scenario(variant, folder / "scenario.toml"))
-        entries[name] = comparison_entry(summary, variant)
-    report: dict = {"scenario": sc.name, "duration": sc.duration, "controllers": entries}
-    if figures:
-        from bilateral.plots import FigureContext, write_comparison_figures
+    with atomic_folder(out, "comparison.json") as tmp:
+        for name, result in results.items():
+            variant = _scenario_of(sc, name, result)
+            if result.scenario is None:
+                result = replace(result, scenario=variant)
+            resolved[name] = result
+            summary = summarize(result)
+            summary["controller_variant"] = name
+            write_run_files(result, tmp / name, figures=False, summary=summary)
+            written += [out / name / f for f in ("trajectory.parquet", "summary.json", "scenario.toml")]
+            entries[name] = comparison_entry(summary, variant)
+        report: dict = {"scenario": sc.name, "duration": sc.duration, "controllers": entries}
+        if figures:
+            from bilateral.plots import FigureContext, write_comparison_figures
 
-        t0 = time.perf_counter()
-        figs = write_comparison_figures(resolved, out, context=FigureContext.from_scenario(sc))
-        written += figs
-        report["figures"] = [p.name for p in figs]
-        report["figure_seconds"] = time.perf_counter() - t0
-    written.append(write_json(report, out / "comparison.json"))
+            t0 = time.perf_counter()
+            figs = write_comparison_figures(resolved, tmp, context=FigureContext.from_scenario(sc))
+            written += [out / p.name for p in figs]
+            report["figures"] = [p.name for p in figs]
+            report["figure_seconds"] = time.perf_counter() - t0
+        write_json(report, tmp / "comparison.json")
+        written.append(out / "comparison.json")
     return written

@@ -18,16 +18,18 @@ through it. Reading back: :func:`bilateral.writers.read_trajectory` (pyarrow; no
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import os
 import secrets
 import shutil
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from bilateral.sim.run import RunResult
 
-__all__ = ["OutputError", "check_output_dir", "save_run"]
+__all__ = ["OutputError", "atomic_folder", "check_output_dir", "save_run", "write_run_files"]
 
 RUN_MARKER = "summary.json"
 
@@ -55,14 +57,15 @@ def _remove_stale_siblings(out: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
-def check_output_dir(out: Path) -> Path:
-    """Check, before simulating, that ``out`` can receive a run: not a file, not a folder of
-    other files, and its parent creatable and writable. Creates the parent folders."""
+def check_output_dir(out: Path, marker: str = RUN_MARKER) -> Path:
+    """Check, before simulating, that ``out`` can receive a run (or a comparison: ``marker`` is
+    the file that identifies one): not a file, not a folder of other files, and its parent
+    creatable and writable. Creates the parent folders."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: is a file; expected a folder for the run (created if missing)")
-    if out.is_dir() and any(out.iterdir()) and not (out / RUN_MARKER).is_file():
-        raise OutputError(f"{out}: the folder holds files that are not a bilateral run (no {RUN_MARKER}); "
+    if out.is_dir() and any(out.iterdir()) and not (out / marker).is_file():
+        raise OutputError(f"{out}: the folder holds files that are not a bilateral output (no {marker}); "
                           "refusing to replace it: choose an empty or new folder")
     parent = out.parent
     try:
@@ -98,31 +101,47 @@ def _install(tmp: Path, out: Path) -> None:
         os.rename(tmp, out)
 
 
-def save_run(result: RunResult, out: Path, *, figures: bool = True, summary: dict | None = None) -> dict:
-    """Write a run into the folder ``out`` atomically (see the module docstring); returns the
-    summary (:func:`bilateral.summary.summarize`, with the figure names when drawn)."""
-    from bilateral.summary import summarize
-    from bilateral.writers import write_json, write_scenario, write_trajectory
-
-    out = check_output_dir(Path(out))
+@contextlib.contextmanager
+def atomic_folder(out: Path, marker: str = RUN_MARKER) -> Iterator[Path]:
+    """Yield a temporary sibling of ``out`` to fill; on success it replaces ``out`` whole (the
+    previous content is removed), on any error or interruption it is removed and ``out`` is
+    left as it was. ``marker`` is the file that identifies a folder this writer may replace."""
+    out = check_output_dir(Path(out), marker)
     _remove_stale_siblings(out)
-    summary = dict(summarize(result) if summary is None else summary)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}-{secrets.token_hex(4)}"
     tmp.mkdir()
     try:
-        write_trajectory(result.trajectory, tmp / "trajectory.parquet")
-        write_scenario(result.scenario, tmp / "scenario.toml")
-        if figures and len(result.trajectory) > 1:
-            from bilateral.plots import write_figures
-
-            t0 = time.perf_counter()
-            paths = write_figures(result, tmp)
-            summary["figures"] = [p.name for p in paths]
-            summary["figure_seconds"] = time.perf_counter() - t0
-        write_json(summary, tmp / RUN_MARKER)
+        yield tmp
         _fsync_tree(tmp)
         _install(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def write_run_files(result: RunResult, folder: Path, *, figures: bool = True, summary: dict | None = None) -> dict:
+    """Write a run's files into ``folder`` (no atomicity: use :func:`save_run`); returns the
+    summary, with the figure names when drawn."""
+    from bilateral.summary import summarize
+    from bilateral.writers import write_json, write_scenario, write_trajectory
+
+    folder.mkdir(parents=True, exist_ok=True)
+    summary = dict(summarize(result) if summary is None else summary)
+    write_trajectory(result.trajectory, folder / "trajectory.parquet")
+    write_scenario(result.scenario, folder / "scenario.toml")
+    if figures and len(result.trajectory) > 1:
+        from bilateral.plots import write_figures
+
+        t0 = time.perf_counter()
+        paths = write_figures(result, folder)
+        summary["figures"] = [p.name for p in paths]
+        summary["figure_seconds"] = time.perf_counter() - t0
+    write_json(summary, folder / RUN_MARKER)
     return summary
+
+
+def save_run(result: RunResult, out: Path, *, figures: bool = True, summary: dict | None = None) -> dict:
+    """Write a run into the folder ``out`` atomically (see the module docstring); returns the
+    summary (:func:`bilateral.summary.summarize`, with the figure names when drawn)."""
+    with atomic_folder(Path(out), RUN_MARKER) as tmp:
+        return write_run_files(result, tmp, figures=figures, summary=summary)
