@@ -8,9 +8,13 @@ import sys
 import time
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from bilateral.scenario import SCENARIOS, ScenarioError, load_scenario
 from bilateral.sim.trajectory import position_error
+
+if TYPE_CHECKING:
+    from bilateral.sim.run import RunResult
 
 __all__ = ["main"]
 
@@ -28,7 +32,7 @@ def _load(arg: str, duration: float | None = None, step: float | None = None):
 
 
 def run_to_directory(sc, out: Path, *, figures: bool = True, progress: bool | None = None,
-                     max_memory: int | None = None) -> tuple[dict, object]:
+                     max_memory: int | None = None) -> tuple[dict, RunResult]:
     """Check ``out``, simulate, and save the run there atomically (:func:`bilateral.results.save_run`)."""
     from bilateral.results import check_output_dir
     from bilateral.sim.run import simulate

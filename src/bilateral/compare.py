@@ -160,8 +160,8 @@ def comparison_entry(summary: Mapping, scenario: Scenario) -> dict:
     if cert is None:  # no samples: certificate without the run's dissipation
         from bilateral.stability import certify
 
-        c = certify(scenario)
-        verdict, holds = c.verdict, c.holds
+        base = certify(scenario)
+        verdict, holds = base.verdict, base.holds
     else:
         verdict, holds = cert["verdict"], cert["holds"]
     sat = summary.get("saturated_fraction")

@@ -105,7 +105,7 @@ def choose_location(candidates: list[tuple[Path, str]]) -> CacheLocation:
     warning when it is temporary, when an explicitly requested folder is not writable, or
     when none is (caching off)."""
     name = f"numba-{compiled_sources_hash()}"
-    skipped = []
+    skipped: list[tuple[Path, str]] = []
     for parent, reason in candidates:
         folder = parent / name
         if _writable(folder):

@@ -125,6 +125,8 @@ def write_run_files(result: RunResult, folder: Path, *, figures: bool = True, su
     from bilateral.summary import summarize
     from bilateral.writers import write_json, write_scenario, write_trajectory
 
+    if result.scenario is None:
+        raise ValueError("the result carries no scenario: simulate(sc) sets it")
     folder.mkdir(parents=True, exist_ok=True)
     summary = dict(summarize(result) if summary is None else summary)
     write_trajectory(result.trajectory, folder / "trajectory.parquet")

@@ -78,7 +78,12 @@ class _Run:
                 ax.plot([], [], color=self.color, label=kw["label"])
             return False
         t = self.traj.t
-        values = self.column(column) if y is None else y
+        if y is not None:
+            values = y
+        elif column is not None:
+            values = self.column(column)
+        else:
+            raise ValueError("plot needs a column name or the values y")
         ax.plot(t, values, color=self.color, lw=self.lw, **kw)
         self.mark_end(ax, t, values)
         return True

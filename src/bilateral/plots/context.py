@@ -133,11 +133,13 @@ class FigureContext:
     def from_scenario(cls, sc: Scenario) -> FigureContext:
         """The context of a scenario: its name, task axes, wall, torque limits and geometry
         (link lengths of planar chains, ``chain().link_points`` of URDF robots)."""
+        from bilateral.scenario import UrdfRobotSpec
+
         w = sc.environment
         wall = None if w is None else WallPlane(w.position, tuple(w.normal))
         geometry: dict[str, Any] = {}
         for side, robot in (("local", sc.local), ("remote", sc.remote)):
-            if sc.uses_urdf:
+            if isinstance(robot, UrdfRobotSpec):
                 geometry[f"{side}_link_points"] = robot.chain().link_points
             else:
                 geometry[f"{side}_link_lengths"] = tuple(robot.link_lengths)

@@ -110,13 +110,14 @@ class Robot:
             if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 1:
                 raise ValueError(f"link_points must return a (k, 3) array, got shape {pts.shape}")
             evaluated.append(pts[:, self._select])
-        k = next((p.shape[0] for p in evaluated if p is not None), None)
-        if k is None:
-            k = np.asarray(fn(np.zeros(self.q.shape[1])), dtype=np.float64).reshape(-1, 3).shape[0]
+        first = next((p.shape[0] for p in evaluated if p is not None), None)
+        if first is None:  # every row diverged: the shape from the zero configuration
+            first = np.asarray(fn(np.zeros(self.q.shape[1])), dtype=np.float64).reshape(-1, 3).shape[0]
+        k = first
         out = np.full((rows.size, k, self.dim), np.nan)
-        for i, pts in enumerate(evaluated):
-            if pts is not None:
-                out[i] = pts
+        for i, found in enumerate(evaluated):
+            if found is not None:
+                out[i] = found
         return out
 
     def points_for_bounds(self, drawn: np.ndarray) -> np.ndarray:

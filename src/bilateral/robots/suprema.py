@@ -267,7 +267,7 @@ def numeric_suprema(
             raise ValueError(f"gravity(q) returned shape {g.shape}: expected ({n},) for n = {n} joints")
         return g
 
-    z_dim = []
+    z_dim: list[int] = []
 
     def eval_j(q: np.ndarray) -> np.ndarray:
         J = np.asarray(jacobian(q), dtype=float)

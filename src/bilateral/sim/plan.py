@@ -220,7 +220,7 @@ class Plan:
     m: int
     z: int = 2
     task_rows: tuple[int, ...] = (0, 1)
-    ops: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    ops: tuple[np.ndarray, ...] | None = None  # one encoded operator force per task axis, padded to 3
     step_reason: str = ""
 
 
