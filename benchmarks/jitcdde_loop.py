@@ -248,7 +248,7 @@ def build(sc):
     qdl = [y(n + i) for i in range(n)]
     qr = [y(2 * n + i) for i in range(m)]
     qdr = [y(2 * n + m + i) for i in range(m)]
-    lM, lC, lG, lX, lJ, lJd = _chain_terms(H, "l", lch, ql, qdl)
+    lM, lC, lG, lX, lJ, _lJd = _chain_terms(H, "l", lch, ql, qdl)
     rM, rC, rG, rX, rJ, rJd = _chain_terms(H, "r", rch, qr, qdr)
 
     # delays and delayed positions, eq. (4): e_l = X_l - X_r(t - d_r), e_r = X_r - X_l(t - d_l)

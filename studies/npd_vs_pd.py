@@ -18,7 +18,8 @@ import pyarrow.parquet as pq
 
 def main(out_dir: str) -> None:
     rows = pq.read_table(Path(out_dir) / "results.parquet").to_pylist()
-    print("| gain | law | B_r range [N m] | statuses | time to 1 mm [s] (B_r = 6.8 → 12) | max saturated fraction local / remote | largest rise of V [J] | Theorem 1 / P+D condition |")
+    print("| gain | law | B_r range [N m] | statuses | time to 1 mm [s] (B_r = 6.8 → 12) "
+          "| max saturated fraction local / remote | largest rise of V [J] | Theorem 1 / P+D condition |")
     print("|---|---|---|---|---|---|---|---|")
     for gain in sorted({r["controller.phi"] for r in rows}):
         for law in ("npd", "pd"):
@@ -30,7 +31,7 @@ def main(out_dir: str) -> None:
             for r in sel:
                 st[r["status"]] = st.get(r["status"], 0) + 1
             tc = [r["time_to_converge_1mm"] for r in sel]
-            fmt = lambda x: "—" if x != x else f"{x:.1f}"  # noqa: E731 - nan-aware format
+            fmt = lambda x: "—" if x != x else f"{x:.1f}"
             print(f"| {gain:g} | {law} | {sel[0]['remote.torque_limit']:g}–{sel[-1]['remote.torque_limit']:g} | "
                   + ", ".join(f"{k} {v}" for k, v in sorted(st.items()))
                   + f" | {fmt(tc[0])} → {fmt(tc[-1])} | {max(r['saturated_fraction_local'] for r in sel):.3f} / "

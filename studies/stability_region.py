@@ -18,7 +18,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 import pyarrow.parquet as pq
 
 BACKWARD = 0.1
@@ -42,12 +41,14 @@ def main(out_dir: str) -> None:
         crit_emp = phis[k - 1] if k > 0 else None
         first_conv = min((p for p, c in zip(phis, conv) if c), default=None)
         crit_thm = max((p for p, t in zip(phis, thm) if t), default=None)
-        statuses = {s: sum(by[(d, p)]["status"] == s for p in phis) for s in ("converged", "bounded", "diverged", "failed")}
+        statuses = {s: sum(by[(d, p)]["status"] == s for p in phis)
+                    for s in ("converged", "bounded", "diverged", "failed")}
         table.append({"T": round(d + BACKWARD, 6), "stable_up_to": crit_emp, "all_stable": k == len(phis),
                       "smallest_phi_converged": first_conv, "critical_phi_theorem1": crit_thm,
                       "ratio": None if not (crit_emp and crit_thm) else crit_emp / crit_thm, "statuses": statuses})
     stable_cells = sum(r["status"] in ("converged", "bounded") for r in rows)
-    print("| T [s] | no divergence up to φ | smallest φ converged in 150 s | largest φ certified | ratio | converged / bounded / diverged |")
+    print("| T [s] | no divergence up to φ | smallest φ converged in 150 s | largest φ certified | ratio "
+          "| converged / bounded / diverged |")
     print("|---|---|---|---|---|---|")
     for t in table:
         s = t["statuses"]
@@ -56,7 +57,8 @@ def main(out_dir: str) -> None:
         print(f"| {t['T']:.2f} | {up} | {t['smallest_phi_converged']} | {t['critical_phi_theorem1']} | {ratio} | "
               f"{s['converged']} / {s['bounded']} / {s['diverged']} |")
     print(json.dumps({"cells": len(rows), "stable_cells": stable_cells, "converged_cells": emp_cells,
-                      "theorem1_cells": thm_cells, "area_ratio_stable_to_theorem1": stable_cells / thm_cells if thm_cells else None,
+                      "theorem1_cells": thm_cells,
+                      "area_ratio_stable_to_theorem1": stable_cells / thm_cells if thm_cells else None,
                       "theorem1_cells_converged": both,
                       "area_ratio_converged_to_theorem1": emp_cells / thm_cells if thm_cells else None}))
 

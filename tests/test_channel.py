@@ -119,10 +119,10 @@ def test_delay_value_clips_negative_delays_to_zero():
 
 
 def test_registry_names_every_profile():
-    assert DELAY_PROFILES == {
+    assert {
         "constant": ConstantDelay, "sinusoid": SinusoidDelay, "piecewise-linear": PiecewiseLinearDelay,
         "random": RandomDelay, "trace": TraceDelay, "expression": ExpressionDelay,
-    }
+    } == DELAY_PROFILES
 
 
 # ---------------------------------------------------------------- random delay

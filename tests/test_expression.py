@@ -728,7 +728,7 @@ def test_front_end_names_stay_importable_from_the_evaluator_module():
         assert getattr(ex, name) is getattr(expression_parser, name)
     assert expression_parser.MAX_STACK == ex.MAX_STACK
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        ex.nope  # noqa: B018
+        ex.nope
     # Either module may be imported first (they import each other's names).
     code = ("import bilateral.expression_parser as p; from bilateral.expression import Expression, "
             "parse_expression; assert parse_expression('2*t')(1.5) == 3.0 and Expression is p.Expression")

@@ -95,8 +95,8 @@ def test_nested_sum_flattens_and_profile_registry_is_complete():
     assert encode_axis(outer)[0] == 3
     assert _values(outer, 1.0)[0] == pytest.approx(7.0, rel=1e-15)
     assert _values(outer, 3.0)[0] == 3.0
-    assert FORCE_PROFILES == {"constant": ConstantForce, "piecewise-linear": PiecewiseLinearForce,
-                              "hann": HannPulse, "sum": SumForce}
+    assert {"constant": ConstantForce, "piecewise-linear": PiecewiseLinearForce,
+                              "hann": HannPulse, "sum": SumForce} == FORCE_PROFILES
 
 
 # ------------------------------------------------------------------ wall

@@ -4,6 +4,7 @@ a hang."""
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import re
@@ -95,10 +96,8 @@ def test_the_named_field_pattern_tells_messages_apart(message, names):
 def test_mutated_scenario_files_end_in_a_run_or_a_named_error(tmp_path_factory, capsys, mutations, extra_key):
     raw = copy.deepcopy(BASE)
     for path, value in mutations:
-        try:
+        with contextlib.suppress(KeyError, IndexError, TypeError):  # an earlier mutation removed the parent
             _set(raw, path, value)
-        except (KeyError, IndexError, TypeError):
-            pass  # an earlier mutation removed or replaced the parent
     if extra_key is not None:
         node = raw
         for key in filter(None, extra_key.split(".")):

@@ -35,7 +35,7 @@ def test_package_functions_are_cached_in_that_folder_and_user_functions_are_not(
     user_file.write_text("from numba import njit\n@njit(cache=True)\ndef f(x):\n    return x + 1\n")
     sys.path.insert(0, str(tmp_path))
     try:
-        import userfunc  # noqa: PLC0415
+        import userfunc
 
         assert not userfunc.f._cache._cache_path.startswith(str(jit.cache_location().path))
     finally:

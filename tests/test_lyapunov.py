@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from conftest import shortened
 
 from bilateral.lyapunov import largest_increase, reference_v1_v3
 from bilateral.sim.run import simulate
+from conftest import shortened
 
 
 def test_kernel_v1_v3_match_numpy_evaluation():

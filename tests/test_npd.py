@@ -127,7 +127,7 @@ def test_paper_local_controller_at_rest_compensates_gravity_and_coordinates():
     the controller is pure gravity compensation."""
     chain = PlanarChain((0.38, 0.38), (0.3, 0.3))
     q = np.array([2 * math.pi / 3, math.pi / 2])
-    M, C, G, X, J, _ = chain.terms(q, np.zeros(2))
+    M, C, G, _X, J, _ = chain.terms(q, np.zeros(2))
     zero = np.zeros(2)
     phi = np.full(2, 2.06)
     sigma = 0.93 * phi
@@ -135,7 +135,7 @@ def test_paper_local_controller_at_rest_compensates_gravity_and_coordinates():
     np.testing.assert_array_equal(tau, G)
     assert diss == 0.0
     e = np.array([0.1, -0.05])
-    tau, coord, _ = _npd(M, C, G, J, zero, zero, zero, e, phi, "atan", 1.0, sigma)
+    tau, _coord, _ = _npd(M, C, G, J, zero, zero, zero, e, phi, "atan", 1.0, sigma)
     np.testing.assert_allclose(tau, G - J.T @ (phi * np.arctan(e)), rtol=1e-14)
     with pytest.raises(ValueError, match="shaping"):
         npd_torque_numpy(M, C, G, J, zero, zero, zero, e, phi, "sigmoid", 1.0, sigma)

@@ -10,13 +10,13 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from bilateral import forces as fo  # noqa: E402
-from bilateral.paper import check_claims  # noqa: E402
-from bilateral.scenario import load_scenario  # noqa: E402
-from bilateral.sim.run import simulate  # noqa: E402
-from bilateral.sim.trajectory import position_error  # noqa: E402
-from bilateral.stability import certify  # noqa: E402
-from bilateral.summary import summarize  # noqa: E402
+from bilateral import forces as fo
+from bilateral.paper import check_claims
+from bilateral.scenario import load_scenario
+from bilateral.sim.run import simulate
+from bilateral.sim.trajectory import position_error
+from bilateral.stability import certify
+from bilateral.summary import summarize
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +75,7 @@ def test_panda_wall_gets_a_theorem_1_verdict_with_numeric_bounds():
     c38 = next(c for c in cert.conditions if c.name == "(38)")
     assert c38.bound < 0 and not c38.holds
     assert cert.verdict == f"no gains satisfy Theorem 1: condition (38) bound is {c38.bound:.4g} <= 0"
-    local, remote = cert.robots
+    _local, remote = cert.robots
     assert remote.dof == 7 and remote.task_dim == 3
     assert "numeric estimate over the URDF joint limits" in remote.method
     # Panda joint 2 carries the largest gravity load; its 87 N m limit exceeds it
@@ -87,7 +87,7 @@ def test_panda_wall_gets_a_theorem_1_verdict_with_numeric_bounds():
 
 def test_panda_wall_claims_report_a_run_too_short_to_judge(free_run):
     claims = check_claims("panda-wall", free_run.trajectory, summarize(free_run))
-    free, contact, ste, after = claims
+    free, contact, ste, _after = claims
     assert not free.holds and "the run ends at 8 s" in free.measured
     assert not contact.holds and contact.measured == "no contact"
     assert not ste.holds and float(ste.measured.split()[0]) < 1e-4  # |STE| 3.5e-5 at 8 s, 1e-6 by 15 s

@@ -310,7 +310,7 @@ def _rk4_energy_drift(chain, q0, qd0, step=1e-4, duration=1.0):
     qd = np.array(qd0, dtype=float)
     e0 = energy(q, qd)
     emax = 0.0
-    steps = int(round(duration / step))
+    steps = round(duration / step)
     for k in range(steps):
         a1 = accel(q, qd)
         v2 = qd + 0.5 * step * a1

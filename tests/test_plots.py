@@ -151,8 +151,8 @@ def _pixel(fig: Figure, ax, x: float, y: float) -> tuple[int, int]:
     """(row, column) in the saved PNG of the data point (x, y) of ``ax`` (after the save,
     so the constrained layout is final; the PNG is saved at the figure's dpi)."""
     px, py = ax.transData.transform((x, y))
-    height = int(round(fig.get_figheight() * fig.dpi))
-    return height - 1 - int(round(py)), int(round(px))
+    height = round(fig.get_figheight() * fig.dpi)
+    return height - 1 - round(py), round(px)
 
 
 def _window(rgb: np.ndarray, row: int, col: int, half: int = 2) -> np.ndarray:

@@ -13,10 +13,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from PIL import Image
-
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
+from PIL import Image
 
 from bilateral import plots
 from bilateral.plots import FigureContext, WallPlane, animation, style, workspace

@@ -136,7 +136,7 @@ def test_haptic_is_a_3_dof_arm_with_position_effort_and_velocity_limits_on_every
         limit = j.find("limit")
         assert limit is not None and set(limit.attrib) >= {"lower", "upper", "effort", "velocity"}, j.get("name")
     assert np.all(m.lowerPositionLimit < m.upperPositionLimit)
-    assert np.all((1.0 <= m.effortLimit) & (m.effortLimit <= 3.0))  # capstan-driven desktop device
+    assert np.all((m.effortLimit >= 1.0) & (m.effortLimit <= 3.0))  # capstan-driven desktop device
     # joint 1 is the base yaw about world +Z, joints 2 and 3 pitch about parallel horizontal axes
     # (all link frames are world-aligned at q = 0: the mount and joint origins have rpy = 0)
     ax = {j.get("name"): np.array(j.find("axis").get("xyz").split(), float) for j in moving}
@@ -161,7 +161,7 @@ def test_haptic_effort_limits_exceed_the_sampled_gravity_torque_suprema_by_at_le
 def test_haptic_q_home_is_inside_the_limits_with_the_elbow_clearly_bent_and_not_singular():
     m = model(HAPTIC)
     lo, hi = m.lowerPositionLimit, m.upperPositionLimit
-    assert np.all(lo + 0.2 < Q_HOME_HAPTIC) and np.all(Q_HOME_HAPTIC < hi - 0.2)
+    assert np.all(lo + 0.2 < Q_HOME_HAPTIC) and np.all(hi - 0.2 > Q_HOME_HAPTIC)
     assert abs(Q_HOME_HAPTIC[2]) > 0.5 and abs(abs(Q_HOME_HAPTIC[2]) - np.pi) > 0.5
     jac = position_jacobian(m, m.createData(), m.getFrameId("stylus_tip"), Q_HOME_HAPTIC)
     assert np.linalg.svd(jac, compute_uv=False).min() > 0.1  # [m], link lengths are 0.21 m

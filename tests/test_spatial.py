@@ -10,9 +10,9 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from bilateral.scenario import load_scenario  # noqa: E402
-from bilateral.sim.run import simulate  # noqa: E402
-from bilateral.sim.spatial import seconds_per_rhs  # noqa: E402
+from bilateral.scenario import load_scenario
+from bilateral.sim.run import simulate
+from bilateral.sim.spatial import seconds_per_rhs
 
 DATA = Path(__file__).parent / "data"
 
@@ -104,7 +104,7 @@ def test_urdf_path_matches_the_independent_numpy_loop_in_3d_with_contact():
                  operator_x=fo.ConstantForce(0.0), operator_y=fo.ConstantForce(0.0))
     res = simulate(sc, progress=False)
     assert res.contact_events >= 1 and res.trajectory["penetration"].max() > 0
-    t, states = ReferenceLoop(sc, res.plan).run()
+    _t, states = ReferenceLoop(sc, res.plan).run()
     n, m = sc.local.dof, sc.remote.dof
     rec = res.plan.record_index
     q_ref = states[rec][:, :2 * n + 2 * m]

@@ -217,7 +217,7 @@ def _terms_along(chain, code, Q, q0, qd0, acc, t):
 def test_projector_is_symmetric_idempotent_and_annihilated_by_j(m, data):
     chain, q, qd, _ = data.draw(chain_and_pose(m))
     Q = np.eye(m) * 0.3
-    out, J, psi, _ = _terms_along(chain, CODE_QUADRATIC, Q, q, qd, np.zeros(m), 0.0)
+    out, J, _psi, _ = _terms_along(chain, CODE_QUADRATIC, Q, q, qd, np.zeros(m), 0.0)
     N = out["N"]
     assert out["det"] == pytest.approx(np.linalg.det(J @ J.T), rel=1e-12)
     np.testing.assert_allclose(N, N.T, rtol=0, atol=1e-13)
@@ -240,7 +240,8 @@ def test_zeta_is_projected_psi_in_null_space_and_ste_is_eq45(m, code, data):
     np.testing.assert_allclose(J @ out["zeta"], 0.0, rtol=0, atol=1e-13 * scale)
     # eq. (45): N phi = N (qd - zeta) = N (qd - Psi), N idempotent
     np.testing.assert_allclose(out["ste"], out["N"] @ (qd - psi), rtol=0, atol=1e-13 * max(1.0, np.abs(qd).max()))
-    np.testing.assert_allclose(out["ste"], out["N"] @ (qd - out["zeta"]), rtol=0, atol=1e-12 * max(1.0, np.abs(qd).max()))
+    np.testing.assert_allclose(out["ste"], out["N"] @ (qd - out["zeta"]), rtol=0,
+                               atol=1e-12 * max(1.0, np.abs(qd).max()))
 
 
 @pytest.mark.parametrize("code", [CODE_QUADRATIC, CODE_MANIP], ids=["quadratic", "manipulability"])

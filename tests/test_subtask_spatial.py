@@ -109,7 +109,8 @@ def generic7(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def stretched7(tmp_path_factory):
-    return FrameJacobian(_write_chain_urdf(tmp_path_factory.mktemp("urdf") / "stretched7.urdf", STRETCHED_7R, TIP_STRETCHED))
+    path = tmp_path_factory.mktemp("urdf") / "stretched7.urdf"
+    return FrameJacobian(_write_chain_urdf(path, STRETCHED_7R, TIP_STRETCHED))
 
 
 @pytest.fixture(scope="module")

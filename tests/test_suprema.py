@@ -168,7 +168,8 @@ def test_invalid_inputs_raise_errors_naming_the_argument(kwargs, match):
 @pytest.mark.parametrize("gravity,jacobian,match", [
     (lambda q: np.zeros(3), lambda q: np.zeros((2, 2)), r"gravity\(q\) returned shape \(3,\): expected \(2,\)"),
     (lambda q: np.zeros(2), lambda q: np.zeros(2), r"jacobian\(q\) returned shape \(2,\): expected \(z, 2\)"),
-    (lambda q: np.zeros(2), lambda q: np.zeros((1 + (q[0] > 0.5), 2)), r"jacobian\(q\) returned shape \([12], 2\): expected \([12], 2\)"),
+    (lambda q: np.zeros(2), lambda q: np.zeros((1 + (q[0] > 0.5), 2)),
+     r"jacobian\(q\) returned shape \([12], 2\): expected \([12], 2\)"),
     (lambda q: np.full(2, np.nan), lambda q: np.zeros((2, 2)), r"gravity\(q\) is not finite at q = "),
 ])
 def test_callables_with_bad_outputs_are_reported(gravity, jacobian, match):

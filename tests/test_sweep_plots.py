@@ -188,7 +188,7 @@ def test_log_axis_sweep(tmp_path):
 
 def test_errors(tmp_path):
     t = grid_table()
-    with pytest.raises(KeyError, match="'controller.sigma_local'"):
+    with pytest.raises(KeyError, match=r"'controller\.sigma_local'"):
         sp.write_sweep_figures(t, ["controller.sigma_local"], tmp_path)
     assert not list(tmp_path.iterdir())  # checked before writing
     with pytest.raises(ValueError, match="same column"):

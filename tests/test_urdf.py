@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from bilateral.robots.planar import PlanarChain  # noqa: E402 - after the importorskip
-from bilateral.robots.urdf import UrdfChain, UrdfError  # noqa: E402
+from bilateral.robots.planar import PlanarChain
+from bilateral.robots.urdf import UrdfChain, UrdfError
 
 DATA = Path(__file__).parent / "data"
 
@@ -24,7 +24,7 @@ def test_urdf_terms_equal_the_closed_form_planar_model(name, n):
     rng = np.random.default_rng(1)
     for _ in range(100):
         q, qd = rng.uniform(-np.pi, np.pi, n), rng.normal(size=n)
-        for label, a, b in zip("M C G X J Jdot".split(), urdf.terms(q, qd), planar.terms(q, qd)):
+        for label, a, b in zip(["M", "C", "G", "X", "J", "Jdot"], urdf.terms(q, qd), planar.terms(q, qd)):
             assert np.allclose(a, b, rtol=0, atol=1e-10), label
 
 
@@ -54,7 +54,7 @@ def test_urdf_errors_name_the_file_and_the_element(tmp_path):
         UrdfChain(str(DATA / "planar2r.urdf"), "end_effector", ("x", "w"))
     bad = tmp_path / "bad.urdf"
     bad.write_text("<robot name='x'><link name='a'></robot>")
-    with pytest.raises(UrdfError, match="bad.urdf: the URDF does not parse"):
+    with pytest.raises(UrdfError, match=r"bad\.urdf: the URDF does not parse"):
         UrdfChain(str(bad), "a")
 
 

@@ -15,13 +15,14 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from bilateral.robots.urdf import MAX_JOINTS, MAX_LINKS, UrdfChain, UrdfError, validate_urdf  # noqa: E402
-from bilateral.scenario import ScenarioError, parse_scenario  # noqa: E402
+from bilateral.robots.urdf import MAX_JOINTS, MAX_LINKS, UrdfChain, UrdfError, validate_urdf
+from bilateral.scenario import ScenarioError, parse_scenario
 
 DATA = Path(__file__).parent / "data"
 ROBOTS = Path(__file__).parents[1] / "src" / "bilateral" / "scenarios" / "robots"
 PLANAR2R = (DATA / "planar2r.urdf").read_text()
-LINK2_MASS = '<mass value="0.3"/>\n      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>\n    </inertial>\n  </link>\n  <joint name="tip"'
+LINK2_MASS = ('<mass value="0.3"/>\n      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>\n'
+              '    </inertial>\n  </link>\n  <joint name="tip"')
 LINK2_ORIGIN = '<origin xyz="0.38 0 0" rpy="0 0 0"/>\n      ' + LINK2_MASS
 
 
@@ -38,7 +39,8 @@ def _chain(path: Path) -> UrdfChain:
 
 
 @pytest.mark.parametrize("robot,frame", [(ROBOTS / "panda.urdf", "panda_hand"), (ROBOTS / "haptic3.urdf", "stylus_tip"),
-                                         (DATA / "planar2r.urdf", "end_effector"), (DATA / "planar3r.urdf", "end_effector")])
+                                         (DATA / "planar2r.urdf", "end_effector"),
+                                         (DATA / "planar3r.urdf", "end_effector")])
 def test_the_shipped_and_test_urdfs_pass_the_validation(robot, frame):
     text, children = validate_urdf(robot)
     assert text == robot.read_text()
@@ -172,7 +174,8 @@ def test_a_moving_joint_with_a_massless_subtree_is_refused_naming_the_joint(tmp_
     end = PLANAR2R.index("</link>", start) + len("</link>")
     path = tmp_path / "massless.urdf"
     path.write_text(PLANAR2R[:start] + '<link name="link2"/>' + PLANAR2R[end:])
-    with pytest.raises(UrdfError, match=r"massless.urdf: the joint-space mass matrix M\(q\) is singular at q = \[.*\] rad: "
+    with pytest.raises(UrdfError, match=r"massless.urdf: the joint-space mass matrix M\(q\) is singular "
+                                         r"at q = \[.*\] rad: "
                                         r"its column of joint 'joint2' \(child link 'link2'\) degenerates"):
         _chain(path)
 
@@ -180,7 +183,8 @@ def test_a_moving_joint_with_a_massless_subtree_is_refused_naming_the_joint(tmp_
 def test_a_point_mass_on_its_joints_axis_is_refused_naming_the_joint(tmp_path):
     # link2's point mass at joint2's origin: no inertia about joint2's axis at any q
     path = _variant(tmp_path, LINK2_ORIGIN, LINK2_ORIGIN.replace('xyz="0.38 0 0"', 'xyz="0 0 0"'))
-    with pytest.raises(UrdfError, match=r"its column of joint 'joint2' \(child link 'link2'\) degenerates \(LDL\^T pivot"):
+    with pytest.raises(UrdfError,
+                       match=r"its column of joint 'joint2' \(child link 'link2'\) degenerates \(LDL\^T pivot"):
         _chain(path)
 
 

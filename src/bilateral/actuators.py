@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from bilateral.jit import njit
 
 __all__ = ["saturate", "saturate_into"]

@@ -27,9 +27,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from bilateral.jit import njit
 
 from bilateral.expression import MAX_STACK, Expression, evaluate_program_into, parse_expression
+from bilateral.jit import njit
 
 __all__ = [
     "DELAY_PROFILES",

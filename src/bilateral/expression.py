@@ -22,6 +22,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+
 from bilateral.jit import njit
 
 if TYPE_CHECKING:
@@ -183,7 +184,7 @@ def _run(program, t, stack):
         if not (0.0 <= code <= OP_ATAN2):
             return np.nan
         op = int(code)
-        if op == OP_CONST or op == OP_T:
+        if op in (OP_CONST, OP_T):
             if sp >= MAX_STACK:
                 return np.nan
             stack[sp] = program[2 * k + 1] if op == OP_CONST else t
@@ -330,7 +331,7 @@ def _run_dual(program, t, stack):
         if not (0.0 <= code <= OP_ATAN2):
             return np.nan, np.nan
         op = int(code)
-        if op == OP_CONST or op == OP_T:
+        if op in (OP_CONST, OP_T):
             if sp >= MAX_STACK:
                 return np.nan, np.nan
             if op == OP_CONST:

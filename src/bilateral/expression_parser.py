@@ -172,7 +172,7 @@ class _Text:
             code.append("**" if ch == "^" else " " if ch in "\t\r\n" else ch)
             origin.extend([i] * len(code[-1]))
         self.code = "".join(code).lstrip(" ")
-        self.origin = origin[len(origin) - len(self.code):] + [len(source)]
+        self.origin = [*origin[len(origin) - len(self.code):], len(source)]
 
     def span(self, node: ast.expr | ast.keyword) -> tuple[int, int]:
         """Source positions of a node's first character and just past its last."""

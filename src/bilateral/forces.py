@@ -21,9 +21,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from bilateral.jit import njit
 
 from bilateral.channel import table_value
+from bilateral.jit import njit
 
 __all__ = [
     "FORCE_PROFILES",

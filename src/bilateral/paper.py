@@ -41,7 +41,8 @@ def _panda_wall_claims(name: str, tr: Trajectory, summary: dict) -> list[Claim]:
                  f"{err[free].max() * 1e3:.4f} mm" if free.any() else f"the run ends at {t[-1]:g} s",
                  bool(free.any() and err[free].max() < 1e-3))]
     out.append(Claim(name, "the Panda touches the table and |X_l - X_r| stays bounded (< 0.2 m) in contact",
-                     f"contact {contact.mean() * 100:.1f} % of the run, max |X_l - X_r| = {err[contact].max() * 1e3:.1f} mm, "
+                     f"contact {contact.mean() * 100:.1f} % of the run, "
+                     f"max |X_l - X_r| = {err[contact].max() * 1e3:.1f} mm, "
                      f"max table force {np.max(tr['env_fz']) if 'env_fz' in tr.columns else float('nan'):.3f} N"
                      if contact.any() else "no contact", bool(contact.any() and err[contact].max() < 0.2)))
     out.append(Claim(name, "STE -> 0: |STE| < 1e-6 rad/s at the end", f"{ste[-1]:.2e} rad/s", bool(ste[-1] < 1e-6)))
@@ -62,7 +63,8 @@ def check_claims(name: str, tr: Trajectory, summary: dict) -> list[Claim]:
     lyap = summary["lyapunov_largest_increase"]
     v0 = abs(summary["lyapunov_initial"]) or 1.0
     if name in ("paper-s1", "paper-s2"):
-        out.append(Claim(name, "end-effectors converge: |X_l - X_r| < 1 mm at the end", f"{e_f * 1e3:.4f} mm", e_f < 1e-3))
+        out.append(Claim(name, "end-effectors converge: |X_l - X_r| < 1 mm at the end", f"{e_f * 1e3:.4f} mm",
+                         e_f < 1e-3))
         out.append(Claim(name, "sub-task tracking error -> 0: |STE| < 1e-5 at the end", f"{ste_f:.2e} rad/s",
                          ste_f < 1e-5))
     if name == "paper-s1":
@@ -89,7 +91,8 @@ def check_claims(name: str, tr: Trajectory, summary: dict) -> list[Claim]:
         co = tr["coordination_fx"][steady]
         rel = float(np.max(np.abs(fw - co) / np.maximum(np.abs(co), 1e-12))) if steady.any() else np.inf
         out.append(Claim(name, "contact happens and the X error stays bounded during contact",
-                         f"contact {contact.mean() * 100:.1f} % of the run, max |X_l - X_r| = {err[contact].max() * 1e3:.1f} mm"
+                         f"contact {contact.mean() * 100:.1f} % of the run, "
+                         f"max |X_l - X_r| = {err[contact].max() * 1e3:.1f} mm"
                          if contact.any() else "no contact", bool(contact.any() and np.isfinite(err).all())))
         out.append(Claim(name, "wall force tracks phi_1 p_1(e_r1) within 10 % in steady contact (60-90 s)",
                          f"max relative difference {rel * 100:.2f} %", rel < 0.10))
@@ -99,6 +102,7 @@ def check_claims(name: str, tr: Trajectory, summary: dict) -> list[Claim]:
         out.append(Claim(name, "after release |X_l - X_r| shrinks monotonically (110-150 s)",
                          f"largest rise between samples {rise:.2e} m", rise <= 1e-9))
         out.append(Claim(name, "|X_l - X_r| < 2 mm at 150 s", f"{e_f * 1e3:.3f} mm", e_f < 2e-3))
-        out.append(Claim(name, "sub-task tracking error -> 0 (Figure 15): |STE| < 1e-4 at the end", f"{ste_f:.2e} rad/s",
+        out.append(Claim(name, "sub-task tracking error -> 0 (Figure 15): |STE| < 1e-4 at the end",
+                         f"{ste_f:.2e} rad/s",
                          ste_f < 1e-4))
     return out

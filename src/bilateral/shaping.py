@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from bilateral.jit import njit
 
 __all__ = ["ALL_SHAPING_CODES", "LINEAR", "SHAPING_CODES", "shape", "shape_integral", "shape_value", "shaping_bound"]

@@ -150,7 +150,8 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None) -> Certif
         conditions.append(Condition(
             f"(31) {r.name}", "sigma_k,min >= 2 T beta_k phi_max J2_k,max", r.sigma_min, ">=", coef * phi_max,
             r.sigma_min >= coef * phi_max,
-            f"sigma_{r.name} >= {coef:.4g} phi_max (T = {T:.4g} s, beta = {r.dof}, J2_max = {r.jacobian2_max:.4g} m^2)"))
+            f"sigma_{r.name} >= {coef:.4g} phi_max "
+            f"(T = {T:.4g} s, beta = {r.dof}, J2_max = {r.jacobian2_max:.4g} m^2)"))
         fixed[r.name] = _fixed_bound(r, T, n_max)
     if c.kind == "pd":
         return _certify_pd(sc, T, dl, dr, phi_max, robots, conditions, gravity_fail)
@@ -161,7 +162,8 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None) -> Certif
         phi_diss[r.name] = fixed[r.name] - _fixed_bound(r, T, n_max, d)
     bound38 = min(fixed[k] - phi_diss[k] for k in fixed)
     conditions.append(Condition(
-        "(38)", "phi_max <= min_k (phi_k,fixed - phi_k,diss)", phi_max, "<=", bound38, phi_max <= bound38 and bound38 > 0,
+        "(38)", "phi_max <= min_k (phi_k,fixed - phi_k,diss)", phi_max, "<=", bound38,
+        phi_max <= bound38 and bound38 > 0,
         "phi_fixed: local {:.4g}, remote {:.4g}; phi_diss: local {:.3g}, remote {:.3g}{}".format(
             fixed["local"], fixed["remote"], phi_diss["local"], phi_diss["remote"],
             "" if dissipation else " (no run given: phi_diss = 0)")))

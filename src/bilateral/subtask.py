@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from bilateral.jit import njit
 
 __all__ = [

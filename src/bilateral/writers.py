@@ -15,7 +15,7 @@ import tomli_w
 from bilateral.scenario import Scenario, scenario_to_dict
 from bilateral.sim.trajectory import Trajectory
 
-__all__ = ["read_trajectory", "write_json", "write_scenario", "retuned_toml", "write_text_atomic", "write_trajectory"]
+__all__ = ["read_trajectory", "retuned_toml", "write_json", "write_scenario", "write_text_atomic", "write_trajectory"]
 
 
 def write_trajectory(traj: Trajectory, path: Path) -> Path:

@@ -9,8 +9,8 @@ For the local robot ``zeta_l = 0``, so ``tau_l = G_l - J_l^T Phi P(e_l) - Sigma_
 from __future__ import annotations
 
 import numpy as np
-from bilateral.jit import njit
 
+from bilateral.jit import njit
 from bilateral.shaping import ALL_SHAPING_CODES, shape_value
 
 __all__ = ["npd_torque", "npd_torque_numpy"]

@@ -18,8 +18,7 @@ from PIL import Image
 
 from . import style as st
 from .context import Columns, FigureContext
-from .workspace import (coords, draw_plane, draw_wall, robot_handles, scene, setup_3d,
-                        wall_handles)
+from .workspace import coords, draw_plane, draw_wall, robot_handles, scene, setup_3d, wall_handles
 
 __all__ = ["GIF_FRAME_MS", "GIF_MAX_FRAMES", "draw_animation"]
 

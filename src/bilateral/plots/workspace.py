@@ -88,7 +88,7 @@ class Robot:
         else:
             planar = forward_kinematics(self.q, ctx.link_lengths(side) or ())
             if self.dim == 3:
-                planar = np.concatenate([planar, np.zeros(planar.shape[:2] + (1,))], axis=2)
+                planar = np.concatenate([planar, np.zeros((*planar.shape[:2], 1))], axis=2)
             self.all_points = planar
             self.tip = planar[:, -1]
 

@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from bilateral.jit import njit
 
 __all__ = [

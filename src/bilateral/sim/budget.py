@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from bilateral.scenario import Scenario, ScenarioError
 from bilateral.sim.trajectory import trajectory_columns
 
-__all__ = ["Budget", "LongRunWarning", "ResourceError", "default_memory_limit", "estimate", "check"]
+__all__ = ["Budget", "LongRunWarning", "ResourceError", "check", "default_memory_limit", "estimate"]
 
 FLOAT = 8  # bytes
 WORKSPACE_SAMPLES = 4096  # as bilateral.sim.plan.WORKSPACE_SAMPLES
@@ -89,7 +89,7 @@ def _steps(sc: Scenario, step: float) -> int:
     ratio = sc.solver.record_every / step
     extra = 0 if abs(ratio - round(ratio)) < 1e-6 * max(1.0, ratio) else records
     knots = sum(len(sc.operator_force(a).breakpoints()) for a in sc.task_axes)
-    return int(math.ceil(sc.duration / step * (1 + 1e-9))) + extra + knots + 1
+    return math.ceil(sc.duration / step * (1 + 1e-9)) + extra + knots + 1
 
 
 def estimate(sc: Scenario, step: float | None = None) -> Budget:

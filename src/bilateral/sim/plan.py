@@ -17,9 +17,9 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from bilateral.jit import njit
 
 from bilateral import forces as fo
+from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
 from bilateral.scenario import Scenario
 from bilateral.shaping import ALL_SHAPING_CODES
@@ -164,7 +164,7 @@ def breakpoints(sc: Scenario) -> list[float]:
 def time_grid(duration: float, step: float, record_every: float, extra_knots: list[float]):
     """Step boundaries: uniform steps of at most ``step`` between consecutive knots (output
     times and breakpoints). Returns ``(t_grid, record_index)``."""
-    n_rec = int(math.floor(duration / record_every + 1e-9))
+    n_rec = math.floor(duration / record_every + 1e-9)
     rec_t = np.arange(n_rec + 1) * record_every
     knots = np.unique(np.concatenate([rec_t, np.asarray(extra_knots, dtype=float), [duration]]))
     tol = 1e-9 * max(duration, 1.0)

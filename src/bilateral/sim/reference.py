@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from bilateral import forces as fo
 from bilateral.channel import delay_value
 from bilateral.controllers.npd import npd_torque_numpy
-from bilateral import forces as fo
 from bilateral.forces import force_value, wall_force
 from bilateral.robots.urdf import robot_terms
 from bilateral.scenario import Scenario

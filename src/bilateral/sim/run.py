@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from bilateral.scenario import Scenario, ScenarioError
-from bilateral.sim import kernel as K
 from bilateral.sim import budget
+from bilateral.sim import kernel as K
 from bilateral.sim.plan import Plan, compile_plan, default_step, fastest_modes
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
 
