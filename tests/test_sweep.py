@@ -1,6 +1,7 @@
 """Sweeps: the grid and its validation, overrides and seeds, point statuses, and ``run_sweep`` on
 Dask -- a LocalCluster, a scheduler and workers as separate processes, a worker killed mid-sweep,
-and the sweep itself killed with SIGKILL and resumed.
+the sweep itself killed with SIGKILL and resumed, two sweeps into one folder, unreadable parts,
+the bookkeeping of a long sweep and the options that are refused.
 
 Every point runs paper-s1 cut to a few seconds (~0.01 s a point once the kernels are compiled).
 The ``kernels`` fixture compiles them in this process first, so that the worker processes started
@@ -46,7 +47,7 @@ from bilateral.sweep import (
     parse_vary,
     run_batch,
 )
-from bilateral.sweep_runner import read_results, run_sweep
+from bilateral.sweep_runner import SweepWarning, read_results, run_sweep
 
 DURATION = 3.0
 DASK = Path(sys.executable).with_name("dask")  # the venv's `dask` command
@@ -97,7 +98,7 @@ def _results(out: Path) -> list[dict]:
 
 def _assert_one_row_per_point(out: Path, spec) -> list[dict]:
     rows = _results(out)
-    expected = [p.point_id(spec.axes) for p in spec.points()]
+    expected = [spec.point_id(p) for p in spec.points()]
     assert [r["point"] for r in rows] == list(range(len(expected)))
     assert [r["point_id"] for r in rows] == expected  # unique: the grid's ids are distinct
     assert len(set(expected)) == len(expected)
@@ -236,7 +237,7 @@ def test_grid_is_the_product_first_axis_slowest_each_point_repeated_over_seeds(b
     assert [(*p.values, p.seed) for p in points] == expected
     assert [p.index for p in points] == list(range(18))
     assert spec.overrides(points[7]) == {"controller.phi": 2, "controller.b": 0.5}
-    assert len({p.point_id(spec.axes) for p in points}) == 18
+    assert len({spec.point_id(p) for p in points}) == 18
     # without --seeds: one point per grid value, the scenario's own seed
     assert [p.seed for p in make_spec(base, ["controller.phi=1,2"], [], None).points()] == [None, None]
 
@@ -251,6 +252,11 @@ BAD_SPECS = [
                  id="varied-twice"),
     pytest.param([], [], 0, "--seeds 0: expected an integer >= 1", id="seeds-0"),
     pytest.param([], ["controler.phi=1"], None, "unknown path 'controler.phi'", id="set-unknown-path"),
+    # each value is valid with the other axis at its first value; only the pair is not (a small
+    # grid checks every point)
+    pytest.param(["channel.forward.offset=0.3,0.05", "channel.forward.amplitude=0.05,0.2"], [], None,
+                 r"point 3 \(channel.forward.offset=0.05, channel.forward.amplitude=0.2\).*delay cannot be negative",
+                 id="invalid-combination"),
 ]
 
 
@@ -271,7 +277,11 @@ def test_invalid_spec_raises_sweep_error_before_anything_runs(base, nothing_runs
         make_spec(base, vary, sets, seeds)
 
 
-@pytest.mark.parametrize(("vary", "sets", "seeds", "message"), BAD_SPECS)
+# --seeds 0 on the command line is a usage error of the argument parser (cli.py), not of make_spec
+BAD_SWEEP_COMMANDS = [p for p in BAD_SPECS if p.id != "seeds-0"]
+
+
+@pytest.mark.parametrize(("vary", "sets", "seeds", "message"), BAD_SWEEP_COMMANDS)
 def test_invalid_sweep_command_exits_2_and_writes_nothing(tmp_path, capsys, nothing_runs, vary, sets, seeds,
                                                           message):
     out = tmp_path / "out"
@@ -439,7 +449,7 @@ def test_sweeps_sharing_a_scheduler_do_not_share_results(base, remote_scheduler,
         # the first sweep, still running on the shared scheduler: exactly the task run_sweep submits
         points = first.points()
         held = other.submit(run_batch, first.base, first.axes, points, pure=False,
-                            key=f"bilateral-batch-{points[0].point_id(first.axes)}")
+                            key=f"bilateral-batch-{first.point_id(points[0])}")
         assert [r["message"] for r in held.result(timeout=60)] == ["finished at t = 3 s"] * 2
         run_sweep(second, tmp_path / "second", scheduler=remote_scheduler, batch_size=2, progress=False)
     assert [r["message"] for r in _results(tmp_path / "second")] == ["finished at t = 4 s"] * 2
@@ -529,3 +539,227 @@ def test_switching_the_subtask_off_drops_its_fields(base):
     raw = apply_overrides(base, {"subtask.kind": "none"})
     assert raw["subtask"] == {"kind": "none"}
     assert parse_scenario(raw).subtask.kind == "none"
+
+
+# ------------------------------------------------------------------- 8. two sweeps, one folder
+
+
+def test_point_id_is_a_hash_of_the_whole_resolved_point(base):
+    three = make_spec(base, ["controller.phi=1,2"], [], None)
+    four = make_spec(dict(base, duration=4.0), ["controller.phi=1,2"], [], None)  # same grid, other base
+    ids3, ids4 = [three.point_id(p) for p in three.points()], [four.point_id(p) for p in four.points()]
+    assert len(set(ids3 + ids4)) == 4
+    assert ids3 == [make_spec(base, ["controller.phi=1,2"], [], None).point_id(p) for p in three.points()]
+    # the same resolved scenario has the same key, however the sweep reached it
+    via_set = make_spec(base, ["controller.b=1"], ["controller.phi=1.0"], None)  # b = 1 is the base's own
+    assert via_set.point_id(via_set.point(0)) == ids3[0]
+
+
+def test_a_second_sweep_into_a_folder_in_use_fails_at_once_and_the_first_is_intact(base, remote_scheduler,
+                                                                                   tmp_path):
+    # 20 s points (~0.15 s each) one at a time: the first sweep is still running when the second starts
+    spec = make_spec(dict(base, duration=20.0), ["controller.phi=0.5:4:16"], [], None)
+    out = tmp_path / "sweep"
+    outcome: dict = {}
+
+    def first():
+        try:
+            outcome["summary"] = run_sweep(spec, out, scheduler=remote_scheduler, batch_size=1, progress=False)
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the test thread
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=first, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 60
+    while not _parts(out) and thread.is_alive():
+        assert time.monotonic() < deadline, "no part written in 60 s"
+        time.sleep(0.01)
+    t0 = time.monotonic()
+    with pytest.raises(SweepError, match="another sweep holds .*sweep"):
+        run_sweep(spec, out, scheduler=remote_scheduler, batch_size=1, progress=False)  # the very same sweep
+    assert time.monotonic() - t0 < 2.0
+    assert thread.is_alive(), "the first sweep had finished: nothing was tested"
+    thread.join(timeout=120)
+    if "error" in outcome:
+        raise outcome["error"]
+    assert outcome["summary"]["computed"] == 16
+    _assert_one_row_per_point(out, spec)  # no point computed or written twice
+
+
+def test_a_resume_never_takes_another_sweeps_rows_for_its_own(base, remote_scheduler, tmp_path):
+    three = make_spec(base, ["controller.phi=1,2"], [], None)
+    four = make_spec(dict(base, duration=4.0), ["controller.phi=1,2"], [], None)  # same varied values
+    out = tmp_path / "sweep"
+    # rows of the 3 s sweep in the folder of the 4 s one, as two sweeps started at once leave them
+    (out / "parts").mkdir(parents=True)
+    pq.write_table(pa.Table.from_pylist(run_batch(three.base, three.axes, three.points())),
+                   out / "parts" / "part-0.parquet")
+    summary = run_sweep(four, out, scheduler=remote_scheduler, progress=False)
+    assert summary["resumed"] == 0 and summary["computed"] == 2
+    assert [r["message"] for r in _results(out)] == ["finished at t = 4 s"] * 2
+    assert [r["point_id"] for r in _results(out)] == [four.point_id(p) for p in four.points()]
+
+
+def test_an_unreadable_part_is_ignored_with_a_warning_and_its_points_recomputed(base, remote_scheduler, tmp_path):
+    spec = make_spec(base, ["controller.phi=1:3:6"], [], None)
+    out = tmp_path / "sweep"
+    run_sweep(spec, out, scheduler=remote_scheduler, batch_size=2, progress=False)
+    reference = _results(out)
+    parts = _parts(out)
+    assert len(parts) == 3
+    truncated, garbage = parts[0], parts[1]
+    truncated.write_bytes(truncated.read_bytes()[: truncated.stat().st_size // 2])  # a half-written file
+    garbage.write_bytes(b"PAR1 not a parquet file PAR1")
+    with pytest.warns(SweepWarning, match="cannot be read.*its points are recomputed") as caught:
+        summary = run_sweep(spec, out, scheduler=remote_scheduler, batch_size=2, progress=False)
+    assert len([w for w in caught if issubclass(w.category, SweepWarning)]) == 2
+    assert summary["resumed"] == 2 and summary["computed"] == 4 and len(summary["ignored_parts"]) == 2
+    assert [_metrics(r) for r in _assert_one_row_per_point(out, spec)] == [_metrics(r) for r in reference]
+    assert sorted(p.name for p in (out / "parts").glob("*.corrupt")) == sorted(
+        p.name + ".corrupt" for p in (truncated, garbage))
+
+
+# ---------------------------------------------------------- 9. bookkeeping of a long sweep
+
+
+def test_parts_are_read_once_per_run_and_results_rewritten_at_most_every_few_seconds(base, remote_scheduler,
+                                                                                     tmp_path, monkeypatch):
+    import bilateral.sweep_runner as runner
+
+    spec = make_spec(base, ["controller.phi=0.5:4:8"], [], None)
+    out = tmp_path / "sweep"
+    reads: list[str] = []
+    writes: list[str] = []
+    read_table, write_table = pq.read_table, runner._atomic_write_table
+
+    def counting_read(source, *args, **kwargs):
+        reads.append(Path(source).name)
+        return read_table(source, *args, **kwargs)
+
+    def counting_write(table, path):
+        writes.append(Path(path).name)
+        return write_table(table, path)
+
+    monkeypatch.setattr(pq, "read_table", counting_read)
+    monkeypatch.setattr(runner, "_atomic_write_table", counting_write)
+    monkeypatch.setattr(runner, "RESULTS_EVERY", 3600.0, raising=False)
+    summary = run_sweep(spec, out, scheduler=remote_scheduler, batch_size=1, progress=False)
+    assert summary["computed"] == 8
+    assert reads == []  # a fresh sweep keeps its rows; it never reads its own parts back
+    assert writes.count("results.parquet") <= 2  # after the first batch, then only at the end
+    assert len([w for w in writes if w.startswith("part-")]) == 8
+    _assert_one_row_per_point(out, spec)
+
+    reads.clear()
+    hashed = []
+    point_id = type(spec).point_id
+    monkeypatch.setattr(type(spec), "point_id", lambda self, p: hashed.append(p) or point_id(self, p))
+    again = run_sweep(spec, out, scheduler=remote_scheduler, batch_size=1, progress=False)
+    assert again["resumed"] == 8
+    assert sorted(reads) == sorted(p.name for p in _parts(out))  # each part read once
+    assert hashed == []  # its own parts (their metadata names the sweep) are not re-hashed point by point
+
+
+def test_a_million_point_grid_is_validated_per_axis_value_without_parsing_every_point(base, monkeypatch):
+    calls = []
+    parse = parse_scenario
+
+    def counting_parse(raw):
+        calls.append(1)
+        assert len(calls) <= 5000, "make_spec parses every point of a 10^6-point grid"
+        return parse(raw)
+
+    monkeypatch.setattr("bilateral.sweep.parse_scenario", counting_parse)
+    t0 = time.perf_counter()
+    spec = make_spec(base, ["controller.phi=0.5:4:1000", "controller.sigma_remote=6:9:1000"], [], None)
+    assert time.perf_counter() - t0 < 10.0
+    assert spec.n_points == 10**6
+    assert len(calls) <= 1 + 2000  # the base, then each value of each axis once
+    phi, sigma = spec.axes[0].values, spec.axes[1].values
+    assert spec.point(999_999).values == (4.0, 9.0) and spec.point(1000).values == (phi[1], 6.0)
+    assert spec.point(123_456).values == (phi[123], sigma[456])
+
+    # an invalid value deep in an axis is still refused before anything runs, naming its point
+    values = [f"{0.001 * k:.3f}" for k in range(1, 1001)]
+    values[500] = "x"
+    with pytest.raises(SweepError, match=r"point 500 \(controller.phi=0.5, controller.b='x'\).*controller.b"):
+        make_spec(base, ["controller.phi=0.5:4:1000", "controller.b=" + ",".join(values)], [], None)
+
+
+def test_in_a_large_grid_a_combination_invalid_only_together_fails_its_point_and_the_rest_run(base, kernels,
+                                                                                               monkeypatch):
+    monkeypatch.setattr("bilateral.sweep.FULL_CHECK_POINTS", 3, raising=False)  # these 4 points count as a large grid
+    spec = make_spec(base, ["channel.forward.offset=0.3,0.05", "channel.forward.amplitude=0.05,0.2"], [], None)
+    rows = run_batch(spec.base, spec.axes, spec.points())
+    assert [r["status"] for r in rows] == ["bounded", "bounded", "bounded", "failed"]
+    assert rows[3]["message"].startswith("ScenarioError: channel.forward: offset 0.05 - amplitude 0.2 < 0")
+    assert "expected offset >= amplitude" in rows[3]["message"]
+
+
+# ---------------------------------------------------------------- 10. options that are refused
+
+
+@pytest.fixture
+def no_cluster(monkeypatch):
+    """Starting or connecting to any Dask cluster fails the test."""
+    def boom(*args, **kwargs):
+        raise AssertionError("a Dask cluster was started or contacted before the options were checked")
+
+    monkeypatch.setattr("dask.distributed.LocalCluster", boom)
+    monkeypatch.setattr("dask.distributed.Client", boom)
+
+
+BAD_OPTIONS = [
+    pytest.param({"workers": -1}, r"--workers -1: expected an integer >= 1", id="workers--1"),
+    pytest.param({"workers": 0}, r"--workers 0: expected an integer >= 1", id="workers-0"),
+    pytest.param({"workers": 1.5}, r"--workers 1.5: expected an integer >= 1", id="workers-float"),
+    pytest.param({"batch_size": -1}, r"--batch-size -1: expected an integer >= 1", id="batch-size--1"),
+    pytest.param({"batch_size": 0}, r"--batch-size 0: expected an integer >= 1", id="batch-size-0"),
+    pytest.param({"scheduler": "not-an-address"}, r"--scheduler 'not-an-address': expected .*SCHEME://HOST:PORT",
+                 id="scheduler-no-port"),
+    pytest.param({"scheduler": "tcp://host:notaport"},
+                 r"--scheduler 'tcp://host:notaport': expected .*SCHEME://HOST:PORT", id="scheduler-bad-port"),
+    pytest.param({"scheduler": "tcp://127.0.0.1:99999"}, r"PORT = 99999: expected an integer 1..65535",
+                 id="scheduler-port-range"),
+    pytest.param({"scheduler": "udp://127.0.0.1:8786"}, r"unknown scheme 'udp'", id="scheduler-scheme"),
+]
+
+
+@pytest.mark.parametrize(("options", "message"), BAD_OPTIONS)
+def test_invalid_option_raises_sweep_error_before_anything_starts(base, tmp_path, no_cluster, options, message):
+    spec = make_spec(base, ["controller.phi=1,2"], [], None)
+    out = tmp_path / "sweep"
+    with pytest.raises(SweepError, match=message):
+        run_sweep(spec, out, progress=False, **options)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("address", ["not-an-address", "tcp://host:notaport"])
+def test_a_malformed_scheduler_address_on_the_command_line_fails_with_the_message(tmp_path, capsys, no_cluster,
+                                                                                   address):
+    # (--workers and --batch-size below 1 are refused by the argument parser itself)
+    out = tmp_path / "sweep"
+    argv = ["sweep", "paper-s1", "--duration", "3", "--vary", "controller.phi=1,2", "--out", str(out), "--quiet",
+            "--no-figures", "--scheduler", address]
+    assert main(argv) != 0
+    err = capsys.readouterr().err
+    assert f"bilateral sweep: --scheduler {address!r}: expected the address of a Dask scheduler" in err, err
+    assert not out.exists()
+
+
+def test_an_unreachable_scheduler_fails_within_seconds_with_a_clear_message(base, tmp_path):
+    spec = make_spec(base, ["controller.phi=1,2"], [], None)
+    address = f"tcp://{LOOPBACK}:{_free_port()}"  # nothing listens there
+    t0 = time.monotonic()
+    with pytest.raises(SweepError, match=rf"--scheduler '{address}': no Dask scheduler answered within 5 s"):
+        run_sweep(spec, tmp_path / "sweep", scheduler=address, progress=False)
+    assert time.monotonic() - t0 < 15.0
+
+
+def test_an_out_path_that_is_a_file_is_refused_naming_it(base, tmp_path, no_cluster):
+    spec = make_spec(base, ["controller.phi=1,2"], [], None)
+    out = tmp_path / "a-file"
+    out.write_text("not a folder")
+    with pytest.raises(SweepError, match=rf"--out {re.escape(str(out))}: cannot create the directory"):
+        run_sweep(spec, out, progress=False)
+    assert out.read_text() == "not a folder"

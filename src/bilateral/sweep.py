@@ -14,7 +14,20 @@ A sweep is a base scenario (its resolved TOML table) plus:
 keeps the fields the new kind also has (a sinusoid's ``offset`` and ``amplitude`` carry over
 to ``random``) and drops the others; switching ``controller.kind`` between ``npd`` and ``pd``
 carries the gain over (``phi`` <-> ``kp``); setting ``subtask.kind`` drops the fields the
-new cost does not take (``--set subtask.kind=none`` runs nP+D without the sub-task). Every point is validated before anything runs.
+new cost does not take (``--set subtask.kind=none`` runs nP+D without the sub-task).
+
+Validation, before anything runs (:func:`make_spec`): the base scenario with the ``--set``
+overrides, and every distinct value of each ``--vary`` axis with the other axes at their first
+value (and the first seed); when the grid has at most :data:`FULL_CHECK_POINTS` (10 000) points,
+every point. An invalid value is an error naming the point, the path and the expectation. A
+larger grid is not parsed point by point up front (10^6 points would take minutes): a
+combination that is invalid only together (an ``offset`` and an ``amplitude`` that make a delay
+negative) is found when its point runs, and that point gets status ``failed`` with the message.
+The points themselves are generated lazily from their index (:meth:`SweepSpec.point`).
+
+Each point is keyed by ``point_id``, a hash of the whole resolved point: the full scenario table
+after the overrides and the seed (so two sweeps that vary the same values of different base
+scenarios never share a key).
 
 Status of a point (also in the README):
 
@@ -34,20 +47,19 @@ import json
 import math
 import time
 import tomllib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from bilateral.lyapunov import largest_increase
+from bilateral.metrics import run_metrics
 from bilateral.scenario import ScenarioError, parse_scenario, scenario_to_dict
 from bilateral.sim.run import simulate
-from bilateral.sim.trajectory import position_error
-from bilateral.stability import certify
-from bilateral.summary import time_to_converge
 
 __all__ = [
     "BACKWARD_SEED_OFFSET",
+    "FULL_CHECK_POINTS",
     "METRIC_COLUMNS",
     "Axis",
     "Point",
@@ -57,10 +69,12 @@ __all__ = [
     "evaluate_point",
     "parse_assignment",
     "parse_vary",
+    "resolve_point",
     "run_batch",
 ]
 
 BACKWARD_SEED_OFFSET = 100_000
+FULL_CHECK_POINTS = 10_000  # up to this many points, make_spec validates every one
 DELAY_KEYS = {
     "constant": {"kind", "value"},
     "sinusoid": {"kind", "offset", "amplitude", "frequency", "phase"},
@@ -181,30 +195,85 @@ def apply_overrides(base: dict, overrides: dict[str, Any], seed: int | None = No
 
 @dataclass(frozen=True)
 class Point:
-    """One grid point: its index, the varied values and the seed."""
+    """One grid point: its index, the varied values (one per axis) and the seed."""
 
     index: int
     values: tuple  # one per axis
     seed: int | None
 
-    def point_id(self, axes: tuple[Axis, ...]) -> str:
-        key = json.dumps({"v": {a.path: v for a, v in zip(axes, self.values)}, "seed": self.seed}, sort_keys=True)
-        return hashlib.sha1(key.encode()).hexdigest()[:16]
+
+def _digest(obj: Any) -> str:
+    return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def resolve_point(base: dict, axes: tuple[Axis, ...], point: Point) -> tuple[dict | None, str, str | None]:
+    """The scenario table of a point and its key.
+
+    Returns
+    -------
+    (table, point_id, error)
+        ``table``: the base with the point's overrides and seed applied (None if they cannot
+        be applied; ``error`` then says why). ``point_id``: a hash of ``table`` (of the base,
+        the overrides and the seed when there is no table).
+    """
+    overrides = {a.path: v for a, v in zip(axes, point.values)}
+    try:
+        raw = apply_overrides(base, overrides, point.seed)
+    except SweepError as exc:
+        return None, _digest({"unresolved": {"base": base, "overrides": overrides, "seed": point.seed}}), \
+            f"SweepError: {exc}"
+    return raw, _digest({"scenario": raw}), None
 
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """A validated sweep: base table (with ``--set`` applied), axes and seeds."""
+    """A validated sweep: base table (with ``--set`` applied), axes and seeds.
+
+    The points are not stored: point ``i`` is computed from its index (first axis slowest, the
+    seeds innermost), so a grid of any size costs nothing until it runs.
+    """
 
     base: dict
     axes: tuple[Axis, ...]
     seeds: int | None
 
+    @property
+    def n_points(self) -> int:
+        """Number of points: the product of the axis lengths times the number of seeds."""
+        return math.prod(len(a.values) for a in self.axes) * (self.seeds or 1)
+
+    def point(self, index: int) -> Point:
+        """Point ``index`` (0 <= index < n_points)."""
+        if not 0 <= index < self.n_points:
+            raise IndexError(f"point {index}: expected 0 <= index < {self.n_points}")
+        grid, s = divmod(index, self.seeds or 1)
+        values = []
+        for axis in reversed(self.axes):
+            grid, j = divmod(grid, len(axis.values))
+            values.append(axis.values[j])
+        return Point(index, tuple(reversed(values)), s if self.seeds else None)
+
+    def iter_points(self, start: int = 0) -> Iterator[Point]:
+        """The points from ``start`` on, generated one at a time."""
+        return (self.point(i) for i in range(start, self.n_points))
+
     def points(self) -> list[Point]:
-        return build_points(self.axes, self.seeds)
+        """Every point, as a list (prefer :meth:`iter_points` for a large grid)."""
+        return list(self.iter_points())
 
     def overrides(self, point: Point) -> dict[str, Any]:
         return {a.path: v for a, v in zip(self.axes, point.values)}
+
+    def resolve(self, point: Point) -> dict:
+        """The point's scenario table (raises SweepError if its overrides do not apply)."""
+        raw, _, error = resolve_point(self.base, self.axes, point)
+        if raw is None:
+            raise SweepError((error or "").removeprefix("SweepError: "))
+        return raw
+
+    def point_id(self, point: Point) -> str:
+        """The point's key: a hash of its whole resolved scenario table (see :func:`resolve_point`)."""
+        return resolve_point(self.base, self.axes, point)[1]
 
     def fingerprint(self) -> str:
         """Identifies the sweep (base scenario, axes, seeds): a resumed sweep must match it."""
@@ -215,21 +284,24 @@ class SweepSpec:
 
 def build_points(axes: tuple[Axis, ...], seeds: int | None) -> list[Point]:
     """The product of the axes (first axis slowest), each repeated over the seeds."""
-    grids = [a.values for a in axes]
-    shape = [len(g) for g in grids]
-    out = []
-    seed_list = list(range(seeds)) if seeds else [None]
-    for flat in range(int(np.prod(shape)) if shape else 1):
-        idx = np.unravel_index(flat, shape) if shape else ()
-        values = tuple(g[i] for g, i in zip(grids, idx))
-        for s in seed_list:
-            out.append(Point(len(out), values, s))
-    return out
+    return SweepSpec({}, tuple(axes), seeds).points()
+
+
+def _reference_indices(spec: SweepSpec) -> list[int]:
+    """The points that hold every distinct value of each axis with the other axes at their
+    first value and the first seed."""
+    n_seeds = spec.seeds or 1
+    out = {0}
+    stride = n_seeds
+    for axis in reversed(spec.axes):
+        out.update(j * stride for j in range(len(axis.values)))
+        stride *= len(axis.values)
+    return sorted(out)
 
 
 def make_spec(base: dict, vary: list[str], sets: list[str], seeds: int | None) -> SweepSpec:
-    """Parse and validate a sweep; every point is validated here, before anything runs."""
-    if seeds is not None and seeds < 1:
+    """Parse and validate a sweep before anything runs (what is checked: the module docstring)."""
+    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
         raise SweepError(f"--seeds {seeds}: expected an integer >= 1")
     base = copy.deepcopy(base)
     for s in sets:
@@ -247,9 +319,10 @@ def make_spec(base: dict, vary: list[str], sets: list[str], seeds: int | None) -
         parse_scenario(base)
     except ScenarioError as exc:
         raise SweepError(f"--set: {exc}") from None
-    for point in spec.points():
+    checked = spec.iter_points() if spec.n_points <= FULL_CHECK_POINTS else map(spec.point, _reference_indices(spec))
+    for point in checked:
         try:
-            parse_scenario(apply_overrides(base, spec.overrides(point), point.seed))
+            parse_scenario(spec.resolve(point))
         except (ScenarioError, SweepError) as exc:
             shown = ", ".join(f"{k}={v!r}" for k, v in spec.overrides(point).items())
             raise SweepError(f"point {point.index} ({shown}): {exc}") from None
@@ -260,52 +333,62 @@ def _nan(x) -> float:
     return float("nan") if x is None else float(x)
 
 
-def evaluate_point(raw: dict) -> dict:
-    """Run one scenario table and return its metrics (see ``METRIC_COLUMNS``)."""
-    t0 = time.perf_counter()
+def _failed_row(message: str) -> dict:
     row: dict[str, Any] = dict.fromkeys(METRIC_COLUMNS, float("nan"))
-    row.update(status="failed", message="", theorem1_holds=False, theorem1_verdict="")
+    row.update(status="failed", message=message, theorem1_holds=False, theorem1_verdict="")
+    return row
+
+
+def evaluate_point(raw: dict) -> dict:
+    """Run one scenario table and return its metrics (see ``METRIC_COLUMNS``).
+
+    The numbers and the Theorem 1 certificate are those of :func:`bilateral.metrics.run_metrics`
+    (as in ``summary.json``); ``saturated_fraction_local/remote`` is the fraction of samples in
+    which any actuator of that robot saturates.
+    """
+    t0 = time.perf_counter()
     try:
         sc = parse_scenario(raw)
-        cert = certify(sc)
-        by = {c.name: c for c in cert.conditions}
-        row.update(theorem1_holds=bool(cert.holds), theorem1_verdict=cert.verdict,
-                   margin_31_local=by["(31) local"].margin, margin_31_remote=by["(31) remote"].margin,
-                   margin_38=by["(38)"].margin if "(38)" in by else float("nan"))
         res = simulate(sc, progress=False)
-        tr = res.trajectory
-        row["message"] = res.message
-        if len(tr):
-            err = position_error(tr)
-            n, m = sc.local.dof, sc.remote.dof
-            sat_l = np.any(np.abs(tr.block("local_tau_cmd", n)) > np.asarray(sc.local.torque_limit), axis=1)
-            sat_r = np.any(np.abs(tr.block("remote_tau_cmd", m)) > np.asarray(sc.remote.torque_limit), axis=1)
-            conv = time_to_converge(tr.t, err) if res.status == "finished" else None
-            row.update(final_position_error=float(err[-1]), peak_position_error=float(np.max(err)),
-                       time_to_converge_1mm=_nan(conv), saturated_fraction_local=float(sat_l.mean()),
-                       saturated_fraction_remote=float(sat_r.mean()),
-                       lyapunov_largest_increase=largest_increase(tr["lyapunov"]))
+        m = run_metrics(res)
+        by = {c.name: c for c in m.certificate.conditions}
+        row = _failed_row(res.message)
+        row.update(theorem1_holds=bool(m.certificate.holds), theorem1_verdict=m.certificate.verdict,
+                   margin_31_local=by["(31) local"].margin, margin_31_remote=by["(31) remote"].margin,
+                   margin_38=by["(38)"].margin if "(38)" in by else float("nan"),
+                   final_position_error=_nan(m.final_position_error), peak_position_error=_nan(m.peak_position_error),
+                   time_to_converge_1mm=_nan(m.time_to_converge_1mm),
+                   saturated_fraction_local=_nan(m.saturated_any_local),
+                   saturated_fraction_remote=_nan(m.saturated_any_remote),
+                   lyapunov_largest_increase=_nan(m.lyapunov_largest_increase))
         if res.status != "finished":
             row["status"] = "diverged"
-        elif not math.isnan(row["time_to_converge_1mm"]):
+        elif m.time_to_converge_1mm is not None:
             row["status"] = "converged"
         else:
             row["status"] = "bounded"
     except Exception as exc:  # noqa: BLE001 - a failed point records its cause and the sweep goes on
-        row.update(status="failed", message=f"{type(exc).__name__}: {exc}")
+        row = _failed_row(f"{type(exc).__name__}: {exc}")
     row["point_seconds"] = time.perf_counter() - t0
     return row
 
 
 def run_batch(base: dict, axes: tuple[Axis, ...], points: list[Point]) -> list[dict]:
-    """Evaluate a batch of points (the unit of work sent to a Dask worker)."""
+    """Evaluate a batch of points (the unit of work sent to a Dask worker).
+
+    A point whose overrides cannot be applied gets status ``failed`` with the reason; the
+    batch goes on.
+    """
     rows = []
     for point in points:
-        overrides = {a.path: v for a, v in zip(axes, point.values)}
-        row = {"point": point.index, "point_id": point.point_id(axes), "seed": -1 if point.seed is None else point.seed}
+        raw, point_id, error = resolve_point(base, axes, point)
+        row = {"point": point.index, "point_id": point_id, "seed": -1 if point.seed is None else point.seed}
         for a, v in zip(axes, point.values):
             row[a.path] = v
-        row.update(evaluate_point(apply_overrides(base, overrides, point.seed)))
+        if raw is None:
+            row.update(_failed_row(error or "overrides could not be applied"), point_seconds=0.0)
+        else:
+            row.update(evaluate_point(raw))
         rows.append(row)
     return rows
 

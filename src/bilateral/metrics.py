@@ -1,0 +1,134 @@
+"""The metrics of one run, computed once: ``summary.json`` (:func:`bilateral.summary.summarize`)
+and a sweep's row (:func:`bilateral.sweep.evaluate_point`) both read them from
+:func:`run_metrics`, so the two cannot disagree on a number or on Theorem 1.
+
+* position error ``||X_l - X_r||`` [m]: its final and its peak value over the run;
+* time to converge within :data:`CONVERGENCE_RADIUS` (1 mm) [s]: the first time after which
+  the error stays below the radius to the end of the run (None if it never does, or if the
+  run did not finish: a diverged run has no end to converge to);
+* saturation: per joint, the fraction of output samples in which that joint's commanded
+  torque exceeds its limit ``|tau_cmd,i| > B_i`` (eq. 2), and per robot the fraction in which
+  *any* of its actuators does;
+* the largest increase of the Lyapunov function ``V`` along the run [J];
+* the largest dissipation term ``max_t max_i |(M zetadot + C zeta)_i|`` of the remote robot
+  [N m] over the finite samples (Remark 5);
+* the Theorem 1 certificate with that dissipation (``phi_diss`` of condition (38)); a run
+  without samples is certified without it (``phi_diss = 0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bilateral.lyapunov import largest_increase
+from bilateral.sim.run import RunResult
+from bilateral.sim.trajectory import position_error
+from bilateral.stability import Certificate, certify
+
+__all__ = ["CONVERGENCE_RADIUS", "RunMetrics", "run_metrics", "time_to_converge"]
+
+CONVERGENCE_RADIUS = 1e-3  # m
+
+
+def time_to_converge(t: np.ndarray, err: np.ndarray, radius: float = CONVERGENCE_RADIUS) -> float | None:
+    """First time after which ``err`` stays below ``radius`` to the end.
+
+    Parameters
+    ----------
+    t : (k,) array
+        Sample times [s].
+    err : (k,) array
+        Error at those times [m].
+    radius : float
+        Convergence radius [m].
+
+    Returns
+    -------
+    float or None
+        The time [s]; ``t[0]`` if the error is inside from the start; None if the last sample
+        is outside (never converged).
+    """
+    outside = np.nonzero(~(np.asarray(err) < radius))[0]  # NaN counts as outside
+    if outside.size == 0:
+        return float(t[0])
+    last = outside[-1]
+    return None if last == len(t) - 1 else float(t[last + 1])
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """The metrics of one run (see the module docstring). Quantities that need samples are
+    None for a run without any.
+
+    Attributes
+    ----------
+    samples : int
+        Recorded output samples.
+    final_position_error, peak_position_error : float or None
+        ``||X_l - X_r||`` at the last sample and its maximum over the run [m].
+    time_to_converge_1mm : float or None
+        [s]; None: never within 1 mm to the end, or the run did not finish.
+    saturated_fraction_local, saturated_fraction_remote : tuple of float or None
+        Per joint, fraction of samples (0..1) in which that joint saturates.
+    saturated_any_local, saturated_any_remote : float or None
+        Fraction of samples (0..1) in which any joint of that robot saturates.
+    lyapunov_largest_increase : float or None
+        ``max_t (V(t) - min_{s <= t} V(s))`` [J].
+    max_dissipation_remote : float or None
+        Largest finite sample of ``dissipation_remote`` [N m].
+    certificate : Certificate
+        Theorem 1 with ``dissipation = {"local": 0, "remote": max_dissipation_remote}``.
+    """
+
+    samples: int
+    final_position_error: float | None
+    peak_position_error: float | None
+    time_to_converge_1mm: float | None
+    saturated_fraction_local: tuple[float, ...] | None
+    saturated_fraction_remote: tuple[float, ...] | None
+    saturated_any_local: float | None
+    saturated_any_remote: float | None
+    lyapunov_largest_increase: float | None
+    max_dissipation_remote: float | None
+    certificate: Certificate
+
+
+def run_metrics(result: RunResult) -> RunMetrics:
+    """The metrics of a run.
+
+    Parameters
+    ----------
+    result : RunResult
+        A result of :func:`bilateral.sim.run.simulate` (it carries its scenario).
+
+    Returns
+    -------
+    RunMetrics
+    """
+    sc = result.scenario
+    if sc is None:
+        raise ValueError("run_metrics: the RunResult carries no scenario (expected one from simulate)")
+    tr = result.trajectory
+    if len(tr) == 0:
+        return RunMetrics(0, None, None, None, None, None, None, None, None, None, certify(sc))
+    err = position_error(tr)
+    sat_l = np.abs(tr.block("local_tau_cmd", sc.local.dof)) > np.asarray(sc.local.torque_limit)
+    sat_r = np.abs(tr.block("remote_tau_cmd", sc.remote.dof)) > np.asarray(sc.remote.torque_limit)
+    diss_samples = np.asarray(tr["dissipation_remote"], dtype=float)
+    diss_samples = diss_samples[np.isfinite(diss_samples)]
+    diss = float(diss_samples.max()) if diss_samples.size else 0.0
+    return RunMetrics(
+        samples=len(tr),
+        final_position_error=float(err[-1]),
+        peak_position_error=float(np.max(err)),
+        time_to_converge_1mm=time_to_converge(tr.t, err) if result.status == "finished" else None,
+        saturated_fraction_local=tuple(float(x) for x in sat_l.mean(axis=0)),
+        saturated_fraction_remote=tuple(float(x) for x in sat_r.mean(axis=0)),
+        saturated_any_local=float(np.any(sat_l, axis=1).mean()),
+        saturated_any_remote=float(np.any(sat_r, axis=1).mean()),
+        lyapunov_largest_increase=largest_increase(tr["lyapunov"]),
+        max_dissipation_remote=diss,
+        certificate=certify(sc, dissipation={"local": 0.0, "remote": diss}),
+    )
