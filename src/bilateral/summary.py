@@ -29,9 +29,12 @@ def summarize(result: RunResult) -> dict:
         raise ValueError("summarize: the RunResult carries no scenario (expected one from simulate)")
     tr = result.trajectory
     n, m = sc.local.dof, sc.remote.dof
-    out: dict = {"scenario": sc.name, "local_dof": n, "remote_dof": m, "status": result.status, "message": result.message,
+    out: dict = {"scenario": sc.name, "local_dof": n, "remote_dof": m, "status": result.status,
+                 "message": result.message,
                  "step": result.step, "steps": result.steps, "nfev": result.nfev,
-                 "kernel_seconds": result.wall_seconds, "contact_events": result.contact_events, "seed": sc.seed}
+                 "kernel_seconds": result.wall_seconds, "compile_seconds": result.compile_seconds,
+                 "step_reason": result.plan.step_reason if result.plan is not None else "",
+                 "contact_events": result.contact_events, "seed": sc.seed}
     if len(tr) == 0:
         return out
     metrics = run_metrics(result)
