@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pathlib
 from dataclasses import replace
 
 import pytest
@@ -25,3 +26,24 @@ def short_s1():
 @pytest.fixture
 def short_s3():
     return shortened("paper-s3", 2.0)
+
+
+def capture_figures(mp: pytest.MonkeyPatch) -> dict:
+    """Record, by file name, every matplotlib figure saved while ``mp`` is active."""
+    from matplotlib.figure import Figure
+
+    figures: dict = {}
+    savefig = Figure.savefig
+
+    def spy(fig, fname, *args, **kwargs):
+        figures[pathlib.Path(fname).name] = fig
+        return savefig(fig, fname, *args, **kwargs)
+
+    mp.setattr(Figure, "savefig", spy)
+    return figures
+
+
+@pytest.fixture
+def captured(monkeypatch):
+    """Figures saved as PNG, keyed by file name."""
+    return capture_figures(monkeypatch)

@@ -20,6 +20,7 @@ from bilateral.plots.workspace import forward_kinematics
 from bilateral.scenario import load_scenario
 from bilateral.sim.run import RunResult, simulate
 from bilateral.sim.trajectory import Trajectory
+from conftest import capture_figures as _capture_figures
 
 LOCAL_LINKS = [0.5, 0.4]
 REMOTE_LINKS = [0.4, 0.35, 0.25]
@@ -176,17 +177,6 @@ MIN_PIXELS_PER_COLOR = 150
 MIN_COLORED_FRACTION = 0.001
 
 
-def _capture_figures(mp: pytest.MonkeyPatch) -> dict[str, Figure]:
-    """Record, by file name, every figure saved while ``mp`` is active."""
-    figures: dict[str, Figure] = {}
-    savefig = Figure.savefig
-
-    def spy(fig, fname, *args, **kwargs):
-        figures[pathlib.Path(fname).name] = fig
-        return savefig(fig, fname, *args, **kwargs)
-
-    mp.setattr(Figure, "savefig", spy)
-    return figures
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from matplotlib.colors import to_rgb
-from matplotlib.figure import Figure
 from PIL import Image
 
 from bilateral import plots
@@ -204,20 +203,6 @@ def few_frames(monkeypatch):
     """Cap the GIF at 20 frames: keeps the slow animation tests short."""
     monkeypatch.setattr(animation, "GIF_MAX_FRAMES", 20)
     return 20
-
-
-@pytest.fixture
-def captured(monkeypatch):
-    """Figures saved as PNG, keyed by file name."""
-    figures: dict[str, Figure] = {}
-    savefig = Figure.savefig
-
-    def spy(fig, fname, *args, **kwargs):
-        figures[pathlib.Path(fname).name] = fig
-        return savefig(fig, fname, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, "savefig", spy)
-    return figures
 
 
 def _count_near(rgb: np.ndarray, color, tol: int = 12) -> int:

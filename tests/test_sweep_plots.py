@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import pathlib
-
 import numpy as np
 import pytest
 from matplotlib.colors import LogNorm, to_rgba
@@ -207,20 +205,6 @@ def test_errors(tmp_path):
 
 
 # ----------------------------------------------------------------------------- heatmap colour
-@pytest.fixture
-def captured(monkeypatch):
-    """Figures saved as PNG, keyed by file name."""
-    figures: dict[str, Figure] = {}
-    savefig = Figure.savefig
-
-    def spy(fig, fname, *args, **kwargs):
-        figures[pathlib.Path(fname).name] = fig
-        return savefig(fig, fname, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, "savefig", spy)
-    return figures
-
-
 def _cell_values(t: dict, name: str, reduce=np.median) -> np.ndarray:
     """The (amplitude, phi) grid of ``reduce`` over each cell's finite values of ``name``."""
     xs, ys = np.unique(t[PHI]), np.unique(t[AMP])
