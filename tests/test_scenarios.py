@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import shortened
 
 from bilateral.lyapunov import largest_increase
 from bilateral.paper import check_claims
 from bilateral.scenario import SCENARIOS, load_scenario
 from bilateral.sim.run import simulate
 from bilateral.summary import summarize
+from conftest import shortened
 
 
 @pytest.mark.parametrize("name", SCENARIOS)

@@ -187,18 +187,13 @@ def _cmd_show(args) -> int:
 
 
 def _cmd_list(args) -> int:
-    from bilateral.channel import DELAY_PROFILES
-    from bilateral.controllers import CONTROLLERS
-    from bilateral.forces import FORCE_PROFILES
-    from bilateral.scenario import ROBOT_MODELS
-    from bilateral.shaping import SHAPING_CODES
-    from bilateral.subtask import SUBTASK_CODES
+    from bilateral.schema import describe, listing_text
 
-    for title, names in (("scenarios", SCENARIOS), ("robot models", ROBOT_MODELS),
-                         ("delay profiles", DELAY_PROFILES), ("force profiles", FORCE_PROFILES),
-                         ("environments", ("none", "wall")), ("controllers", CONTROLLERS),
-                         ("shaping functions", SHAPING_CODES), ("sub-task costs", SUBTASK_CODES)):
-        print(f"{title}: {', '.join(names)}")
+    if getattr(args, "json", False):
+        print(json.dumps({"scenarios": list(SCENARIOS), "fields": describe()}, indent=2))
+        return 0
+    print(f"scenarios: {', '.join(SCENARIOS)}\n")
+    print(listing_text(), end="")
     return 0
 
 
@@ -428,8 +423,9 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--as-written", action="store_true", help="the file as written, with its comments")
     sh.set_defaults(func=_cmd_show)
 
-    ls = sub.add_parser("list", help="registered scenarios, models, profiles, controllers",
-                        epilog=_examples("bilateral list"))
+    ls = sub.add_parser("list", help="registered scenarios, models, profiles, controllers and their parameters",
+                        epilog=_examples("bilateral list", "bilateral list --json"))
+    ls.add_argument("--json", action="store_true", help="machine-readable: one row per table, kind and key")
     ls.set_defaults(func=_cmd_list)
 
     rp = sub.add_parser("reproduce", help="run the paper's three scenarios and panda-wall; check the claims",
