@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from bilateral import schema
 from bilateral.metrics import run_metrics
 from bilateral.scenario import ScenarioError, parse_scenario, scenario_to_dict
 from bilateral.sim.run import simulate
@@ -75,20 +76,6 @@ __all__ = [
 
 BACKWARD_SEED_OFFSET = 100_000
 FULL_CHECK_POINTS = 10_000  # up to this many points, make_spec validates every one
-DELAY_KEYS = {
-    "constant": {"kind", "value"},
-    "sinusoid": {"kind", "offset", "amplitude", "frequency", "phase"},
-    "piecewise-linear": {"kind", "points"},
-    "random": {"kind", "offset", "amplitude", "bandwidth", "seed", "components"},
-    "trace": {"kind", "file"},
-    "expression": {"kind", "expr"},
-}
-SUBTASK_KEYS = {
-    "none": {"kind"},
-    "quadratic": {"kind", "Q", "c"},
-    "joint-centering": {"kind", "center", "weight"},
-    "manipulability": {"kind", "gain"},
-}
 STATUSES = ("converged", "bounded", "diverged", "failed")
 METRIC_COLUMNS = (
     "status", "message", "final_position_error", "time_to_converge_1mm", "peak_position_error",
@@ -161,21 +148,12 @@ def _set_path(raw: dict, path: str, value: Any) -> None:
     if not isinstance(node, dict):
         raise SweepError(f"unknown path {path!r}: {'.'.join(keys[:-1])!r} is not a table")
     last = keys[-1]
-    if keys == ["controller", "kind"] and value in ("npd", "pd") and node.get("kind", "npd") != value:
-        # the proportional gain carries over: K_p of P+D <-> phi of nP+D
-        gain = node.pop("phi", None) if value == "pd" else node.pop("kp", None)
-        for k in ("shaping", "b"):
-            node.pop(k, None)
-        if gain is not None:
-            node["kp" if value == "pd" else "phi"] = gain
-    if keys == ["subtask", "kind"] and value in SUBTASK_KEYS:
-        keep = {k: v for k, v in node.items() if k in SUBTASK_KEYS[value]}
+    table = ".".join(keys[:-1])
+    if isinstance(value, str) and value in schema.kinds(table) and last == schema.kind_key(table):
+        # the fields the new kind also has carry over (offset, amplitude; phi <-> kp); the rest go
+        switched = schema.switch_kind(table, node, value)
         node.clear()
-        node.update(keep)
-    if last == "kind" and keys[:-1] and keys[0] == "channel" and value in DELAY_KEYS:
-        keep = {k: v for k, v in node.items() if k in DELAY_KEYS[value]}
-        node.clear()
-        node.update(keep)
+        node.update(switched)
     node[last] = value
 
 
