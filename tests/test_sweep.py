@@ -27,7 +27,6 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from conftest import shortened
 
 from bilateral.channel import RandomDelay, evaluate_delay
 from bilateral.cli import main
@@ -48,6 +47,7 @@ from bilateral.sweep import (
     run_batch,
 )
 from bilateral.sweep_runner import SweepWarning, read_results, run_sweep
+from conftest import shortened
 
 DURATION = 3.0
 DASK = Path(sys.executable).with_name("dask")  # the venv's `dask` command
@@ -151,10 +151,8 @@ def _stop(procs: list[subprocess.Popen], timeout: float = 10.0) -> None:
             os.killpg(p.pid, signal.SIGTERM)
     deadline = time.monotonic() + timeout
     for p in procs:
-        try:
+        with contextlib.suppress(subprocess.TimeoutExpired):
             p.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            pass
     for p in procs:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(p.pid, signal.SIGKILL)
@@ -422,7 +420,7 @@ def test_run_sweep_on_a_local_cluster_writes_one_row_per_point_and_resumes(base,
     assert _exact(_results(out)) == _exact(rows)  # identical rows (not recomputed: even point_seconds)
 
     other = make_spec(base, ["controller.phi=1:3:4", "controller.sigma_remote=6:9:4"], [], None)
-    with pytest.raises(SweepError, match="holds another sweep.*fingerprint"):
+    with pytest.raises(SweepError, match=r"holds another sweep.*fingerprint"):
         run_sweep(other, out, workers=2, progress=False)
     assert _exact(_results(out)) == _exact(rows)
 
@@ -575,7 +573,7 @@ def test_a_second_sweep_into_a_folder_in_use_fails_at_once_and_the_first_is_inta
         assert time.monotonic() < deadline, "no part written in 60 s"
         time.sleep(0.01)
     t0 = time.monotonic()
-    with pytest.raises(SweepError, match="another sweep holds .*sweep"):
+    with pytest.raises(SweepError, match=r"another sweep holds .*sweep"):
         run_sweep(spec, out, scheduler=remote_scheduler, batch_size=1, progress=False)  # the very same sweep
     assert time.monotonic() - t0 < 2.0
     assert thread.is_alive(), "the first sweep had finished: nothing was tested"

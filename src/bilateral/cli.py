@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -62,7 +61,8 @@ def _cmd_run(args) -> int:
                                        max_memory=_gib_to_bytes(args.max_memory))
     print(f"{sc.name}: {summary['message']}  (step {summary['step']:.4g} s, {summary['steps']} steps, "
           f"kernel {summary['kernel_seconds']:.3f} s)")
-    print(f"  step set by {result.plan.step_reason}")
+    if result.plan is not None:
+        print(f"  step set by {result.plan.step_reason}")
     if "final_position_error" in summary:
         print(f"  final |X_l - X_r| = {summary['final_position_error'] * 1e3:.4f} mm, "
               f"final |STE| = {summary['final_ste_norm']:.3e} rad/s, "
@@ -79,7 +79,8 @@ def _certificate_table(cert) -> str:
             f"{cert.round_trip_delay:.4g} s;  N_max = {cert.shaping_bound:.4g};  phi_max = {cert.phi_max:.4g}"]
     for r in cert.robots:
         rows.append(f"  {r.name:6s}: Omega = [{', '.join(f'{x:.4g}' for x in r.omega)}] N m "
-                    f"(Omega_max = {r.omega_max:.4g}), J_max = {r.jacobian_max:.4g} m, J2_max = {r.jacobian2_max:.4g} m^2, "
+                    f"(Omega_max = {r.omega_max:.4g}), J_max = {r.jacobian_max:.4g} m, "
+                    f"J2_max = {r.jacobian2_max:.4g} m^2, "
                     f"B_min = {r.torque_limit_min:.4g} N m, omega = sigma_min/sigma_max = {r.sigma_ratio:.4g}")
         rows.append(f"          bounds: {r.method}")
     q = cert.quantities
@@ -253,8 +254,8 @@ def _cmd_sweep(args) -> int:
 
 def _cmd_compare(args) -> int:
     from bilateral.compare import compare, write_comparison
-    from bilateral.sweep import SweepError, apply_overrides, base_table, parse_assignment
     from bilateral.scenario import parse_scenario
+    from bilateral.sweep import SweepError, apply_overrides, base_table, parse_assignment
 
     sc = _load(args.scenario, args.duration)
     try:
@@ -387,7 +388,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", required=True, help="output directory (rerun the same command to resume)")
     sw.add_argument("--scheduler", help="address of an existing Dask scheduler (default: a local cluster)")
     sw.add_argument("--workers", type=_positive_int, help="local worker processes (default: all cores)")
-    sw.add_argument("--batch-size", type=_positive_int, help="points per task (default: ~4 tasks per worker, at most 64)")
+    sw.add_argument("--batch-size", type=_positive_int,
+                    help="points per task (default: ~4 tasks per worker, at most 64)")
     sw.add_argument("--duration", type=float, help="override the duration [s]")
     sw.add_argument("--no-figures", action="store_true", help="skip the sweep figures")
     sw.add_argument("--color", default="status", metavar="COLUMN",
@@ -402,7 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.set_defaults(func=_cmd_sweep)
 
     cp = sub.add_parser("compare", help="one scenario under several controllers, figures overlaid",
-                        epilog=_examples("bilateral compare paper-s1 --controllers npd,pd,npd-nosubtask --out runs/cmp"))
+                        epilog=_examples(
+                            "bilateral compare paper-s1 --controllers npd,pd,npd-nosubtask --out runs/cmp"))
     cp.add_argument("scenario", help=scenario_help)
     cp.add_argument("--controllers", default="npd,pd", help="comma-separated: npd, pd, npd-nosubtask")
     cp.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field")

@@ -188,7 +188,7 @@ class Scenario:
     operator_y: Any
     environment: fo.Wall | None
     source: str = field(default="", compare=False)
-    operator_z: Any = fo.ConstantForce(0.0)
+    operator_z: Any = fo.ConstantForce(0.0)  # noqa: RUF009 - a frozen (immutable) profile, safe to share
 
     @property
     def task_axes(self) -> tuple[str, ...]:

@@ -151,9 +151,10 @@ class _Table:
             index = {v: i for i, v in enumerate(present)}
             pos = np.array([-1 if v is None else index[float(v)] for v in values], dtype=np.int64)
         else:
-            present = sorted({str(v) for v in values if v is not None})
-            index = {v: i for i, v in enumerate(present)}
-            pos = np.array([-1 if v is None else index[str(v)] for v in values], dtype=np.int64)
+            labels = sorted({str(v) for v in values if v is not None})
+            by_label = {v: i for i, v in enumerate(labels)}
+            pos = np.array([-1 if v is None else by_label[str(v)] for v in values], dtype=np.int64)
+            return pos, labels, numeric
         return pos, present, numeric
 
 

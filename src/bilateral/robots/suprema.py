@@ -24,6 +24,7 @@ trustworthy as that search; add a margin where that matters.
 
 from __future__ import annotations
 
+import functools
 import inspect
 import math
 from collections.abc import Callable
@@ -184,6 +185,11 @@ def _fd_objective(elements: Callable[[np.ndarray], np.ndarray], e: int, factor: 
     return fun
 
 
+
+def _row(f, i: int, q: np.ndarray) -> np.ndarray:
+    """Element ``i`` of ``f(q)``, as a one-element array (one signed element to maximise)."""
+    return f(q)[i:i + 1]
+
 def numeric_suprema(
     gravity: Callable[[np.ndarray], np.ndarray],
     jacobian: Callable[[np.ndarray], np.ndarray],
@@ -337,7 +343,7 @@ def numeric_suprema(
     omega = np.empty(n)
     argmax: dict[str, np.ndarray] = {}
     for i in range(n):
-        omega[i], argmax[f"omega{i + 1}"] = maximise(lambda q, i=i: eval_g(q)[i:i + 1], G[:, i:i + 1])
+        omega[i], argmax[f"omega{i + 1}"] = maximise(functools.partial(_row, eval_g, i), G[:, i:i + 1])
 
     def j2_elements(q):
         J = eval_j(q)
