@@ -11,7 +11,6 @@ import math
 
 import numpy as np
 import pytest
-from conftest import shortened
 
 from bilateral.metrics import run_metrics, time_to_converge
 from bilateral.scenario import parse_scenario
@@ -20,6 +19,7 @@ from bilateral.sim.run import simulate
 from bilateral.stability import certify
 from bilateral.summary import summarize
 from bilateral.sweep import apply_overrides, base_table, evaluate_point
+from conftest import shortened
 
 DURATION = 4.0
 # phi just below the (38) bound without the run's dissipation (phi_fixed = 2.06156 with these
