@@ -18,6 +18,8 @@ reproduce: $(STAMP)
 	$(BIN)/bilateral reproduce --out runs
 
 test: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks studies
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
