@@ -9,7 +9,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import shortened
 from scipy.integrate import solve_ivp
 
 from bilateral import channel as ch
@@ -18,6 +17,7 @@ from bilateral.forces import force_value
 from bilateral.sim.plan import StepWarning, compile_plan, fastest_modes, time_grid
 from bilateral.sim.reference import ReferenceLoop
 from bilateral.sim.run import simulate
+from conftest import shortened
 
 
 def _positions(result) -> np.ndarray:
@@ -178,7 +178,8 @@ def _general_scenario(subtask):
                      torque_limit=(25.0,) * 4, q0=(0.4, 0.5, -0.3, 0.2), qd0=(0.0,) * 4)
     ctrl = replace(sc.controller, sigma_local=(1.5, 1.2, 1.0), sigma_remote=(6.0, 5.0, 4.0, 3.0), phi=(2.0, 1.5))
     return replace(sc, local=local, remote=remote, controller=ctrl, subtask=subtask,
-                   forward=ch.ExpressionDelay("0.05 + 0.05*abs(sin(0.7*t))"), backward=ch.RandomDelay(0.1, 0.05, seed=3))
+                   forward=ch.ExpressionDelay("0.05 + 0.05*abs(sin(0.7*t))"),
+                   backward=ch.RandomDelay(0.1, 0.05, seed=3))
 
 
 def test_any_number_of_links_and_rods_match_the_reference_loop():

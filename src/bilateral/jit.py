@@ -47,6 +47,7 @@ COMPILED_MODULES = (
     "robots/planar.py",
     "shaping.py",
     "sim/kernel.py",
+    "sim/layout.py",
     "sim/plan.py",
     "sim/spatial.py",
     "subtask.py",

@@ -4,14 +4,17 @@ State ``y = [q_l (n), qd_l (n), q_r (m), qd_r (m), E_op, E_env, W_l, W1_l, W_r, 
 the two robots (eq. 1) and six quadratures for the Lyapunov-Krasovskii functional,
 ``E_op = int -Xd_l . F_op`` and ``E_env = int -Xd_r . F_env`` (V2, eq. 16) and
 ``W_k = int w_k``, ``W1_k = int t w_k`` with ``w_k = Xd_k^T Phi P(Xd_k)`` (V4, eq. 18).
+Its layout is the table :data:`bilateral.sim.layout.STATE`; the delay line, the outputs
+``aux``, a recorded row and the scratch have theirs there too, and the code here names slots
+(``state_offset(StateSlot.remote_q, n, m, z)``), never literal indices.
 
 The delay line keeps, at every grid time ``t_i``, the transmitted signals
 ``[X_l, X_r, W_l, W1_l, W_r, W1_r]`` and their exact time derivatives
-``[Xd_l, Xd_r, w_l, t w_l, w_r, t w_r]``. A delayed value at ``s`` is the cubic Hermite
-interpolant on the grid interval containing ``s`` (error O(h^4), so RK4 keeps its order);
-when ``s`` falls inside the current step (small delays, the paper's profile touches 0) the
-interpolant of the last completed interval is extended, which is still O(h^4). Before
-``t = 0`` every signal holds its initial value.
+``[Xd_l, Xd_r, w_l, t w_l, w_r, t w_r]`` (:data:`bilateral.sim.layout.HISTORY`). A delayed
+value at ``s`` is the cubic Hermite interpolant on the grid interval containing ``s`` (error
+O(h^4), so RK4 keeps its order); when ``s`` falls inside the current step (small delays, the
+paper's profile touches 0) the interpolant of the last completed interval is extended, which
+is still O(h^4). Before ``t = 0`` every signal holds its initial value.
 """
 
 from __future__ import annotations
@@ -19,15 +22,27 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from bilateral.jit import njit
 
 from bilateral.actuators import saturate_into
 from bilateral.channel import delay_value_into
 from bilateral.controllers.npd import npd_torque
-from bilateral.expression import MAX_STACK
 from bilateral.forces import force_value, wall_force
+from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
 from bilateral.shaping import shape_integral, shape_value
+from bilateral.sim.layout import (
+    AuxSlot,
+    HistorySlot,
+    RowSlot,
+    StateSlot,
+    aux_offset,
+    aux_size,
+    history_offset,
+    row_offset,
+    scratch_size,
+    scratch_views,
+    state_offset,
+)
 from bilateral.subtask import cost_gradient_hessian_into, null_space_velocity
 
 # The closed loop and its hot callees are declared ``inline="always"``: numba then inlines them
@@ -41,10 +56,6 @@ STATUS_RUNNING = 0
 STATUS_FINISHED = 1
 STATUS_NONFINITE = 2
 STATUS_EXPLODED = 3
-
-N_QUAD = 6
-N_HIST_EXTRA = 4  # W_l, W1_l, W_r, W1_r
-
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -127,57 +138,78 @@ def delayed(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out):
                   + h01 * hist_val[k + 1, ch0 + c] + h11 * h * hist_der[k + 1, ch0 + c])
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _copy(dst, dst_start, src, src_start, count):
+    """``dst[dst_start:dst_start + count] = src[src_start:src_start + count]``."""
+    for i in range(count):
+        dst[dst_start + i] = src[src_start + i]
+
+
 @njit(cache=True, error_model="numpy")
 def closed_loop_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der,
                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                     sub_code, Q, cvec, sub_gain,
                     fwd_code, fwd_params, bwd_code, bwd_params,
                     op_x, op_y, env_code, env_params,
-                    lws, rws, cws, aux):
+                    local, remote, shared, aux):
     """Right-hand side of the closed loop of two planar chains at ``(t, y)``: their terms
-    (eqs. 1, 3), the sub-task gradient (eq. 45), then :func:`coupled_rhs`."""
-    lM, lC, lG, lX, lJ, lJd, lwork = lws[0], lws[1], lws[2], lws[3], lws[4], lws[5], lws[6]
-    rM, rC, rG, rX, rJ, rJd, rwork = rws[0], rws[1], rws[2], rws[3], rws[4], rws[5], rws[6]
-    grad, hess = rws[15], rws[16]
-    ql, qdl, qr, qdr, subwork = cws[4], cws[5], cws[6], cws[7], cws[9]
-    n = lM.shape[0]
-    m = rM.shape[0]
+    (eqs. 1, 3), the sub-task gradient (eq. 45), then :func:`coupled_rhs`. ``local``,
+    ``remote``, ``shared`` are the scratch of :func:`bilateral.sim.layout.scratch_views`."""
+    n = local.M.shape[0]
+    m = remote.M.shape[0]
+    z = local.X.shape[0]
+    y_ql = state_offset(StateSlot.local_q, n, m, z)
+    y_qdl = state_offset(StateSlot.local_qd, n, m, z)
+    y_qr = state_offset(StateSlot.remote_q, n, m, z)
+    y_qdr = state_offset(StateSlot.remote_qd, n, m, z)
+    ql, qdl, qr, qdr = local.q, local.qd, remote.q, remote.qd
     for i in range(n):
-        ql[i] = y[i]
-        qdl[i] = y[n + i]
+        ql[i] = y[y_ql + i]
+        qdl[i] = y[y_qdl + i]
     for i in range(m):
-        qr[i] = y[2 * n + i]
-        qdr[i] = y[2 * n + m + i]
-    planar_terms(lgeom, lgrav, ql, qdl, lwork, lM, lC, lG, lX, lJ, lJd)
-    planar_terms(rgeom, rgrav, qr, qdr, rwork, rM, rC, rG, rX, rJ, rJd)
-    cost_gradient_hessian_into(sub_code, Q, cvec, sub_gain, rgeom, qr, rJ, grad, hess, subwork)
+        qr[i] = y[y_qr + i]
+        qdr[i] = y[y_qdr + i]
+    planar_terms(lgeom, lgrav, ql, qdl, local.terms_work, local.M, local.C, local.G, local.X, local.J, local.Jdot)
+    planar_terms(rgeom, rgrav, qr, qdr, remote.terms_work, remote.M, remote.C, remote.G, remote.X, remote.J,
+                 remote.Jdot)
+    cost_gradient_hessian_into(sub_code, Q, cvec, sub_gain, rgeom, qr, remote.J, remote.grad, remote.hess,
+                               remote.cost_work)
     coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi, shaping_code, b,
                 fwd_code, fwd_params, bwd_code, bwd_params, (op_x, op_y, op_y), env_code, env_params,
-                lws, rws, cws, aux)
+                local, remote, shared, aux)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi, shaping_code, b,
-                fwd_code, fwd_params, bwd_code, bwd_params, ops, env_code, env_params, lws, rws, cws, aux):
+                fwd_code, fwd_params, bwd_code, bwd_params, ops, env_code, env_params, local, remote, shared, aux):
     """Right-hand side of the closed loop (eqs. 1, 2, 4, 5, 7) at ``(t, y)`` given both robots'
-    terms ``M, C, G, X, J, Jdot`` (in ``lws``/``rws`` slots 0-5), the joint states (``cws``
-    slots 4-7) and the sub-task gradient and Hessian (``rws`` slots 15, 16): the part shared by
-    every robot model. The task dimension ``z`` is ``X.shape[0]`` (2 or 3); ``ops[j]`` is the
-    encoded operator force along task axis ``j``.
+    terms ``M, C, G, X, J, Jdot`` and joint states ``q, qd`` (in the scratch ``local`` and
+    ``remote``) and the sub-task gradient and Hessian (``remote.grad``, ``remote.hess``): the
+    part shared by every robot model. The task dimension ``z`` is ``X.shape[0]`` (2 or 3);
+    ``ops[j]`` is the encoded operator force along task axis ``j``.
 
     ``nstep`` is the index of the last grid time whose history is known; with ``store``
     the transmitted signals of ``y`` are written to the history at ``nstep`` first (the
-    first RK4 stage is evaluated at the grid time). ``aux`` receives the outputs listed by
-    :func:`bilateral.sim.trajectory.trajectory_columns` (after the states and positions).
+    first RK4 stage is evaluated at the grid time). ``aux`` receives the outputs of
+    :data:`bilateral.sim.layout.AUX`.
     """
-    lM, lC, lG, lX, lJ, lJd, lwork, lXd, ltc, lta, lb, lL, le, lcoord, lqdd = lws
-    (rM, rC, rG, rX, rJ, rJd, rwork, rXd, rtc, rta, rb, rL, re, rcoord, rqdd,
-     grad, hess, psi, psid, A, Ai, zeta, zetad, ste) = rws
-    xdel, Fop, Fenv, lzero, ql, qdl, qr, qdr, stack, subwork, nswork = cws
+    lM, lC, lG, lX, lJ, qdl = local.M, local.C, local.G, local.X, local.J, local.qd
+    lXd, ltc, lta, lb, lL, le, lcoord, lqdd = (local.Xdot, local.tau_cmd, local.tau, local.dynamics_rhs,
+                                               local.cholesky, local.e, local.coordination, local.qdd)
+    rM, rC, rG, rX, rJ, rJd, qdr = remote.M, remote.C, remote.G, remote.X, remote.J, remote.Jdot, remote.qd
+    rXd, rtc, rta, rb, rL, re, rcoord, rqdd = (remote.Xdot, remote.tau_cmd, remote.tau, remote.dynamics_rhs,
+                                               remote.cholesky, remote.e, remote.coordination, remote.qdd)
+    grad, hess, psi, psid, zeta, zetad = remote.grad, remote.hess, remote.psi, remote.psid, remote.zeta, remote.zetad
+    xdel, Fop, Fenv, lzero, stack = shared.delayed_position, shared.F_op, shared.F_env, shared.zero_zeta, shared.stack
     n = lM.shape[0]
     m = rM.shape[0]
     z = lX.shape[0]
-    qb = 2 * n + 2 * m
+    y_qdl = state_offset(StateSlot.local_qd, n, m, z)
+    y_qdr = state_offset(StateSlot.remote_qd, n, m, z)
+    y_E_op = state_offset(StateSlot.E_op, n, m, z)
+    y_E_env = state_offset(StateSlot.E_env, n, m, z)
+    y_Wl = state_offset(StateSlot.local_W, n, m, z)  # [W_l, W1_l]
+    y_Wr = state_offset(StateSlot.remote_W, n, m, z)  # [W_r, W1_r]
     wl = 0.0
     wr = 0.0
     for j in range(z):
@@ -191,28 +223,31 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
             a += rJ[j, i] * qdr[i]
         rXd[j] = a
         wr += phi[j] * a * shape_value(shaping_code, b, a)
+    h_Xl = history_offset(HistorySlot.local_position, n, m, z)
+    h_Xr = history_offset(HistorySlot.remote_position, n, m, z)
     if store:
         for j in range(z):
-            hist_val[nstep, j] = lX[j]
-            hist_der[nstep, j] = lXd[j]
-            hist_val[nstep, z + j] = rX[j]
-            hist_der[nstep, z + j] = rXd[j]
-        c0 = 2 * z
-        hist_val[nstep, c0] = y[qb + 2]
-        hist_der[nstep, c0] = wl
-        hist_val[nstep, c0 + 1] = y[qb + 3]
-        hist_der[nstep, c0 + 1] = t * wl
-        hist_val[nstep, c0 + 2] = y[qb + 4]
-        hist_der[nstep, c0 + 2] = wr
-        hist_val[nstep, c0 + 3] = y[qb + 5]
-        hist_der[nstep, c0 + 3] = t * wr
+            hist_val[nstep, h_Xl + j] = lX[j]
+            hist_der[nstep, h_Xl + j] = lXd[j]
+            hist_val[nstep, h_Xr + j] = rX[j]
+            hist_der[nstep, h_Xr + j] = rXd[j]
+        h_Wl = history_offset(HistorySlot.local_W, n, m, z)
+        h_Wr = history_offset(HistorySlot.remote_W, n, m, z)
+        hist_val[nstep, h_Wl] = y[y_Wl]
+        hist_der[nstep, h_Wl] = wl
+        hist_val[nstep, h_Wl + 1] = y[y_Wl + 1]
+        hist_der[nstep, h_Wl + 1] = t * wl
+        hist_val[nstep, h_Wr] = y[y_Wr]
+        hist_der[nstep, h_Wr] = wr
+        hist_val[nstep, h_Wr + 1] = y[y_Wr + 1]
+        hist_der[nstep, h_Wr + 1] = t * wr
     # delays and errors, eq. (4)
     d_f = delay_value_into(fwd_code, fwd_params, t, stack)
     d_b = delay_value_into(bwd_code, bwd_params, t, stack)
-    delayed(hist_val, hist_der, t_grid, nstep, t - d_b, z, z, xdel)  # X_r(t - d_r)
+    delayed(hist_val, hist_der, t_grid, nstep, t - d_b, h_Xr, z, xdel)  # X_r(t - d_r)
     for j in range(z):
         le[j] = lX[j] - xdel[j]
-    delayed(hist_val, hist_der, t_grid, nstep, t - d_f, 0, z, xdel)  # X_l(t - d_l)
+    delayed(hist_val, hist_der, t_grid, nstep, t - d_f, h_Xl, z, xdel)  # X_l(t - d_l)
     for j in range(z):
         re[j] = rX[j] - xdel[j]
     # remote sub-task, eqs. (5), (45)
@@ -222,7 +257,8 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
         for k in range(m):
             a += hess[i, k] * qdr[k]
         psid[i] = -a
-    det_r = null_space_velocity(rJ, rJd, psi, psid, qdr, A, Ai, nswork, zeta, zetad, ste)
+    det_r = null_space_velocity(rJ, rJd, psi, psid, qdr, remote.gram, remote.gram_inverse, remote.null_space_work,
+                                zeta, zetad, remote.ste)
     # controllers, eq. (7), and saturation, eq. (2)
     npd_torque(lM, lC, lG, lJ, lzero, lzero, qdl, le, phi, shaping_code, b, lsigma, ltc, lcoord)
     diss = npd_torque(rM, rC, rG, rJ, zeta, zetad, qdr, re, phi, shaping_code, b, rsigma, rtc, rcoord)
@@ -254,56 +290,40 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
             a -= rC[i, k] * qdr[k]
         rb[i] = a
     spd_solve(rM, rb, rqdd, rL)
+    y_ql = state_offset(StateSlot.local_q, n, m, z)
+    y_qr = state_offset(StateSlot.remote_q, n, m, z)
     for i in range(n):
-        dy[i] = qdl[i]
-        dy[n + i] = lqdd[i]
+        dy[y_ql + i] = qdl[i]
+        dy[y_qdl + i] = lqdd[i]
     for i in range(m):
-        dy[2 * n + i] = qdr[i]
-        dy[2 * n + m + i] = rqdd[i]
+        dy[y_qr + i] = qdr[i]
+        dy[y_qdr + i] = rqdd[i]
     pop = 0.0
     penv = 0.0
     for j in range(z):
         pop += lXd[j] * Fop[j]
         penv += rXd[j] * Fenv[j]
-    dy[qb] = -pop
-    dy[qb + 1] = -penv
-    dy[qb + 2] = wl
-    dy[qb + 3] = t * wl
-    dy[qb + 4] = wr
-    dy[qb + 5] = t * wr
+    dy[y_E_op] = -pop
+    dy[y_E_env] = -penv
+    dy[y_Wl] = wl
+    dy[y_Wl + 1] = t * wl
+    dy[y_Wr] = wr
+    dy[y_Wr + 1] = t * wr
     # outputs
-    p = 0
-    for i in range(n):
-        aux[p] = lta[i]
-        p += 1
-    for i in range(m):
-        aux[p] = rta[i]
-        p += 1
-    for i in range(n):
-        aux[p] = ltc[i]
-        p += 1
-    for i in range(m):
-        aux[p] = rtc[i]
-        p += 1
-    for i in range(m):
-        aux[p] = ste[i]
-        p += 1
-    for j in range(z):
-        aux[p] = Fop[j]
-        p += 1
-    for j in range(z):
-        aux[p] = Fenv[j]
-        p += 1
-    aux[p] = d_f
-    aux[p + 1] = d_b
-    p += 2
-    for j in range(z):
-        aux[p] = rcoord[j]
-        p += 1
-    aux[p] = pen
-    aux[p + 1] = diss
-    aux[p + 2] = gram_determinant(lJ)  # det(J_l J_l^T)
-    aux[p + 3] = det_r
+    _copy(aux, aux_offset(AuxSlot.local_tau, n, m, z), lta, 0, n)
+    _copy(aux, aux_offset(AuxSlot.remote_tau, n, m, z), rta, 0, m)
+    _copy(aux, aux_offset(AuxSlot.local_tau_cmd, n, m, z), ltc, 0, n)
+    _copy(aux, aux_offset(AuxSlot.remote_tau_cmd, n, m, z), rtc, 0, m)
+    _copy(aux, aux_offset(AuxSlot.ste, n, m, z), remote.ste, 0, m)
+    _copy(aux, aux_offset(AuxSlot.operator_force, n, m, z), Fop, 0, z)
+    _copy(aux, aux_offset(AuxSlot.env_force, n, m, z), Fenv, 0, z)
+    aux[aux_offset(AuxSlot.d_forward, n, m, z)] = d_f
+    aux[aux_offset(AuxSlot.d_backward, n, m, z)] = d_b
+    _copy(aux, aux_offset(AuxSlot.coordination_force, n, m, z), rcoord, 0, z)
+    aux[aux_offset(AuxSlot.penetration, n, m, z)] = pen
+    aux[aux_offset(AuxSlot.dissipation_remote, n, m, z)] = diss
+    aux[aux_offset(AuxSlot.local_manip_det, n, m, z)] = gram_determinant(lJ)  # det(J_l J_l^T)
+    aux[aux_offset(AuxSlot.remote_manip_det, n, m, z)] = det_r
     # V1 (eq. 15) and V3 (eq. 17), at grid times only (where rows are recorded); V2 and V4
     # are assembled by the caller
     if store:
@@ -317,15 +337,15 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
         v3 = 0.0
         for j in range(z):
             v3 += phi[j] * shape_integral(shaping_code, b, lX[j] - rX[j])
-        aux[p + 4] = v1
-        aux[p + 5] = v3
+        aux[aux_offset(AuxSlot.lyapunov_v1, n, m, z)] = v1
+        aux[aux_offset(AuxSlot.lyapunov_v3, n, m, z)] = v3
 
 
 @njit(cache=True, error_model="numpy")
 def rk4_finish(t, h, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
                lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-               op_x, op_y, env_code, env_params, lws, rws, cws, aux):
+               op_x, op_y, env_code, env_params, local, remote, shared, aux):
     """Stages 2-4 of classical RK4 from ``(t, y)`` with stage 1 ``k1`` given; updates ``y``."""
     ny = y.shape[0]
     for a in range(ny):
@@ -333,19 +353,19 @@ def rk4_finish(t, h, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
     closed_loop_rhs(t + 0.5 * h, ys, k2, i, False, t_grid, hist_val, hist_der,
                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                    op_x, op_y, env_code, env_params, lws, rws, cws, aux)
+                    op_x, op_y, env_code, env_params, local, remote, shared, aux)
     for a in range(ny):
         ys[a] = y[a] + 0.5 * h * k2[a]
     closed_loop_rhs(t + 0.5 * h, ys, k3, i, False, t_grid, hist_val, hist_der,
                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                    op_x, op_y, env_code, env_params, lws, rws, cws, aux)
+                    op_x, op_y, env_code, env_params, local, remote, shared, aux)
     for a in range(ny):
         ys[a] = y[a] + h * k3[a]
     closed_loop_rhs(t + h, ys, k4, i, False, t_grid, hist_val, hist_der,
                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                    op_x, op_y, env_code, env_params, lws, rws, cws, aux)
+                    op_x, op_y, env_code, env_params, local, remote, shared, aux)
     for a in range(ny):
         y[a] = y[a] + h / 6.0 * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
 
@@ -418,20 +438,11 @@ def advance(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, rec_ptr,
     n = lgeom.shape[1]
     m = rgeom.shape[1]
     z = 2
-    # scratch of closed_loop_rhs, in its unpacking order (rX = rws[3], rXd = rws[7])
-    lws = (np.zeros((n, n)), np.zeros((n, n)), np.zeros(n), np.zeros(z), np.zeros((z, n)),
-           np.zeros((z, n)), np.zeros(7 * n), np.zeros(z), np.zeros(n), np.zeros(n),
-           np.zeros(n), np.zeros((n, n)), np.zeros(z), np.zeros(z), np.zeros(n))
-    rws = (np.zeros((m, m)), np.zeros((m, m)), np.zeros(m), np.zeros(z), np.zeros((z, m)),
-           np.zeros((z, m)), np.zeros(7 * m), np.zeros(z), np.zeros(m), np.zeros(m),
-           np.zeros(m), np.zeros((m, m)), np.zeros(z), np.zeros(z), np.zeros(m),
-           np.zeros(m), np.zeros((m, m)), np.zeros(m), np.zeros(m), np.zeros((z, z)),
-           np.zeros((z, z)), np.zeros(m), np.zeros(m), np.zeros(m))
-    cws = (np.zeros(z), np.zeros(z), np.zeros(z), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(m),
-           np.zeros(MAX_STACK), np.zeros(4 * m + 4), np.zeros(5 * z + 2 * m))
+    # scratch of closed_loop_rhs (bilateral.sim.layout.scratch_views)
+    work = np.zeros(scratch_size(n, m, z))
+    local, remote, shared = scratch_views(work, n, m, z)
     ny = y.shape[0]
-    naux = 2 * n + 3 * m + 3 * z + 8
-    aux = np.zeros(naux)
+    aux = np.zeros(aux_size(n, m, z))
     k1 = np.zeros(ny)
     k2 = np.zeros(ny)
     k3 = np.zeros(ny)
@@ -445,49 +456,46 @@ def advance(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, rec_ptr,
             sub_code, Q, cvec, sub_gain,
             fwd_code, fwd_params, bwd_code, bwd_params,
             op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
-                         lws, rws, cws, aux, k1, k2, k3, k4, ys, y0s, vbuf, tipbuf)
+                         local, remote, shared, aux, k1, k2, k3, k4, ys, y0s, vbuf, tipbuf)
 
 
 @njit(cache=True, error_model="numpy")
 def record_row(t, i, y, row, aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd, dmax_bwd, n, m, vbuf):
-    """One output row in the order of :func:`bilateral.sim.trajectory.trajectory_columns`,
-    with ``V = V1 + V2 + V3 + V4`` (eqs. 15-18) as the planar kernel records it."""
+    """One output row (:data:`bilateral.sim.layout.ROW`, the order of
+    :func:`bilateral.sim.trajectory.trajectory_columns`) from the state ``y``, the outputs
+    ``aux`` of the right-hand side at ``t`` and the positions ``lX``, ``rX``, with
+    ``V = V1 + V2 + V3 + V4`` (eqs. 15-18) as the planar kernel records it."""
     z = lX.shape[0]
-    qb = 2 * n + 2 * m
-    naux = aux.shape[0]
-    p = 0
-    row[p] = t
-    p += 1
-    for a in range(2 * n):
-        row[p + a] = y[a]
-    p += 2 * n
-    for j in range(z):
-        row[p + j] = lX[j]
-    p += z
-    for a in range(2 * m):
-        row[p + a] = y[2 * n + a]
-    p += 2 * m
-    for j in range(z):
-        row[p + j] = rX[j]
-    p += z
+    row[row_offset(RowSlot.t, n, m, z)] = t
+    _copy(row, row_offset(RowSlot.local_q, n, m, z), y, state_offset(StateSlot.local_q, n, m, z), n)
+    _copy(row, row_offset(RowSlot.local_qd, n, m, z), y, state_offset(StateSlot.local_qd, n, m, z), n)
+    _copy(row, row_offset(RowSlot.local_position, n, m, z), lX, 0, z)
+    _copy(row, row_offset(RowSlot.remote_q, n, m, z), y, state_offset(StateSlot.remote_q, n, m, z), m)
+    _copy(row, row_offset(RowSlot.remote_qd, n, m, z), y, state_offset(StateSlot.remote_qd, n, m, z), m)
+    _copy(row, row_offset(RowSlot.remote_position, n, m, z), rX, 0, z)
+    # V4, eq. (18): 2 (W1_k(t) - W1_k(t - d) - (t - d) (W_k(t) - W_k(t - d))) with the delay
+    # bound d of the channel each side's signal travels
     v4 = 0.0
     for r in range(2):
         d = dmax_fwd if r == 0 else dmax_bwd
-        delayed(hist_val, hist_der, t_grid, i, t - d, 2 * z + 2 * r, 2, vbuf)
-        W = y[qb + 2 + 2 * r]
-        W1 = y[qb + 3 + 2 * r]
+        h_W = history_offset(HistorySlot.local_W if r == 0 else HistorySlot.remote_W, n, m, z)
+        y_W = state_offset(StateSlot.local_W if r == 0 else StateSlot.remote_W, n, m, z)
+        delayed(hist_val, hist_der, t_grid, i, t - d, h_W, 2, vbuf)
+        W = y[y_W]
+        W1 = y[y_W + 1]
         v4 += 2.0 * (W1 - vbuf[1] - (t - d) * (W - vbuf[0]))
-    v1 = aux[naux - 2]
-    v3 = aux[naux - 1]
-    v2 = y[qb] + y[qb + 1]
-    for a in range(naux - 2):
-        row[p + a] = aux[a]
-    p += naux - 2
-    row[p] = v1 + v2 + v3 + v4
-    row[p + 1] = v1
-    row[p + 2] = v2
-    row[p + 3] = v3
-    row[p + 4] = v4
+    v1 = aux[aux_offset(AuxSlot.lyapunov_v1, n, m, z)]
+    v3 = aux[aux_offset(AuxSlot.lyapunov_v3, n, m, z)]
+    v2 = y[state_offset(StateSlot.E_op, n, m, z)] + y[state_offset(StateSlot.E_env, n, m, z)]
+    # the recorded outputs lead aux and follow the positions in a row, in one order
+    # (bilateral.sim.layout.RECORDED_OUTPUTS)
+    first = aux_offset(AuxSlot.local_tau, n, m, z)
+    _copy(row, row_offset(RowSlot.local_tau, n, m, z), aux, first, aux_offset(AuxSlot.lyapunov_v1, n, m, z) - first)
+    row[row_offset(RowSlot.lyapunov, n, m, z)] = v1 + v2 + v3 + v4
+    row[row_offset(RowSlot.lyapunov_v1, n, m, z)] = v1
+    row[row_offset(RowSlot.lyapunov_v2, n, m, z)] = v2
+    row[row_offset(RowSlot.lyapunov_v3, n, m, z)] = v3
+    row[row_offset(RowSlot.lyapunov_v4, n, m, z)] = v4
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -496,14 +504,16 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
             sub_code, Q, cvec, sub_gain,
             fwd_code, fwd_params, bwd_code, bwd_params,
             op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
-                  lws, rws, cws, aux, k1, k2, k3, k4, ys, y0s, vbuf, tipbuf):
+                  local, remote, shared, aux, k1, k2, k3, k4, ys, y0s, vbuf, tipbuf):
     """The step loop of :func:`advance`: no allocation and no reference counting."""
     n = lgeom.shape[1]
     m = rgeom.shape[1]
     z = 2
     ny = y.shape[0]
-    naux = aux.shape[0]
-    qb = 2 * n + 2 * m
+    a_pen = aux_offset(AuxSlot.penetration, n, m, z)
+    y_qdl = state_offset(StateSlot.local_qd, n, m, z)
+    y_qr = state_offset(StateSlot.remote_q, n, m, z)
+    y_qdr = state_offset(StateSlot.remote_qd, n, m, z)
     events = 0
     last = stop + 1 if final else stop
     for i in range(start, last):
@@ -511,25 +521,25 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
         closed_loop_rhs(t, y, k1, i, True, t_grid, hist_val, hist_der,
                         lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                         sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                        op_x, op_y, env_code, env_params, lws, rws, cws, aux)
+                        op_x, op_y, env_code, env_params, local, remote, shared, aux)
         if rec_ptr < rec_idx.shape[0] and rec_idx[rec_ptr] == i:
-            record_row(t, i, y, out[rec_ptr], aux, lws[3], rws[3], hist_val, hist_der, t_grid, dmax_fwd, dmax_bwd,
-                       n, m, vbuf)
+            record_row(t, i, y, out[rec_ptr], aux, local.X, remote.X, hist_val, hist_der, t_grid, dmax_fwd,
+                       dmax_bwd, n, m, vbuf)
             rec_ptr += 1
         if i == stop:
             break
         h = t_grid[i + 1] - t
         for a in range(ny):
             y0s[a] = y[a]
-        pen0 = aux[naux - 6]
-        pend0 = -(env_params[1] * rws[7][0] + env_params[2] * rws[7][1])  # stage 1: -n . Xdot_r
+        pen0 = aux[a_pen]
+        pend0 = -(env_params[1] * remote.Xdot[0] + env_params[2] * remote.Xdot[1])  # stage 1: -n . Xdot_r
         rk4_finish(t, h, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                    sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                   op_x, op_y, env_code, env_params, lws, rws, cws, aux)
+                   op_x, op_y, env_code, env_params, local, remote, shared, aux)
         if env_code == 1:
             # contact event: split the step where the penetration changes sign
-            pen1, pend1 = tip_penetration(rgeom, y, 2 * n, 2 * n + m, env_params, tipbuf)
+            pen1, pend1 = tip_penetration(rgeom, y, y_qr, y_qdr, env_params, tipbuf)
             if (pen0 > 0.0) != (pen1 > 0.0):
                 theta = hermite_root(pen0, pend0 * h, pen1, pend1 * h)
                 if 1e-9 < theta < 1.0 - 1e-9:
@@ -539,15 +549,15 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
                     rk4_finish(t, h1, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
                                lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                                sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                               op_x, op_y, env_code, env_params, lws, rws, cws, aux)
+                               op_x, op_y, env_code, env_params, local, remote, shared, aux)
                     closed_loop_rhs(t + h1, y, k1, i, False, t_grid, hist_val, hist_der,
                                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                                    op_x, op_y, env_code, env_params, lws, rws, cws, aux)
+                                    op_x, op_y, env_code, env_params, local, remote, shared, aux)
                     rk4_finish(t + h1, h - h1, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
                                lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                                sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                               op_x, op_y, env_code, env_params, lws, rws, cws, aux)
+                               op_x, op_y, env_code, env_params, local, remote, shared, aux)
                     events += 1
         bad = False
         big = False
@@ -555,10 +565,10 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
             if not math.isfinite(y[a]):
                 bad = True
         for a in range(n):
-            if abs(y[n + a]) > rate_limit:
+            if abs(y[y_qdl + a]) > rate_limit:
                 big = True
         for a in range(m):
-            if abs(y[2 * n + m + a]) > rate_limit:
+            if abs(y[y_qdr + a]) > rate_limit:
                 big = True
         if bad:
             return STATUS_NONFINITE, i + 1, rec_ptr, events

@@ -20,108 +20,38 @@ import math
 import time
 
 import numpy as np
-from bilateral.jit import njit
 
-from bilateral.expression import MAX_STACK
+from bilateral.jit import njit
 from bilateral.sim import kernel as K
-from bilateral.subtask import (cost_gradient_hessian_into, spatial_manipulability_into,
-                               spatial_manipulability_work_size)
+from bilateral.sim.layout import AUX, HISTORY, STATE, StateSlot, scratch_size, scratch_views, state_offset
+from bilateral.subtask import cost_gradient_hessian_into, spatial_manipulability_into, spatial_manipulability_work_size
 
 __all__ = ["pack_constants", "run_spatial_plan", "seconds_per_rhs", "spatial_rhs", "workspace_size", "workspace_views"]
 
 
-@njit(cache=True)
-def workspace_size(n, m, z):
-    """Floats in the flat scratch buffer of :func:`workspace_views`."""
-    lws = 3 * n * n + 2 * z * n + 12 * n + 4 * z
-    rws = 4 * m * m + 2 * z * m + 18 * m + 4 * z + 2 * z * z
-    cws = 3 * z + 3 * n + 2 * m + MAX_STACK + 4 * m + 4 + 5 * z + 2 * m
-    return lws + rws + cws
-
-
-@njit(cache=True)
-def _take(work, o, k):
-    return work[o:o + k], o + k
-
-
-@njit(cache=True)
-def _take2(work, o, r, c):
-    return work[o:o + r * c].reshape((r, c)), o + r * c
+workspace_size = scratch_size  # floats of the flat scratch of one right-hand side (bilateral.sim.layout)
 
 
 @njit(cache=True)
 def workspace_views(work, n, m, z):
-    """The scratch of :func:`bilateral.sim.kernel.coupled_rhs` (``lws, rws, cws`` in its
-    unpacking order) as views of one flat buffer of :func:`workspace_size` floats: a single
-    array crosses the Python/compiled boundary per call instead of fifty. Also returns the
-    number of floats used."""
-    o = 0
-    lM, o = _take2(work, o, n, n)
-    lC, o = _take2(work, o, n, n)
-    lG, o = _take(work, o, n)
-    lX, o = _take(work, o, z)
-    lJ, o = _take2(work, o, z, n)
-    lJd, o = _take2(work, o, z, n)
-    lwork, o = _take(work, o, 7 * n)
-    lXd, o = _take(work, o, z)
-    ltc, o = _take(work, o, n)
-    lta, o = _take(work, o, n)
-    lb, o = _take(work, o, n)
-    lL, o = _take2(work, o, n, n)
-    le, o = _take(work, o, z)
-    lcoord, o = _take(work, o, z)
-    lqdd, o = _take(work, o, n)
-    rM, o = _take2(work, o, m, m)
-    rC, o = _take2(work, o, m, m)
-    rG, o = _take(work, o, m)
-    rX, o = _take(work, o, z)
-    rJ, o = _take2(work, o, z, m)
-    rJd, o = _take2(work, o, z, m)
-    rwork, o = _take(work, o, 7 * m)
-    rXd, o = _take(work, o, z)
-    rtc, o = _take(work, o, m)
-    rta, o = _take(work, o, m)
-    rb, o = _take(work, o, m)
-    rL, o = _take2(work, o, m, m)
-    re, o = _take(work, o, z)
-    rcoord, o = _take(work, o, z)
-    rqdd, o = _take(work, o, m)
-    grad, o = _take(work, o, m)
-    hess, o = _take2(work, o, m, m)
-    psi, o = _take(work, o, m)
-    psid, o = _take(work, o, m)
-    A, o = _take2(work, o, z, z)
-    Ai, o = _take2(work, o, z, z)
-    zeta, o = _take(work, o, m)
-    zetad, o = _take(work, o, m)
-    ste, o = _take(work, o, m)
-    xdel, o = _take(work, o, z)
-    Fop, o = _take(work, o, z)
-    Fenv, o = _take(work, o, z)
-    lzero, o = _take(work, o, n)
-    ql, o = _take(work, o, n)
-    qdl, o = _take(work, o, n)
-    qr, o = _take(work, o, m)
-    qdr, o = _take(work, o, m)
-    stack, o = _take(work, o, MAX_STACK)
-    subwork, o = _take(work, o, 4 * m + 4)
-    nswork, o = _take(work, o, 5 * z + 2 * m)
-    lws = (lM, lC, lG, lX, lJ, lJd, lwork, lXd, ltc, lta, lb, lL, le, lcoord, lqdd)
-    rws = (rM, rC, rG, rX, rJ, rJd, rwork, rXd, rtc, rta, rb, rL, re, rcoord, rqdd,
-           grad, hess, psi, psid, A, Ai, zeta, zetad, ste)
-    cws = (xdel, Fop, Fenv, lzero, ql, qdl, qr, qdr, stack, subwork, nswork)
-    return lws, rws, cws, o
+    """The scratch of :func:`bilateral.sim.kernel.coupled_rhs` as views of one flat buffer of
+    :func:`workspace_size` floats (:func:`bilateral.sim.layout.scratch_views`): a single array
+    crosses the Python/compiled boundary per call instead of fifty. Returns the local, remote
+    and shared scratch and the number of floats they take."""
+    local, remote, shared = scratch_views(work, n, m, z)
+    return local, remote, shared, scratch_size(n, m, z)
 
 
 @njit(cache=True, error_model="numpy")
-def _load_terms(Mu, Cp, Gp, X3, J6, Jd6, rows, q_off, dof, y, ws, q, qd):
-    """Copy one robot's Pinocchio buffers into the kernel scratch: ``M`` from its upper
-    triangle, the task rows of ``X``, ``J`` and ``Jdot``; ``q``, ``qd`` from ``y``."""
-    M, C, G, X, J, Jd = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5]
+def _load_terms(Mu, Cp, Gp, X3, J6, Jd6, rows, q_off, qd_off, dof, y, ws):
+    """Copy one robot's Pinocchio buffers into its kernel scratch ``ws``: ``M`` from its upper
+    triangle, the task rows of ``X``, ``J`` and ``Jdot``; ``q``, ``qd`` from ``y[q_off:]``
+    and ``y[qd_off:]``."""
+    M, C, G, X, J, Jd, q, qd = ws.M, ws.C, ws.G, ws.X, ws.J, ws.Jdot, ws.q, ws.qd
     z = rows.shape[0]
     for i in range(dof):
         q[i] = y[q_off + i]
-        qd[i] = y[q_off + dof + i]
+        qd[i] = y[qd_off + i]
         G[i] = Gp[i]
         for k in range(dof):
             M[i, k] = Mu[i, k] if k >= i else Mu[k, i]
@@ -182,25 +112,27 @@ def spatial_rhs(t, y, dy, nstep, store, lMu, lCp, lGp, lX3, lJ6, lJd6, rMu, rCp,
     b = fconst[o[13]]
     sub_gain = fconst[o[13] + 1]
     env_code = iconst[_I_ENV]
-    size = workspace_size(n, m, z)
-    lws, rws, cws, _ = workspace_views(work[:size], n, m, z)
-    mwork = work[size:]
-    _load_terms(lMu, lCp, lGp, lX3, lJ6, lJd6, rows, 0, n, y, lws, cws[4], cws[5])
-    _load_terms(rMu, rCp, rGp, rX3, rJ6, rJd6, rows, 2 * n, m, y, rws, cws[6], cws[7])
-    grad, hess = rws[15], rws[16]
+    local, remote, shared = scratch_views(work, n, m, z)
+    mwork = work[scratch_size(n, m, z):]
+    _load_terms(lMu, lCp, lGp, lX3, lJ6, lJd6, rows, state_offset(StateSlot.local_q, n, m, z),
+                state_offset(StateSlot.local_qd, n, m, z), n, y, local)
+    _load_terms(rMu, rCp, rGp, rX3, rJ6, rJd6, rows, state_offset(StateSlot.remote_q, n, m, z),
+                state_offset(StateSlot.remote_qd, n, m, z), m, y, remote)
     if iconst[_I_SUB] == 1:
-        spatial_manipulability_into(sub_gain, rJ6, rows, grad, hess, mwork)
+        spatial_manipulability_into(sub_gain, rJ6, rows, remote.grad, remote.hess, mwork)
     else:
-        cost_gradient_hessian_into(0, Q, cvec, sub_gain, rws[4], cws[6], rws[4], grad, hess, cws[9])
+        # the quadratic family reads neither the geometry nor J: remote.J fills both places
+        cost_gradient_hessian_into(0, Q, cvec, sub_gain, remote.J, remote.q, remote.J, remote.grad, remote.hess,
+                                   remote.cost_work)
     K.coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi,
                   iconst[_I_SHAPING], b, iconst[_I_FWD], fwd_params, iconst[_I_BWD], bwd_params, ops, env_code,
-                  env_params, lws, rws, cws, aux)
+                  env_params, local, remote, shared, aux)
     if coef != 0.0:
         for a in range(y.shape[0]):
             y_next[a] = y_base[a] + coef * dy[a]
     pend = 0.0
     if env_code == 1:
-        rXd = rws[7]
+        rXd = remote.Xdot
         for j in range(z):
             pend -= env_params[1 + j] * rXd[j]
     return pend
@@ -219,13 +151,15 @@ def rk4_combine(y, k1, k2, k3, k4, h, out):
 
 
 @njit(cache=True, error_model="numpy")
-def max_rate(y, n, m):
+def max_rate(y, n, m, z):
     """Largest joint rate [rad/s] of the state ``y``."""
+    y_qdl = state_offset(StateSlot.local_qd, n, m, z)
+    y_qdr = state_offset(StateSlot.remote_qd, n, m, z)
     r = 0.0
     for a in range(n):
-        r = max(r, abs(y[n + a]))
+        r = max(r, abs(y[y_qdl + a]))
     for a in range(m):
-        r = max(r, abs(y[2 * n + m + a]))
+        r = max(r, abs(y[y_qdr + a]))
     return r
 
 
@@ -242,16 +176,16 @@ class _Loop:
         n, m, z = plan.n, plan.m, plan.z
         self.n, self.m, self.z = n, m, z
         N = plan.t_grid.shape[0] - 1
-        self.hist_val = np.zeros((N + 1, 2 * z + K.N_HIST_EXTRA))
-        self.hist_der = np.zeros((N + 1, 2 * z + K.N_HIST_EXTRA))
-        size = workspace_size(n, m, z)
-        self.work = np.zeros(size + spatial_manipulability_work_size(m, z))
-        lws, rws, _, _ = workspace_views(self.work[:size], n, m, z)
-        self.lX, self.rX = lws[3], rws[3]  # views: written by every right-hand side
-        self.aux = np.zeros(2 * n + 3 * m + 3 * z + 8)
+        self.hist_val = np.zeros((N + 1, HISTORY.size(n, m, z)))
+        self.hist_der = np.zeros((N + 1, HISTORY.size(n, m, z)))
+        self.work = np.zeros(scratch_size(n, m, z) + spatial_manipulability_work_size(m, z))
+        local, remote, _ = scratch_views(self.work, n, m, z)
+        self.lX, self.rX = local.X, remote.X  # views: written by every right-hand side
+        self.aux = np.zeros(AUX.size(n, m, z))
+        self.pen_col = AUX.offset("penetration", n, m, z)
         self.rows = np.ascontiguousarray(plan.task_rows, dtype=np.int64)
-        self.sl = (slice(0, n), slice(n, 2 * n))
-        self.sr = (slice(2 * n, 2 * n + m), slice(2 * n + m, 2 * n + 2 * m))
+        self.sl = (STATE.slice("local_q", n, m, z), STATE.slice("local_qd", n, m, z))
+        self.sr = (STATE.slice("remote_q", n, m, z), STATE.slice("remote_qd", n, m, z))
         self.nfev = 0
         fconst, iconst = pack_constants(plan)
         # the arguments of spatial_rhs that do not change during a run, in its order
@@ -290,7 +224,7 @@ class _Loop:
         vbuf = np.zeros(2)
         rec_ptr = 0
         events = 0
-        pen_col = self.aux.shape[0] - 6
+        pen_col = self.pen_col
         tick = max(1, N // 200)
         pend = self.rhs(p.t_grid[0], y, k1, 0, True)
         for i in range(N + 1):
@@ -324,7 +258,7 @@ class _Loop:
                         events += 1
             y, y_new = y_new, y
             k1, k1_new = k1_new, k1
-            if max_rate(y, n, m) > p.rate_limit:
+            if max_rate(y, n, m, self.z) > p.rate_limit:
                 return K.STATUS_EXPLODED, i + 1, rec_ptr, events
             if bar is not None and i % tick == 0:
                 bar.update(i - bar.n)

@@ -17,19 +17,21 @@ def trajectory_columns(n: int, m: int, axes: tuple[str, ...] = ("x", "y")) -> tu
     ``tau_cmd`` commanded); ste [rad/s] (eq. 45); forces [N]; d [s]; penetration [m] (wall,
     > 0 inside); dissipation_remote [N m] (``max_i |(M zetadot + C zeta)_i|``, Remark 5);
     ``*_manip_det`` ``det(J J^T)`` [m^4]; lyapunov and its parts V1..V4 [J] (eqs. 15-18).
+    The names and their order are those of the slots of :data:`bilateral.sim.layout.ROW`.
     """
-    cols = ["t"]
-    cols += [f"local_q{i + 1}" for i in range(n)] + [f"local_qd{i + 1}" for i in range(n)]
-    cols += [f"local_{a}" for a in axes]
-    cols += [f"remote_q{i + 1}" for i in range(m)] + [f"remote_qd{i + 1}" for i in range(m)]
-    cols += [f"remote_{a}" for a in axes]
-    cols += [f"local_tau{i + 1}" for i in range(n)] + [f"remote_tau{i + 1}" for i in range(m)]
-    cols += [f"local_tau_cmd{i + 1}" for i in range(n)] + [f"remote_tau_cmd{i + 1}" for i in range(m)]
-    cols += [f"ste{i + 1}" for i in range(m)]
-    cols += [f"operator_f{a}" for a in axes] + [f"env_f{a}" for a in axes] + ["d_forward", "d_backward"]
-    cols += [f"coordination_f{a}" for a in axes] + ["penetration", "dissipation_remote"]
-    cols += ["local_manip_det", "remote_manip_det"]
-    cols += ["lyapunov", "lyapunov_v1", "lyapunov_v2", "lyapunov_v3", "lyapunov_v4"]
+    # imported here: the layout module is compiled (numba), and reading a Trajectory needs none of it
+    from bilateral.sim.layout import ROW
+
+    z = len(axes)
+    cols: list[str] = []
+    for slot in ROW.slots:  # the layout record_row writes
+        count = slot.shape[0](n, m, z)
+        if slot.columns is None:
+            cols.append(slot.name)
+        elif "{axis}" in slot.columns:
+            cols += [slot.columns.format(axis=axes[j]) for j in range(count)]
+        else:
+            cols += [slot.columns.format(joint=i + 1) for i in range(count)]
     return tuple(cols)
 
 
