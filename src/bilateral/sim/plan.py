@@ -22,6 +22,7 @@ from bilateral import forces as fo
 from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
 from bilateral.scenario import Scenario
+from bilateral.sim.layout import STATE
 from bilateral.shaping import ALL_SHAPING_CODES
 from bilateral.subtask import SUBTASK_CODES, quadratic_cost_matrices
 
@@ -241,7 +242,10 @@ def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
                 StepWarning, stacklevel=2)
     grid, rec = time_grid(sc.duration, step, sc.solver.record_every, breakpoints(sc))
     n, m = sc.local.dof, sc.remote.dof
-    y0 = np.concatenate([sc.local.q0, sc.local.qd0, sc.remote.q0, sc.remote.qd0, np.zeros(6)])
+    y0 = np.zeros(STATE.size(n, m, len(sc.task_axes)))  # the quadratures of V2 and V4 start at 0
+    for slot, values in (("local_q", sc.local.q0), ("local_qd", sc.local.qd0), ("remote_q", sc.remote.q0),
+                         ("remote_qd", sc.remote.qd0)):
+        y0[STATE.slice(slot, n, m, len(sc.task_axes))] = values
     st = sc.subtask
     if st.kind == "manipulability":
         Q, c = np.zeros((m, m)), np.zeros(m)

@@ -13,6 +13,7 @@ import numpy as np
 
 from bilateral.scenario import Scenario, ScenarioError
 from bilateral.sim import budget
+from bilateral.sim.layout import HISTORY
 from bilateral.sim import kernel as K
 from bilateral.sim.plan import Plan, compile_plan, default_step, fastest_modes
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
@@ -90,8 +91,9 @@ def run_plan(plan: Plan, *, progress: bool | None = None,
     compile_seconds)``: ``seconds`` is the kernel's time, ``compile_seconds`` the time of
     compiling (or loading from the disk cache) it on its first call in the process."""
     N = plan.t_grid.shape[0] - 1
-    hist_val = np.zeros((N + 1, 8))
-    hist_der = np.zeros((N + 1, 8))
+    columns = HISTORY.size(plan.n, plan.m, 2)  # the planar kernel's task space is (x, y)
+    hist_val = np.zeros((N + 1, columns))
+    hist_der = np.zeros((N + 1, columns))
     cols = trajectory_columns(plan.n, plan.m)
     out = np.full((plan.record_index.shape[0], len(cols)), np.nan)
     y = plan.y0.copy()
