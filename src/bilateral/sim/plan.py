@@ -22,8 +22,8 @@ from bilateral import forces as fo
 from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
 from bilateral.scenario import Scenario
-from bilateral.sim.layout import STATE
 from bilateral.shaping import ALL_SHAPING_CODES
+from bilateral.sim.layout import STATE
 from bilateral.subtask import SUBTASK_CODES, quadratic_cost_matrices
 
 __all__ = ["Plan", "StepWarning", "compile_plan", "default_step", "fastest_modes", "step_reason"]

@@ -13,8 +13,8 @@ import numpy as np
 
 from bilateral.scenario import Scenario, ScenarioError
 from bilateral.sim import budget
-from bilateral.sim.layout import HISTORY
 from bilateral.sim import kernel as K
+from bilateral.sim.layout import HISTORY
 from bilateral.sim.plan import Plan, compile_plan, default_step, fastest_modes
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
 
