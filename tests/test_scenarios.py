@@ -38,6 +38,7 @@ def full_runs():
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_full_run_agrees_with_the_papers_claims(full_runs, name):
     res, summary = full_runs[name]

@@ -17,6 +17,7 @@ from bilateral.sim.spatial import seconds_per_rhs
 DATA = Path(__file__).parent / "data"
 
 
+@pytest.mark.slow
 def test_paper_s1_through_urdf_arms_matches_the_planar_kernel_to_1e8_m():
     # the cross-check: the same trajectory to 1e-8 m, over the whole 150 s run
     urdf = load_scenario(DATA / "paper-s1-urdf.toml")
