@@ -120,3 +120,29 @@ def test_pd_certificate_has_only_the_delay_condition():
     assert cert.holds and "saturation is not covered" in cert.verdict
     with pytest.raises(ValueError, match="tune designs the nP\\+D law"):
         tune(pd)
+
+
+def test_cached_robot_bounds_equal_a_fresh_computation():
+    """The bounds are cached on (robot, gains): a second scenario with the same robot gets the
+    very numbers a computation from scratch gives, for each shipped planar scenario."""
+    from bilateral.stability import _robot_bounds, robot_bounds
+
+    for name in ("paper-s1", "paper-s2", "paper-s3"):
+        sc = load_scenario(name)
+        for label, spec, sigma in (("local", sc.local, sc.controller.sigma_local),
+                                   ("remote", sc.remote, sc.controller.sigma_remote)):
+            fresh = _robot_bounds.__wrapped__(label, spec, sigma)
+            assert robot_bounds(label, spec, sigma) == fresh
+            assert robot_bounds(label, load_scenario(name).remote if label == "remote" else
+                                load_scenario(name).local, list(sigma)) == fresh
+
+
+def test_certificate_of_a_reparsed_scenario_is_unchanged():
+    """A sweep's points parse the scenario again: the cached bounds give the same certificate."""
+    from bilateral.stability import _robot_bounds
+
+    first = certify(load_scenario("paper-s3")).to_dict()
+    _robot_bounds.cache_clear()
+    fresh = certify(load_scenario("paper-s3")).to_dict()
+    again = certify(load_scenario("paper-s3")).to_dict()
+    assert first == fresh == again

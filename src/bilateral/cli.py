@@ -1,25 +1,61 @@
-"""The ``bilateral`` command: thin, every command is a library call plus printing."""
+"""The ``bilateral`` command: thin, every command is a library call plus printing.
+
+The library is imported inside the commands that use it, so ``bilateral --help`` and usage
+errors load no numba, numpy or pyarrow.
+
+Run as the ``bilateral`` process (``main()`` without ``argv``), the cyclic garbage collector
+is held off while the library is imported and the scenario parsed (~10^5 objects, all of them
+alive until the end: each collection would only traverse them), then those objects are
+frozen out of later collections (:func:`gc.freeze`) and the collector runs as usual. At the
+end the remaining objects are frozen too, so the interpreter's shutdown does not traverse
+them again (0.2-0.3 s of a ~1 s run). ``main(argv)`` called from Python leaves the collector
+alone.
+"""
 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import sys
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from bilateral.scenario import SCENARIOS, ScenarioError, load_scenario
-from bilateral.sim.trajectory import position_error
-
 if TYPE_CHECKING:
     from bilateral.sim.run import RunResult
 
 __all__ = ["main"]
 
+_gc_held = False  # the `bilateral` process holds the collector off until _settle_gc()
+
+
+def _hold_gc() -> None:
+    global _gc_held
+    if gc.isenabled():
+        gc.disable()
+        _gc_held = True
+
+
+def _settle_gc() -> None:
+    """The library is loaded: freeze what exists (it lives to the end) and collect as usual."""
+    global _gc_held
+    if _gc_held:
+        gc.freeze()
+        gc.enable()
+        _gc_held = False
+
+
+def _scenario_names() -> tuple[str, ...]:
+    from bilateral.scenario import SCENARIOS
+
+    return tuple(SCENARIOS)
+
 
 def _load(arg: str, duration: float | None = None, step: float | None = None):
     """Load a scenario and apply ``--duration`` / ``--step`` through the file's own validation."""
+    from bilateral.scenario import ScenarioError, load_scenario
+
     sc = load_scenario(arg)
     for option, path, value in (("--duration", "duration", duration), ("--step", "solver.step", step)):
         if value is not None:
@@ -27,6 +63,7 @@ def _load(arg: str, duration: float | None = None, step: float | None = None):
                 sc = sc.with_changes({path: value})
             except ScenarioError as exc:
                 raise ScenarioError(f"{option} {value!r}: {exc}") from None
+    _settle_gc()
     return sc
 
 
@@ -42,6 +79,8 @@ def run_to_directory(sc, out: Path, *, figures: bool = True, progress: bool | No
 
 
 def _gib_to_bytes(gib: float | None) -> int | None:
+    from bilateral.scenario import ScenarioError
+
     if gib is None:
         return None
     if not (gib > 0 and gib < float("inf")):
@@ -54,6 +93,12 @@ def _converged_text(t: float | None) -> str:
 
 
 def _cmd_run(args) -> int:
+    # what the run needs, loaded before the collector is settled (see the module docstring)
+    import bilateral.results
+    import bilateral.sim.run
+    import bilateral.summary
+    import bilateral.writers  # noqa: F401
+
     sc = _load(args.scenario, args.duration, args.step)
     out = Path(args.out)
     summary, result = run_to_directory(sc, out, figures=not args.no_figures,
@@ -117,7 +162,7 @@ def _scenario_text(arg: str) -> tuple[str, Path]:
     """The text of a scenario as written (a shipped one's or a file's) and its folder."""
     from importlib import resources
 
-    if arg in SCENARIOS:
+    if arg in _scenario_names():
         folder = resources.files("bilateral.scenarios")
         return folder.joinpath(f"{arg}.toml").read_text(), Path(str(folder))
     return Path(arg).read_text(encoding="utf-8"), Path(arg).resolve().parent
@@ -149,7 +194,7 @@ def _cmd_tune(args) -> int:
         text, folder = _scenario_text(args.scenario)
         new_text = retuned_toml(text, c, source_dir=folder, target_dir=target.resolve().parent)
         write_text_atomic(target, new_text)
-        if load_scenario(target).controller != c:  # the written file must give the tuned gains back
+        if _load(str(target)).controller != c:  # the written file must give the tuned gains back
             raise RuntimeError(f"{target}: the written scenario does not give the tuned gains back")
         print(f"  wrote {target} (only the controller gains changed)")
     return EXIT_OK
@@ -167,7 +212,7 @@ def _cmd_init(args) -> int:
     from bilateral.writers import write_text_atomic
 
     write_text_atomic(target, text)
-    load_scenario(target)  # the template is a valid scenario
+    _load(str(target))  # the template is a valid scenario
     print(f"wrote {target}: a commented scenario; next: bilateral stability {target}; "
           f"bilateral run {target} --out runs/{name}")
     return EXIT_OK
@@ -191,9 +236,9 @@ def _cmd_list(args) -> int:
     from bilateral.schema import describe, listing_text
 
     if getattr(args, "json", False):
-        print(json.dumps({"scenarios": list(SCENARIOS), "fields": describe()}, indent=2))
+        print(json.dumps({"scenarios": list(_scenario_names()), "fields": describe()}, indent=2))
         return 0
-    print(f"scenarios: {', '.join(SCENARIOS)}\n")
+    print(f"scenarios: {', '.join(_scenario_names())}\n")
     print(listing_text(), end="")
     return 0
 
@@ -208,7 +253,7 @@ def _cmd_reproduce(args) -> int:
 
     out = Path(args.out)
     all_claims = []
-    for name in SCENARIOS:
+    for name in _scenario_names():
         sc = _load(name, args.duration)
         summary, result = run_to_directory(sc, out / name, figures=not args.no_figures)
         claims = check_claims(name, result.trajectory, summary)
@@ -255,6 +300,7 @@ def _cmd_sweep(args) -> int:
 def _cmd_compare(args) -> int:
     from bilateral.compare import compare, write_comparison
     from bilateral.scenario import parse_scenario
+    from bilateral.sim.trajectory import position_error
     from bilateral.sweep import SweepError, apply_overrides, base_table, parse_assignment
 
     sc = _load(args.scenario, args.duration)
@@ -457,29 +503,41 @@ def _internal_error(exc: BaseException) -> int:
     return EXIT_INTERNAL
 
 
+def _error_class(module: str, name: str) -> type[BaseException]:
+    """An error class of the library if its module is loaded (only then can it be raised)."""
+    mod = sys.modules.get(module)
+    cls = getattr(mod, name, None) if mod is not None else None
+    return cls if isinstance(cls, type) and issubclass(cls, BaseException) else _NeverRaised
+
+
+class _NeverRaised(Exception):
+    """Stands for an error class whose module was never loaded."""
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The ``bilateral`` command; ``argv`` defaults to ``sys.argv[1:]`` (then, as the process
+    itself, the garbage collector is tuned: see the module docstring). Returns the exit code."""
+    if argv is not None:
+        return _main(argv)
+    _hold_gc()
+    try:
+        return _main(None)
+    finally:
+        _settle_gc()
+        gc.freeze()  # the process ends here: its shutdown need not traverse what it leaves
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, usage errors
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
-    from bilateral.results import OutputError
-    from bilateral.sweep import SweepError
-
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always")
             warnings.showwarning = _show_warning
             return args.func(args)
-    except ScenarioError as exc:
-        print(f"bilateral: invalid scenario: {exc}", file=sys.stderr)
-        return EXIT_INVALID
-    except SweepError as exc:
-        print(f"bilateral {args.command}: {exc}", file=sys.stderr)
-        return EXIT_INVALID
-    except OutputError as exc:
-        print(f"bilateral {args.command}: --out {exc}", file=sys.stderr)
-        return EXIT_USAGE
     except BrokenPipeError:
         # the reader went away (`bilateral list | head -1`): stop quietly
         import os
@@ -494,6 +552,15 @@ def main(argv: list[str] | None = None) -> int:
         print("bilateral: out of memory; shorten the run or raise solver.record_every", file=sys.stderr)
         return EXIT_INVALID
     except Exception as exc:  # noqa: BLE001 - the last line of defence: no traceback reaches the user
+        if isinstance(exc, _error_class("bilateral.schema", "ScenarioError")):
+            print(f"bilateral: invalid scenario: {exc}", file=sys.stderr)
+            return EXIT_INVALID
+        if isinstance(exc, _error_class("bilateral.sweep", "SweepError")):
+            print(f"bilateral {args.command}: {exc}", file=sys.stderr)
+            return EXIT_INVALID
+        if isinstance(exc, _error_class("bilateral.results", "OutputError")):
+            print(f"bilateral {args.command}: --out {exc}", file=sys.stderr)
+            return EXIT_USAGE
         return _internal_error(exc)
 
 

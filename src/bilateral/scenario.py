@@ -76,8 +76,15 @@ class RobotSpec:
         return ("x", "y")
 
     def chain(self) -> PlanarChain:
-        """The robot model."""
-        return PlanarChain(self.link_lengths, self.link_masses, self.gravity, self.model)
+        """The robot model (immutable: its arrays are read-only, so one is shared by every spec
+        with the same parameters; a sweep builds it once, not once per point and use)."""
+        return _planar_chain(self.link_lengths, self.link_masses, self.gravity, self.model)
+
+
+@functools.lru_cache(maxsize=256)
+def _planar_chain(link_lengths: tuple[float, ...], link_masses: tuple[float, ...], gravity: float,
+                  model: str) -> PlanarChain:
+    return PlanarChain(link_lengths, link_masses, gravity, model)
 
 
 @dataclass(frozen=True)

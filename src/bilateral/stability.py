@@ -19,6 +19,7 @@ Condition (38): ``phi_max <= min_k omega_k (B_k,min - Omega_k,max - diss_k) /
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -95,7 +96,21 @@ class Certificate:
 def robot_bounds(name: str, spec, sigma) -> RobotBounds:
     """Model bounds ``Omega_i``, ``J_max``, ``J2_max`` of one robot: the closed form of a planar
     chain (see :class:`PlanarChain`), numeric estimates over the joint limits for a URDF robot
-    (:func:`bilateral.robots.suprema.numeric_suprema`; the method is stated in ``method``)."""
+    (:func:`bilateral.robots.suprema.numeric_suprema`; the method is stated in ``method``).
+
+    A planar chain's bounds are cached on the arguments (the robot spec and the damping gains:
+    a sweep point that varies neither reuses them; the bounds are frozen). A URDF robot's are
+    not: its file may change between calls (its chain caches its own suprema per file version)."""
+    if spec.model != "urdf":
+        try:
+            return _robot_bounds(name, spec, tuple(float(s) for s in sigma))
+        except TypeError:  # an unhashable spec (hand-built with list fields): computed uncached
+            pass
+    return _robot_bounds.__wrapped__(name, spec, sigma)
+
+
+@functools.lru_cache(maxsize=256)
+def _robot_bounds(name: str, spec, sigma) -> RobotBounds:
     chain = spec.chain()
     omega = chain.gravity_bounds()
     jmax, j2max = chain.jacobian_bounds()

@@ -1,4 +1,8 @@
-"""Result writers: trajectory.parquet, summary.json, scenario.toml (the only file I/O)."""
+"""Result writers: trajectory.parquet, summary.json, scenario.toml (the only file I/O).
+
+pyarrow is imported by the functions that read or write parquet, not with this module (the
+JSON and TOML writers do not need it).
+"""
 
 from __future__ import annotations
 
@@ -8,9 +12,6 @@ import secrets
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
-import tomli_w
 
 from bilateral.scenario import Scenario, scenario_to_dict
 from bilateral.sim.trajectory import Trajectory
@@ -19,9 +20,14 @@ __all__ = ["read_trajectory", "retuned_toml", "write_json", "write_scenario", "w
 
 
 def write_trajectory(traj: Trajectory, path: Path) -> Path:
-    """One row per output sample, one float64 column per name."""
+    """One row per output sample, one float64 column per name (snappy-compressed, plain
+    encoding: a dictionary of float samples that hardly ever repeat costs 3x the write time
+    and a larger file)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     table = pa.table({name: traj.data[:, i] for i, name in enumerate(traj.columns)})
-    pq.write_table(table, path)
+    pq.write_table(table, path, use_dictionary=False)
     return path
 
 
@@ -45,6 +51,8 @@ def read_trajectory(path: Path) -> Trajectory:
     """Read a ``trajectory.parquet`` back (pyarrow only; columns as :func:`write_trajectory`
     wrote them: ``tr["remote_x"]``, ``tr.t``, ``tr.block("local_q", n)``). Without this package:
     ``pyarrow.parquet.read_table(path).to_pydict()`` or ``pandas.read_parquet(path)``."""
+    import pyarrow.parquet as pq
+
     table = pq.read_table(path)
     return Trajectory(tuple(table.column_names), np.column_stack([table[c].to_numpy() for c in table.column_names]))
 
@@ -71,6 +79,8 @@ def write_json(data: dict, path: Path) -> Path:
 
 def write_scenario(sc: Scenario, path: Path) -> Path:
     """The resolved scenario, rerunnable as is."""
+    import tomli_w
+
     path.write_text(f"# resolved scenario (from {sc.source or sc.name})\n" + tomli_w.dumps(scenario_to_dict(sc)))
     return path
 
