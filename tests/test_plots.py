@@ -10,12 +10,16 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hst
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 from PIL import Image
 
 from bilateral import forces, plots
 from bilateral.plots import animation, style
+from bilateral.plots.context import Columns
+from bilateral.plots.decimate import envelope, run_ends
 from bilateral.plots.workspace import forward_kinematics
 from bilateral.scenario import load_scenario
 from bilateral.sim.run import RunResult, simulate
@@ -347,6 +351,130 @@ def test_forward_kinematics_matches_columns():
 def test_paths_accepts_path_string(tmp_path: pathlib.Path):
     out = plots.plot_paths(make_result(rows=100), str(tmp_path / "p.png"))
     assert isinstance(out, pathlib.Path) and out.is_file()
+
+
+# --------------------------------------------------------------------------- #
+# Decimation and the blitted animation (what makes the figures fast)
+# --------------------------------------------------------------------------- #
+def _signal(seed: int, n: int, gaps: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A random walk with spikes (and NaN / inf gaps) on a non-uniform time grid."""
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.5, 1.5, n))
+    y = np.cumsum(rng.normal(size=n))
+    y[rng.integers(0, n, 5)] += rng.normal(scale=50.0, size=5)
+    if gaps:
+        y[rng.integers(0, n, 4)] = np.nan
+        y[rng.integers(n // 2, n, 10)[:3]] = np.inf
+        y[n // 3: n // 3 + rng.integers(1, 200)] = np.nan
+    return t, y
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=hst.integers(0, 2**32 - 1), n=hst.integers(1000, 20000), buckets=hst.integers(50, 900),
+       gaps=hst.booleans())
+def test_envelope_keeps_the_extrema_of_every_pixel_column(seed, n, buckets, gaps):
+    """Each slice of the time axis keeps its smallest and largest finite value, its first and
+    last sample, and every gap; the result is a subsequence of the samples, at most 4 per
+    slice (more only where a gap splits a slice)."""
+    t, y = _signal(seed, n, gaps)
+    td, yd = envelope(t, y, buckets)
+    keep = np.searchsorted(t, td)
+    np.testing.assert_array_equal(t[keep], td)  # samples of the original, in order
+    np.testing.assert_array_equal(y[keep], yd)
+    assert np.all(np.diff(keep) > 0)
+    assert keep[0] == 0 and keep[-1] == n - 1
+    slice_of = np.minimum(((t - t[0]) * (buckets / (t[-1] - t[0]))).astype(int), buckets - 1)
+    finite = np.isfinite(y)
+    for b in np.unique(slice_of):
+        orig, kept = y[(slice_of == b) & finite], yd[(slice_of[keep] == b) & np.isfinite(yd)]
+        assert orig.size == 0 or (kept.min() == orig.min() and kept.max() == orig.max()), b
+    # A gap between two samples of the original is still a gap (never bridged).
+    def changes(v: np.ndarray) -> int:
+        return int(np.count_nonzero(np.diff(np.isfinite(v).astype(int)) != 0))
+
+    assert changes(yd) == changes(y)
+    assert yd.size <= 4 * buckets + 5 * changes(y)
+    assert np.nanmax(np.where(np.isfinite(yd), yd, np.nan)) == np.nanmax(np.where(finite, y, np.nan))
+
+
+def test_envelope_is_the_whole_series_up_to_one_sample_per_pixel():
+    t, y = _signal(1, 880, gaps=True)
+    td, yd = envelope(t, y, 880)
+    assert td is t and yd is y  # no more samples than pixels: nothing removed
+    td, yd = envelope(t, y, 879)
+    assert td.size < t.size
+    # nor for a time axis it cannot slice (not sorted, not finite, or of zero span)
+    for bad in (t[::-1], np.where(np.arange(t.size) == 5, np.nan, t), np.zeros_like(t)):
+        assert envelope(bad, y, 10)[0] is bad
+
+
+def test_run_ends_fill_the_same_rectangles():
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.5, 1.5, 500))
+    for mask in (rng.random(500) < 0.3, np.ones(500, bool), np.zeros(500, bool), np.arange(500) == 499):
+        xs, where = run_ends(t, mask)
+        edges = np.diff(np.r_[0, mask.astype(int), 0])
+        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+        np.testing.assert_array_equal(xs[where][0::2], t[starts])
+        np.testing.assert_array_equal(xs[where][1::2], t[ends])
+        assert not np.any(where[2::3])  # one break between runs
+
+
+@pytest.mark.parametrize("rows", [300, 20_000])
+def test_time_series_are_decimated_only_beyond_the_pixel_width(tmp_path, monkeypatch, rows):
+    """A curve is drawn through every sample when there are no more samples than pixels, and
+    through its envelope otherwise: fewer points, the same extrema and the same limits."""
+    result = make_result(rows=rows, t_end=20.0)
+    figures = _capture_figures(monkeypatch)
+    plots.plot_positions(result, tmp_path / "positions.png")
+    fig = figures["positions.png"]
+    width = style.pixel_width(fig)
+    assert width == 880
+    line = fig.axes[0].lines[0]  # local x
+    t, lx = result.trajectory.t, result.trajectory["local_x"]
+    x_drawn, y_drawn = (np.asarray(v) for v in line.get_data())
+    if rows <= width:
+        np.testing.assert_array_equal(x_drawn, t)
+        np.testing.assert_array_equal(y_drawn, lx)
+    else:
+        assert x_drawn.size <= 4 * width < rows
+        assert (y_drawn.min(), y_drawn.max()) == (lx.min(), lx.max())
+        assert (x_drawn[0], x_drawn[-1]) == (t[0], t[-1])
+        lo, hi = fig.axes[0].get_ylim()
+        span = np.ptp(np.r_[lx, result.trajectory["remote_x"]])
+        assert lo < lx.min() and hi > lx.max() and hi - lo < 1.2 * span  # default 5 % margins
+
+
+def test_blitted_frames_equal_full_redraws(monkeypatch):
+    """The GIF's frames (still background once, the moving artists and those above them
+    redrawn) are pixel for pixel the frames of a full redraw of the figure."""
+    monkeypatch.setattr(animation, "GIF_MAX_FRAMES", 6)
+    result = make_result(rows=400)
+    tr, ctx = Columns.of(result), plots.FigureContext.of(result)
+    fast = list(animation.render_frames(tr, ctx))
+    slow = list(animation.render_frames(tr, ctx, blit=False))
+    assert len(fast) == len(slow) == 6
+    for a, b in zip(fast, slow):
+        np.testing.assert_array_equal(a, b)
+    assert np.any(fast[0] != fast[-1])
+
+
+def test_write_figures_leaves_the_garbage_collector_as_it_found_it(tmp_path, monkeypatch):
+    import gc
+
+    monkeypatch.setattr(animation, "GIF_MAX_FRAMES", 3)
+    result = make_result(rows=60, with_wall=False)
+    assert gc.get_freeze_count() == 0
+    plots.write_figures(result, tmp_path / "a")
+    assert gc.get_freeze_count() == 0 and gc.isenabled()
+    gc.freeze()  # a caller's frozen objects stay frozen
+    try:
+        frozen = gc.get_freeze_count()
+        plots.write_figures(result, tmp_path / "b")
+        # not unfrozen (frozen objects freed meanwhile leave the count)
+        assert frozen - 1000 < gc.get_freeze_count() <= frozen
+    finally:
+        gc.unfreeze()
 
 
 # --------------------------------------------------------------------------- #

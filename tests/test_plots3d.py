@@ -18,6 +18,7 @@ from PIL import Image
 
 from bilateral import plots
 from bilateral.plots import FigureContext, WallPlane, animation, style, workspace
+from bilateral.plots.context import Columns
 from bilateral.scenario import load_scenario
 from bilateral.sim.run import RunResult
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
@@ -330,6 +331,20 @@ def test_xyz_animation_frame_count(tmp_path, few_frames):
     with Image.open(path) as im:
         assert im.n_frames == few_frames
         assert im.info["duration"] == animation.GIF_FRAME_MS
+
+
+@pytest.mark.parametrize("with_wall", [True, False])
+def test_xyz_blitted_frames_equal_full_redraws(monkeypatch, with_wall):
+    """In 3-D the wall plane is drawn between the trails and the arms (its depth-sorted
+    zorder): the blitted frames redraw it with them and equal full redraws pixel for pixel."""
+    monkeypatch.setattr(animation, "GIF_MAX_FRAMES", 5)
+    result, ctx = make_run(("x", "y", "z"), rows=200, with_wall=with_wall)
+    tr = Columns.of(result)
+    fast = list(animation.render_frames(tr, ctx))
+    slow = list(animation.render_frames(tr, ctx, blit=False))
+    assert len(fast) == len(slow) == 5
+    for a, b in zip(fast, slow):
+        np.testing.assert_array_equal(a, b)
 
 
 # --------------------------------------------------------------------------- #

@@ -8,8 +8,10 @@ every applicable figure of a run into a directory.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import pathlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING
 
 from . import animation, timeseries, workspace
@@ -50,6 +52,26 @@ FIGURES: tuple[tuple[str, Draw, bool], ...] = (
 def _draw(draw: Draw, result: RunResult, path: str | pathlib.Path,
           context: FigureContext | None) -> pathlib.Path:
     return draw(Columns.of(result), FigureContext.of(result, context), path)
+
+
+@contextlib.contextmanager
+def _collect_new_objects_only() -> Iterator[None]:
+    """While inside, the garbage collector leaves alone the objects that existed before
+    (:func:`gc.freeze`; :func:`gc.unfreeze` on exit).
+
+    Figures are cyclic garbage, collected by the collector; its full collections would
+    otherwise also walk every object of the process (the simulator, numba, Pinocchio:
+    ~160 000 objects after a run), which took about 10 % of :func:`write_figures`.  Nothing
+    is changed when objects are already frozen (by the caller).
+    """
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def required_columns(ctx: FigureContext, tr: Columns) -> list[str]:
@@ -111,8 +133,9 @@ def write_figures(result: RunResult, out_dir: str | pathlib.Path, *,
         tr[name]  # fail before writing anything
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    return [draw(tr, ctx, out / filename) for filename, draw, needs_wall in FIGURES
-            if ctx.wall is not None or not needs_wall]
+    with _collect_new_objects_only():
+        return [draw(tr, ctx, out / filename) for filename, draw, needs_wall in FIGURES
+                if ctx.wall is not None or not needs_wall]
 
 
 def plot_operator_force(result: RunResult, path: str | pathlib.Path, *,

@@ -8,6 +8,7 @@ selects the non-interactive Agg backend.
 
 from __future__ import annotations
 
+import math
 import pathlib
 from typing import Any
 
@@ -33,6 +34,7 @@ __all__ = [
     "grid",
     "legend_outside",
     "note",
+    "pixel_width",
     "save",
 ]
 
@@ -103,6 +105,11 @@ def figure(nrows: int = 1, ncols: int = 1, figsize: tuple[float, float] = FIGSIZ
     fig = Figure(figsize=figsize, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     return fig, fig.subplots(nrows, ncols, **{"squeeze": True, **subplot_kw})
+
+
+def pixel_width(fig: Figure) -> int:
+    """Width of ``fig`` in pixels at its resolution (an upper bound on any axes' width)."""
+    return math.ceil(fig.get_figwidth() * fig.dpi)
 
 
 def save(fig: Figure, path: str | pathlib.Path) -> pathlib.Path:
