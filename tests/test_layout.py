@@ -1,6 +1,7 @@
 """The layouts of the kernel's flat arrays (bilateral.sim.layout): each tiles its buffer, the
-compiled offsets agree with the table, the state and the delay line keep the order the kernel
-documents, and every recorded value lands in the column named for it."""
+per-run index the compiled code reads agrees with the table, the state and the delay line keep
+the order the kernel documents, every recorded value lands in the column named for it, and
+reading the layouts does not make the kernel costly to compile."""
 
 from __future__ import annotations
 
@@ -25,10 +26,8 @@ from conftest import shortened
 
 SIZES = [(1, 1, 2), (2, 3, 2), (3, 7, 3), (7, 7, 2), (6, 4, 3)]
 LAYOUTS = [L.STATE, L.HISTORY, L.AUX, L.ROW, L.LOCAL_SCRATCH, L.REMOTE_SCRATCH, L.SHARED_SCRATCH]
-COMPILED_OFFSETS = [(L.STATE, L.StateSlot, L.state_offset, L.state_size),
-                    (L.HISTORY, L.HistorySlot, L.history_offset, L.history_size),
-                    (L.AUX, L.AuxSlot, L.aux_offset, L.aux_size),
-                    (L.ROW, L.RowSlot, L.row_offset, L.row_size)]
+INDEXED = [("state", L.STATE, L.StateSlot), ("history", L.HISTORY, L.HistorySlot), ("aux", L.AUX, L.AuxSlot),
+           ("row", L.ROW, L.RowSlot)]
 
 
 @pytest.mark.parametrize("layout", LAYOUTS, ids=lambda lay: lay.title)
@@ -48,13 +47,66 @@ def test_layout_tiles_its_buffer_without_gaps_or_overlaps(layout, n, m, z):
     assert np.all(mark == 1)
 
 
-@pytest.mark.parametrize("layout,slots,offset,size", COMPILED_OFFSETS, ids=lambda x: getattr(x, "title", ""))
+@pytest.mark.parametrize("field,layout,slots", INDEXED, ids=[f for f, _, _ in INDEXED])
 @pytest.mark.parametrize("n,m,z", SIZES)
-def test_compiled_offsets_agree_with_the_table(layout, slots, offset, size, n, m, z):
+def test_kernel_index_agrees_with_the_table(field, layout, slots, n, m, z):
     assert [s.name for s in slots] == list(layout.names)
+    offsets = getattr(L.kernel_index(n, m, z), field)
+    assert offsets.dtype == np.int64 and offsets.shape == (len(layout.slots) + 1,)
     for slot in slots:
-        assert offset(slot, n, m, z) == layout.offset(slot.name, n, m, z), slot
-    assert size(n, m, z) == layout.size(n, m, z)
+        assert offsets[slot] == layout.offset(slot.name, n, m, z), slot
+    assert offsets[-1] == layout.size(n, m, z)
+
+
+@pytest.mark.parametrize("n,m,z", SIZES)
+def test_kernel_index_places_each_scratch_slot_where_its_table_says(n, m, z):
+    at = L.kernel_index(n, m, z)
+    base = 0
+    for place, layout in zip((at.local, at.remote, at.shared), L.SCRATCH_LAYOUTS, strict=True):
+        assert place.shape == (len(layout.slots) + 1, 3)
+        for k, slot in enumerate(layout.slots):
+            shape = layout.shape(k, n, m, z)
+            assert place[k, 0] == base + layout.offset(k, n, m, z), slot.name
+            assert tuple(place[k, 1:]) == (*shape, 1)[:2], slot.name
+        base += layout.size(n, m, z)
+        assert tuple(place[-1]) == (base, 0, 0)
+    assert base == L.scratch_size(n, m, z)
+
+
+@pytest.mark.parametrize("n,m,z", SIZES)
+def test_flat_kernel_index_reads_back_as_the_same_index(n, m, z):
+    flat = L.flat_kernel_index(n, m, z)
+    back = L.kernel_index_view.py_func(flat)  # the compiled version is exercised by the URDF path
+    for name, a, b in zip(L.KernelIndex._fields, back, L.kernel_index(n, m, z), strict=True):
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+
+
+def test_the_functions_the_right_hand_side_inlines_stay_cheap_to_inline(monkeypatch):
+    # numba inlines a function by copying its IR once per block with all of its variables, a
+    # cost that grows as blocks x variables (bilateral.sim.kernel: coupled_rhs in three parts).
+    # Offsets evaluated inside compiled code had grown coupled_rhs, inlined as one function,
+    # from 309 x 3168 to 309 x 5951 and the cold compile from 74 s to 164 s; its largest part
+    # is now about 131 x 1408. (A bound on numba's untyped IR: revisit it when upgrading numba.)
+    from numba.core import inline_closurecall
+    from numba.core.compiler import Compiler, Flags
+    from numba.core.registry import cpu_target
+
+    from bilateral.sim.kernel import closed_loop_rhs
+
+    sizes = {}
+    inline_ir = inline_closurecall.InlineWorker.inline_ir
+
+    def recording(self, caller_ir, block, i, callee_ir, *args, **kwargs):
+        variables = len(next(iter(callee_ir.blocks.values())).scope.localvars._con)
+        sizes[callee_ir.func_id.func_qualname] = len(callee_ir.blocks) * variables
+        return inline_ir(self, caller_ir, block, i, callee_ir, *args, **kwargs)
+
+    monkeypatch.setattr(inline_closurecall.InlineWorker, "inline_ir", recording)
+    worker = inline_closurecall.InlineWorker(cpu_target.typing_context, cpu_target.target_context, {}, Compiler,
+                                             Flags(), validator=inline_closurecall.callee_ir_validator)
+    worker.run_untyped_passes(closed_loop_rhs.py_func)
+    assert {"coupled_rhs", "_send_and_receive", "_torques_and_forces", "_dynamics_and_outputs"} <= set(sizes)
+    assert max(sizes.values()) < 300_000, sizes
 
 
 @pytest.mark.parametrize("n,m,z", SIZES)
@@ -62,7 +114,7 @@ def test_scratch_views_lie_at_the_table_offsets_and_cover_the_buffer_once(n, m, 
     size = L.scratch_size(n, m, z)
     assert size == sum(lay.size(n, m, z) for lay in L.SCRATCH_LAYOUTS)
     work = np.zeros(size + 5)  # longer than needed: the views take the first `size` floats
-    groups = L.scratch_views(work, n, m, z)
+    groups = L.scratch_views(work, L.kernel_index(n, m, z))
     base = 0
     marks = 0
     for group, layout in zip(groups, L.SCRATCH_LAYOUTS, strict=True):
@@ -118,7 +170,8 @@ def test_record_row_puts_each_known_value_in_the_column_named_for_it(n, m, axes)
     t_grid = np.array([0.0, 0.3])
     t, dmax_fwd, dmax_bwd = 0.3, 0.3, 0.5  # both delayed times at or before t_grid[0]: hist_val[0]
     row = np.full(len(cols), np.nan)
-    record_row(t, 1, y, row, aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd, dmax_bwd, n, m, np.zeros(2))
+    record_row(t, 1, y, row, aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd, dmax_bwd, L.kernel_index(n, m, z),
+               np.zeros(2))
     got = dict(zip(cols, row.tolist(), strict=True))
     # the state and the delay line in the order the kernel's docstring gives
     qb, hb = 2 * n + 2 * m, 2 * z

@@ -5,8 +5,9 @@ the two robots (eq. 1) and six quadratures for the Lyapunov-Krasovskii functiona
 ``E_op = int -Xd_l . F_op`` and ``E_env = int -Xd_r . F_env`` (V2, eq. 16) and
 ``W_k = int w_k``, ``W1_k = int t w_k`` with ``w_k = Xd_k^T Phi P(Xd_k)`` (V4, eq. 18).
 Its layout is the table :data:`bilateral.sim.layout.STATE`; the delay line, the outputs
-``aux``, a recorded row and the scratch have theirs there too, and the code here names slots
-(``state_offset(StateSlot.remote_q, n, m, z)``), never literal indices.
+``aux``, a recorded row and the scratch have theirs there too. The code here names slots, never
+literal indices: it reads their places from the run's :class:`bilateral.sim.layout.KernelIndex`
+``at`` (``at.state[StateSlot.remote_q]``), evaluated once per run from the tables.
 
 The delay line keeps, at every grid time ``t_i``, the transmitted signals
 ``[X_l, X_r, W_l, W1_l, W_r, W1_r]`` and their exact time derivatives
@@ -30,19 +31,7 @@ from bilateral.forces import force_value, wall_force
 from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
 from bilateral.shaping import shape_integral, shape_value
-from bilateral.sim.layout import (
-    AuxSlot,
-    HistorySlot,
-    RowSlot,
-    StateSlot,
-    aux_offset,
-    aux_size,
-    history_offset,
-    row_offset,
-    scratch_size,
-    scratch_views,
-    state_offset,
-)
+from bilateral.sim.layout import AuxSlot, HistorySlot, RowSlot, StateSlot, scratch_views
 from bilateral.subtask import cost_gradient_hessian_into, null_space_velocity
 
 # The closed loop and its hot callees are declared ``inline="always"``: numba then inlines them
@@ -50,7 +39,12 @@ from bilateral.subtask import cost_gradient_hessian_into, null_space_velocity
 # earlier for another caller, e.g. the URDF path or a test) is linked as object code and LLVM
 # cannot inline it; the planar kernel then ran 30 % slower depending on what had been compiled
 # first. With it the kernel's speed no longer depends on the cache's history (paper-s1: 0.40 s
-# either way) at the price of a longer cold compile (~60 s instead of ~25 s, once per install).
+# either way) at the price of a longer cold compile, once per install. Numba copies an inlined
+# function's IR once per block with all its variables (cost ~ blocks x variables), so the big
+# shared part, coupled_rhs, is inlined as three parts (_inline_into_callers_of_coupled_rhs),
+# the layouts are read from a per-run index (bilateral.sim.layout.KernelIndex) rather than
+# computed inline, and closed_loop_rhs is compiled once, not once per literal `store`
+# (_advance_loop): about 50 s cold for the planar kernel, 25 s for the URDF path.
 
 STATUS_RUNNING = 0
 STATUS_FINISHED = 1
@@ -151,17 +145,18 @@ def closed_loop_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der,
                     sub_code, Q, cvec, sub_gain,
                     fwd_code, fwd_params, bwd_code, bwd_params,
                     op_x, op_y, env_code, env_params,
-                    local, remote, shared, aux):
+                    local, remote, shared, aux, at):
     """Right-hand side of the closed loop of two planar chains at ``(t, y)``: their terms
     (eqs. 1, 3), the sub-task gradient (eq. 45), then :func:`coupled_rhs`. ``local``,
-    ``remote``, ``shared`` are the scratch of :func:`bilateral.sim.layout.scratch_views`."""
+    ``remote``, ``shared`` are the scratch of :func:`bilateral.sim.layout.scratch_views`,
+    ``at`` the run's :class:`bilateral.sim.layout.KernelIndex`."""
     n = local.M.shape[0]
     m = remote.M.shape[0]
-    z = local.X.shape[0]
-    y_ql = state_offset(StateSlot.local_q, n, m, z)
-    y_qdl = state_offset(StateSlot.local_qd, n, m, z)
-    y_qr = state_offset(StateSlot.remote_q, n, m, z)
-    y_qdr = state_offset(StateSlot.remote_qd, n, m, z)
+    so = at.state
+    y_ql = so[StateSlot.local_q]
+    y_qdl = so[StateSlot.local_qd]
+    y_qr = so[StateSlot.remote_q]
+    y_qdr = so[StateSlot.remote_qd]
     ql, qdl, qr, qdr = local.q, local.qd, remote.q, remote.qd
     for i in range(n):
         ql[i] = y[y_ql + i]
@@ -176,40 +171,34 @@ def closed_loop_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der,
                                remote.cost_work)
     coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi, shaping_code, b,
                 fwd_code, fwd_params, bwd_code, bwd_params, (op_x, op_y, op_y), env_code, env_params,
-                local, remote, shared, aux)
+                local, remote, shared, aux, at)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi, shaping_code, b,
-                fwd_code, fwd_params, bwd_code, bwd_params, ops, env_code, env_params, local, remote, shared, aux):
-    """Right-hand side of the closed loop (eqs. 1, 2, 4, 5, 7) at ``(t, y)`` given both robots'
-    terms ``M, C, G, X, J, Jdot`` and joint states ``q, qd`` (in the scratch ``local`` and
-    ``remote``) and the sub-task gradient and Hessian (``remote.grad``, ``remote.hess``): the
-    part shared by every robot model. The task dimension ``z`` is ``X.shape[0]`` (2 or 3);
-    ``ops[j]`` is the encoded operator force along task axis ``j``.
+def _inline_into_callers_of_coupled_rhs(expr, caller_ir, callee_ir):
+    """numba inlining cost model of the three parts of :func:`coupled_rhs`: inlined into every
+    function but ``coupled_rhs`` itself, whose callers (:func:`closed_loop_rhs`,
+    :func:`bilateral.sim.spatial.spatial_rhs`) then inline the parts one by one.
 
-    ``nstep`` is the index of the last grid time whose history is known; with ``store``
-    the transmitted signals of ``y`` are written to the history at ``nstep`` first (the
-    first RK4 stage is evaluated at the grid time). ``aux`` receives the outputs of
-    :data:`bilateral.sim.layout.AUX`.
-    """
-    lM, lC, lG, lX, lJ, qdl = local.M, local.C, local.G, local.X, local.J, local.qd
-    lXd, ltc, lta, lb, lL, le, lcoord, lqdd = (local.Xdot, local.tau_cmd, local.tau, local.dynamics_rhs,
-                                               local.cholesky, local.e, local.coordination, local.qdd)
-    rM, rC, rG, rX, rJ, rJd, qdr = remote.M, remote.C, remote.G, remote.X, remote.J, remote.Jdot, remote.qd
-    rXd, rtc, rta, rb, rL, re, rcoord, rqdd = (remote.Xdot, remote.tau_cmd, remote.tau, remote.dynamics_rhs,
-                                               remote.cholesky, remote.e, remote.coordination, remote.qdd)
-    grad, hess, psi, psid, zeta, zetad = remote.grad, remote.hess, remote.psi, remote.psid, remote.zeta, remote.zetad
-    xdel, Fop, Fenv, lzero, stack = shared.delayed_position, shared.F_op, shared.F_env, shared.zero_zeta, shared.stack
-    n = lM.shape[0]
-    m = rM.shape[0]
+    Numba inlines a function by copying its IR once per block, with all of its variables each
+    time: the cost grows as the blocks times the variables of the inlined function. As one
+    function (some 300 blocks and 3400 variables) ``coupled_rhs`` was the costliest step of the
+    cold compile; as three parts its callers copy about a third of that, and the compiled code
+    is the same."""
+    return caller_ir.func_id.func_qualname != "coupled_rhs"
+
+
+@njit(cache=True, error_model="numpy", inline=_inline_into_callers_of_coupled_rhs)
+def _send_and_receive(t, y, nstep, store, t_grid, hist_val, hist_der, phi, shaping_code, b,
+                      fwd_code, fwd_params, bwd_code, bwd_params, local, remote, shared, at):
+    """First part of :func:`coupled_rhs`: the task velocities ``Xdot = J qd`` and the V4
+    integrands ``w_k`` (eq. 18), the history at ``nstep`` (with ``store``), the delays and the
+    position errors (eq. 4). Returns ``(w_l, w_r, d_l(t), d_r(t))``."""
+    lX, lJ, qdl, lXd, le = local.X, local.J, local.qd, local.Xdot, local.e
+    rX, rJ, qdr, rXd, re = remote.X, remote.J, remote.qd, remote.Xdot, remote.e
+    xdel, stack = shared.delayed_position, shared.stack
+    n = lJ.shape[1]
+    m = rJ.shape[1]
     z = lX.shape[0]
-    y_qdl = state_offset(StateSlot.local_qd, n, m, z)
-    y_qdr = state_offset(StateSlot.remote_qd, n, m, z)
-    y_E_op = state_offset(StateSlot.E_op, n, m, z)
-    y_E_env = state_offset(StateSlot.E_env, n, m, z)
-    y_Wl = state_offset(StateSlot.local_W, n, m, z)  # [W_l, W1_l]
-    y_Wr = state_offset(StateSlot.remote_W, n, m, z)  # [W_r, W1_r]
     wl = 0.0
     wr = 0.0
     for j in range(z):
@@ -223,16 +212,19 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
             a += rJ[j, i] * qdr[i]
         rXd[j] = a
         wr += phi[j] * a * shape_value(shaping_code, b, a)
-    h_Xl = history_offset(HistorySlot.local_position, n, m, z)
-    h_Xr = history_offset(HistorySlot.remote_position, n, m, z)
+    ho = at.history
+    h_Xl = ho[HistorySlot.local_position]
+    h_Xr = ho[HistorySlot.remote_position]
     if store:
         for j in range(z):
             hist_val[nstep, h_Xl + j] = lX[j]
             hist_der[nstep, h_Xl + j] = lXd[j]
             hist_val[nstep, h_Xr + j] = rX[j]
             hist_der[nstep, h_Xr + j] = rXd[j]
-        h_Wl = history_offset(HistorySlot.local_W, n, m, z)
-        h_Wr = history_offset(HistorySlot.remote_W, n, m, z)
+        y_Wl = at.state[StateSlot.local_W]  # [W_l, W1_l]
+        y_Wr = at.state[StateSlot.remote_W]  # [W_r, W1_r]
+        h_Wl = ho[HistorySlot.local_W]
+        h_Wr = ho[HistorySlot.remote_W]
         hist_val[nstep, h_Wl] = y[y_Wl]
         hist_der[nstep, h_Wl] = wl
         hist_val[nstep, h_Wl + 1] = y[y_Wl + 1]
@@ -250,6 +242,22 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
     delayed(hist_val, hist_der, t_grid, nstep, t - d_f, h_Xl, z, xdel)  # X_l(t - d_l)
     for j in range(z):
         re[j] = rX[j] - xdel[j]
+    return wl, wr, d_f, d_b
+
+
+@njit(cache=True, error_model="numpy", inline=_inline_into_callers_of_coupled_rhs)
+def _torques_and_forces(t, lB, lsigma, rB, rsigma, phi, shaping_code, b, ops, env_code, env_params,
+                        local, remote, shared):
+    """Second part of :func:`coupled_rhs`: the remote sub-task (eqs. 5, 45), both controllers
+    (eq. 7) and their saturation (eq. 2), the operator and environment forces. Returns
+    ``(det(J_r J_r^T), dissipation_remote, penetration)``."""
+    lM, lC, lG, lJ, qdl = local.M, local.C, local.G, local.J, local.qd
+    rM, rC, rG, rX, rJ, rJd, qdr, rXd = (remote.M, remote.C, remote.G, remote.X, remote.J, remote.Jdot, remote.qd,
+                                         remote.Xdot)
+    grad, hess, psi, psid, zeta, zetad = remote.grad, remote.hess, remote.psi, remote.psid, remote.zeta, remote.zetad
+    Fop, Fenv, lzero = shared.F_op, shared.F_env, shared.zero_zeta
+    m = rM.shape[0]
+    z = rX.shape[0]
     # remote sub-task, eqs. (5), (45)
     for i in range(m):
         psi[i] = -grad[i]
@@ -260,10 +268,12 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
     det_r = null_space_velocity(rJ, rJd, psi, psid, qdr, remote.gram, remote.gram_inverse, remote.null_space_work,
                                 zeta, zetad, remote.ste)
     # controllers, eq. (7), and saturation, eq. (2)
-    npd_torque(lM, lC, lG, lJ, lzero, lzero, qdl, le, phi, shaping_code, b, lsigma, ltc, lcoord)
-    diss = npd_torque(rM, rC, rG, rJ, zeta, zetad, qdr, re, phi, shaping_code, b, rsigma, rtc, rcoord)
-    saturate_into(ltc, lB, lta)
-    saturate_into(rtc, rB, rta)
+    npd_torque(lM, lC, lG, lJ, lzero, lzero, qdl, local.e, phi, shaping_code, b, lsigma, local.tau_cmd,
+               local.coordination)
+    diss = npd_torque(rM, rC, rG, rJ, zeta, zetad, qdr, remote.e, phi, shaping_code, b, rsigma, remote.tau_cmd,
+                      remote.coordination)
+    saturate_into(local.tau_cmd, lB, local.tau)
+    saturate_into(remote.tau_cmd, rB, remote.tau)
     # operator and environment
     for j in range(z):
         Fop[j] = force_value(ops[j], t)
@@ -273,6 +283,34 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
     else:
         for j in range(z):
             Fenv[j] = 0.0
+    return det_r, diss, pen
+
+
+@njit(cache=True, error_model="numpy", inline=_inline_into_callers_of_coupled_rhs)
+def _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, local, remote, shared, aux, at, wl, wr, d_f, d_b,
+                          det_r, diss, pen):
+    """Third part of :func:`coupled_rhs`: the dynamics (eq. 1) into ``dy`` with the Lyapunov
+    quadratures, the outputs ``aux``, and V1, V3 (eqs. 15, 17) with ``store``; ``wl`` to
+    ``pen`` are what the first two parts return."""
+    lM, lC, lG, lX, lJ, qdl = local.M, local.C, local.G, local.X, local.J, local.qd
+    lXd, ltc, lta, lb, lL, lqdd = (local.Xdot, local.tau_cmd, local.tau, local.dynamics_rhs, local.cholesky,
+                                   local.qdd)
+    rM, rC, rG, rX, rJ, qdr = remote.M, remote.C, remote.G, remote.X, remote.J, remote.qd
+    rXd, rtc, rta, rb, rL, rcoord, rqdd = (remote.Xdot, remote.tau_cmd, remote.tau, remote.dynamics_rhs,
+                                           remote.cholesky, remote.coordination, remote.qdd)
+    zeta, Fop, Fenv = remote.zeta, shared.F_op, shared.F_env
+    n = lM.shape[0]
+    m = rM.shape[0]
+    z = lX.shape[0]
+    so, ao = at.state, at.aux
+    y_ql = so[StateSlot.local_q]
+    y_qdl = so[StateSlot.local_qd]
+    y_qr = so[StateSlot.remote_q]
+    y_qdr = so[StateSlot.remote_qd]
+    y_E_op = so[StateSlot.E_op]
+    y_E_env = so[StateSlot.E_env]
+    y_Wl = so[StateSlot.local_W]  # [W_l, W1_l]
+    y_Wr = so[StateSlot.remote_W]  # [W_r, W1_r]
     # dynamics, eq. (1): M qdd = S(tau) + J^T F - C qd - G
     for i in range(n):
         a = lta[i] - lG[i]
@@ -290,8 +328,6 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
             a -= rC[i, k] * qdr[k]
         rb[i] = a
     spd_solve(rM, rb, rqdd, rL)
-    y_ql = state_offset(StateSlot.local_q, n, m, z)
-    y_qr = state_offset(StateSlot.remote_q, n, m, z)
     for i in range(n):
         dy[y_ql + i] = qdl[i]
         dy[y_qdl + i] = lqdd[i]
@@ -310,20 +346,20 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
     dy[y_Wr] = wr
     dy[y_Wr + 1] = t * wr
     # outputs
-    _copy(aux, aux_offset(AuxSlot.local_tau, n, m, z), lta, 0, n)
-    _copy(aux, aux_offset(AuxSlot.remote_tau, n, m, z), rta, 0, m)
-    _copy(aux, aux_offset(AuxSlot.local_tau_cmd, n, m, z), ltc, 0, n)
-    _copy(aux, aux_offset(AuxSlot.remote_tau_cmd, n, m, z), rtc, 0, m)
-    _copy(aux, aux_offset(AuxSlot.ste, n, m, z), remote.ste, 0, m)
-    _copy(aux, aux_offset(AuxSlot.operator_force, n, m, z), Fop, 0, z)
-    _copy(aux, aux_offset(AuxSlot.env_force, n, m, z), Fenv, 0, z)
-    aux[aux_offset(AuxSlot.d_forward, n, m, z)] = d_f
-    aux[aux_offset(AuxSlot.d_backward, n, m, z)] = d_b
-    _copy(aux, aux_offset(AuxSlot.coordination_force, n, m, z), rcoord, 0, z)
-    aux[aux_offset(AuxSlot.penetration, n, m, z)] = pen
-    aux[aux_offset(AuxSlot.dissipation_remote, n, m, z)] = diss
-    aux[aux_offset(AuxSlot.local_manip_det, n, m, z)] = gram_determinant(lJ)  # det(J_l J_l^T)
-    aux[aux_offset(AuxSlot.remote_manip_det, n, m, z)] = det_r
+    _copy(aux, ao[AuxSlot.local_tau], lta, 0, n)
+    _copy(aux, ao[AuxSlot.remote_tau], rta, 0, m)
+    _copy(aux, ao[AuxSlot.local_tau_cmd], ltc, 0, n)
+    _copy(aux, ao[AuxSlot.remote_tau_cmd], rtc, 0, m)
+    _copy(aux, ao[AuxSlot.ste], remote.ste, 0, m)
+    _copy(aux, ao[AuxSlot.operator_force], Fop, 0, z)
+    _copy(aux, ao[AuxSlot.env_force], Fenv, 0, z)
+    aux[ao[AuxSlot.d_forward]] = d_f
+    aux[ao[AuxSlot.d_backward]] = d_b
+    _copy(aux, ao[AuxSlot.coordination_force], rcoord, 0, z)
+    aux[ao[AuxSlot.penetration]] = pen
+    aux[ao[AuxSlot.dissipation_remote]] = diss
+    aux[ao[AuxSlot.local_manip_det]] = gram_determinant(lJ)  # det(J_l J_l^T)
+    aux[ao[AuxSlot.remote_manip_det]] = det_r
     # V1 (eq. 15) and V3 (eq. 17), at grid times only (where rows are recorded); V2 and V4
     # are assembled by the caller
     if store:
@@ -337,35 +373,61 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
         v3 = 0.0
         for j in range(z):
             v3 += phi[j] * shape_integral(shaping_code, b, lX[j] - rX[j])
-        aux[aux_offset(AuxSlot.lyapunov_v1, n, m, z)] = v1
-        aux[aux_offset(AuxSlot.lyapunov_v3, n, m, z)] = v3
+        aux[ao[AuxSlot.lyapunov_v1]] = v1
+        aux[ao[AuxSlot.lyapunov_v3]] = v3
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi, shaping_code, b,
+                fwd_code, fwd_params, bwd_code, bwd_params, ops, env_code, env_params, local, remote, shared, aux,
+                at):
+    """Right-hand side of the closed loop (eqs. 1, 2, 4, 5, 7) at ``(t, y)`` given both robots'
+    terms ``M, C, G, X, J, Jdot`` and joint states ``q, qd`` (in the scratch ``local`` and
+    ``remote``) and the sub-task gradient and Hessian (``remote.grad``, ``remote.hess``): the
+    part shared by every robot model. The task dimension ``z`` is ``X.shape[0]`` (2 or 3);
+    ``ops[j]`` is the encoded operator force along task axis ``j``.
+
+    ``nstep`` is the index of the last grid time whose history is known; with ``store``
+    the transmitted signals of ``y`` are written to the history at ``nstep`` first (the
+    first RK4 stage is evaluated at the grid time). ``aux`` receives the outputs of
+    :data:`bilateral.sim.layout.AUX`. ``at`` is the run's :class:`bilateral.sim.layout.KernelIndex`.
+
+    Three parts, inlined one by one into the caller (:func:`_inline_into_callers_of_coupled_rhs`).
+    """
+    wl, wr, d_f, d_b = _send_and_receive(t, y, nstep, store, t_grid, hist_val, hist_der, phi, shaping_code, b,
+                                         fwd_code, fwd_params, bwd_code, bwd_params, local, remote, shared, at)
+    det_r, diss, pen = _torques_and_forces(t, lB, lsigma, rB, rsigma, phi, shaping_code, b, ops, env_code,
+                                           env_params, local, remote, shared)
+    _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, local, remote, shared, aux, at, wl, wr, d_f, d_b,
+                          det_r, diss, pen)
 
 
 @njit(cache=True, error_model="numpy")
 def rk4_finish(t, h, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
                lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-               op_x, op_y, env_code, env_params, local, remote, shared, aux):
+               op_x, op_y, env_code, env_params, local, remote, shared, aux, at):
     """Stages 2-4 of classical RK4 from ``(t, y)`` with stage 1 ``k1`` given; updates ``y``."""
     ny = y.shape[0]
+    no_store = np.bool_(False)  # run-time, not literal: see _advance_loop
     for a in range(ny):
         ys[a] = y[a] + 0.5 * h * k1[a]
-    closed_loop_rhs(t + 0.5 * h, ys, k2, i, False, t_grid, hist_val, hist_der,
+    closed_loop_rhs(t + 0.5 * h, ys, k2, i, no_store, t_grid, hist_val, hist_der,
                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                    op_x, op_y, env_code, env_params, local, remote, shared, aux)
+                    op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
     for a in range(ny):
         ys[a] = y[a] + 0.5 * h * k2[a]
-    closed_loop_rhs(t + 0.5 * h, ys, k3, i, False, t_grid, hist_val, hist_der,
+    closed_loop_rhs(t + 0.5 * h, ys, k3, i, no_store, t_grid, hist_val, hist_der,
                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                    op_x, op_y, env_code, env_params, local, remote, shared, aux)
+                    op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
     for a in range(ny):
         ys[a] = y[a] + h * k3[a]
-    closed_loop_rhs(t + h, ys, k4, i, False, t_grid, hist_val, hist_der,
+    closed_loop_rhs(t + h, ys, k4, i, no_store, t_grid, hist_val, hist_der,
                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                    op_x, op_y, env_code, env_params, local, remote, shared, aux)
+                    op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
     for a in range(ny):
         y[a] = y[a] + h / 6.0 * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
 
@@ -423,11 +485,13 @@ def advance(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, rec_ptr,
             lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
             sub_code, Q, cvec, sub_gain,
             fwd_code, fwd_params, bwd_code, bwd_params,
-            op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit):
+            op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit, at):
     """Integrate the closed loop with classical RK4 over grid steps ``start .. stop - 1``.
 
     Records a row of ``out`` whenever the grid index equals ``rec_idx[rec_ptr]``; with
-    ``final`` the state at ``t_grid[stop]`` is evaluated and recorded too.
+    ``final`` the state at ``t_grid[stop]`` is evaluated and recorded too. ``at`` is the
+    run's :class:`bilateral.sim.layout.KernelIndex` (:func:`bilateral.sim.layout.kernel_index`
+    for the plan's ``n``, ``m`` and ``z = 2``).
 
     Returns
     -------
@@ -435,14 +499,12 @@ def advance(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, rec_ptr,
         ``STATUS_RUNNING`` or ``STATUS_FINISHED``, or a divergence status with the grid
         index at which it was detected; the number of contact events located.
     """
-    n = lgeom.shape[1]
-    m = rgeom.shape[1]
-    z = 2
-    # scratch of closed_loop_rhs (bilateral.sim.layout.scratch_views)
-    work = np.zeros(scratch_size(n, m, z))
-    local, remote, shared = scratch_views(work, n, m, z)
+    # scratch of closed_loop_rhs (bilateral.sim.layout.scratch_views); the last row of at.shared
+    # holds the end of the scratch, the last offset of at.aux the length of aux
+    work = np.zeros(at.shared[at.shared.shape[0] - 1, 0])
+    local, remote, shared = scratch_views(work, at)
     ny = y.shape[0]
-    aux = np.zeros(aux_size(n, m, z))
+    aux = np.zeros(at.aux[at.aux.shape[0] - 1])
     k1 = np.zeros(ny)
     k2 = np.zeros(ny)
     k3 = np.zeros(ny)
@@ -456,46 +518,56 @@ def advance(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, rec_ptr,
             sub_code, Q, cvec, sub_gain,
             fwd_code, fwd_params, bwd_code, bwd_params,
             op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
-                         local, remote, shared, aux, k1, k2, k3, k4, ys, y0s, vbuf, tipbuf)
+                         local, remote, shared, aux, at, k1, k2, k3, k4, ys, y0s, vbuf, tipbuf)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _copy_slot(dst, dst_start, src, offsets, slot):
+    """Copy the slot ``slot`` of the layout whose offsets are ``offsets`` (a field of a
+    :class:`bilateral.sim.layout.KernelIndex`) from ``src`` to ``dst[dst_start:]``."""
+    first = offsets[slot]
+    _copy(dst, dst_start, src, first, offsets[slot + 1] - first)
 
 
 @njit(cache=True, error_model="numpy")
-def record_row(t, i, y, row, aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd, dmax_bwd, n, m, vbuf):
+def record_row(t, i, y, row, aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd, dmax_bwd, at, vbuf):
     """One output row (:data:`bilateral.sim.layout.ROW`, the order of
     :func:`bilateral.sim.trajectory.trajectory_columns`) from the state ``y``, the outputs
     ``aux`` of the right-hand side at ``t`` and the positions ``lX``, ``rX``, with
-    ``V = V1 + V2 + V3 + V4`` (eqs. 15-18) as the planar kernel records it."""
+    ``V = V1 + V2 + V3 + V4`` (eqs. 15-18) as the planar kernel records it; ``at`` is the
+    run's :class:`bilateral.sim.layout.KernelIndex`."""
+    so, ho, ao, ro = at.state, at.history, at.aux, at.row
     z = lX.shape[0]
-    row[row_offset(RowSlot.t, n, m, z)] = t
-    _copy(row, row_offset(RowSlot.local_q, n, m, z), y, state_offset(StateSlot.local_q, n, m, z), n)
-    _copy(row, row_offset(RowSlot.local_qd, n, m, z), y, state_offset(StateSlot.local_qd, n, m, z), n)
-    _copy(row, row_offset(RowSlot.local_position, n, m, z), lX, 0, z)
-    _copy(row, row_offset(RowSlot.remote_q, n, m, z), y, state_offset(StateSlot.remote_q, n, m, z), m)
-    _copy(row, row_offset(RowSlot.remote_qd, n, m, z), y, state_offset(StateSlot.remote_qd, n, m, z), m)
-    _copy(row, row_offset(RowSlot.remote_position, n, m, z), rX, 0, z)
+    row[ro[RowSlot.t]] = t
+    _copy_slot(row, ro[RowSlot.local_q], y, so, StateSlot.local_q)
+    _copy_slot(row, ro[RowSlot.local_qd], y, so, StateSlot.local_qd)
+    _copy(row, ro[RowSlot.local_position], lX, 0, z)
+    _copy_slot(row, ro[RowSlot.remote_q], y, so, StateSlot.remote_q)
+    _copy_slot(row, ro[RowSlot.remote_qd], y, so, StateSlot.remote_qd)
+    _copy(row, ro[RowSlot.remote_position], rX, 0, z)
     # V4, eq. (18): 2 (W1_k(t) - W1_k(t - d) - (t - d) (W_k(t) - W_k(t - d))) with the delay
     # bound d of the channel each side's signal travels
     v4 = 0.0
     for r in range(2):
         d = dmax_fwd if r == 0 else dmax_bwd
-        h_W = history_offset(HistorySlot.local_W if r == 0 else HistorySlot.remote_W, n, m, z)
-        y_W = state_offset(StateSlot.local_W if r == 0 else StateSlot.remote_W, n, m, z)
+        h_W = ho[HistorySlot.local_W] if r == 0 else ho[HistorySlot.remote_W]
+        y_W = so[StateSlot.local_W] if r == 0 else so[StateSlot.remote_W]
         delayed(hist_val, hist_der, t_grid, i, t - d, h_W, 2, vbuf)
         W = y[y_W]
         W1 = y[y_W + 1]
         v4 += 2.0 * (W1 - vbuf[1] - (t - d) * (W - vbuf[0]))
-    v1 = aux[aux_offset(AuxSlot.lyapunov_v1, n, m, z)]
-    v3 = aux[aux_offset(AuxSlot.lyapunov_v3, n, m, z)]
-    v2 = y[state_offset(StateSlot.E_op, n, m, z)] + y[state_offset(StateSlot.E_env, n, m, z)]
+    v1 = aux[ao[AuxSlot.lyapunov_v1]]
+    v3 = aux[ao[AuxSlot.lyapunov_v3]]
+    v2 = y[so[StateSlot.E_op]] + y[so[StateSlot.E_env]]
     # the recorded outputs lead aux and follow the positions in a row, in one order
     # (bilateral.sim.layout.RECORDED_OUTPUTS)
-    first = aux_offset(AuxSlot.local_tau, n, m, z)
-    _copy(row, row_offset(RowSlot.local_tau, n, m, z), aux, first, aux_offset(AuxSlot.lyapunov_v1, n, m, z) - first)
-    row[row_offset(RowSlot.lyapunov, n, m, z)] = v1 + v2 + v3 + v4
-    row[row_offset(RowSlot.lyapunov_v1, n, m, z)] = v1
-    row[row_offset(RowSlot.lyapunov_v2, n, m, z)] = v2
-    row[row_offset(RowSlot.lyapunov_v3, n, m, z)] = v3
-    row[row_offset(RowSlot.lyapunov_v4, n, m, z)] = v4
+    first = ao[AuxSlot.local_tau]
+    _copy(row, ro[RowSlot.local_tau], aux, first, ao[AuxSlot.lyapunov_v1] - first)
+    row[ro[RowSlot.lyapunov]] = v1 + v2 + v3 + v4
+    row[ro[RowSlot.lyapunov_v1]] = v1
+    row[ro[RowSlot.lyapunov_v2]] = v2
+    row[ro[RowSlot.lyapunov_v3]] = v3
+    row[ro[RowSlot.lyapunov_v4]] = v4
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -504,27 +576,30 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
             sub_code, Q, cvec, sub_gain,
             fwd_code, fwd_params, bwd_code, bwd_params,
             op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
-                  local, remote, shared, aux, k1, k2, k3, k4, ys, y0s, vbuf, tipbuf):
+                  local, remote, shared, aux, at, k1, k2, k3, k4, ys, y0s, vbuf, tipbuf):
     """The step loop of :func:`advance`: no allocation and no reference counting."""
     n = lgeom.shape[1]
     m = rgeom.shape[1]
-    z = 2
     ny = y.shape[0]
-    a_pen = aux_offset(AuxSlot.penetration, n, m, z)
-    y_qdl = state_offset(StateSlot.local_qd, n, m, z)
-    y_qr = state_offset(StateSlot.remote_q, n, m, z)
-    y_qdr = state_offset(StateSlot.remote_qd, n, m, z)
+    a_pen = at.aux[AuxSlot.penetration]
+    y_qdl = at.state[StateSlot.local_qd]
+    y_qr = at.state[StateSlot.remote_q]
+    y_qdr = at.state[StateSlot.remote_qd]
+    # `store` as run-time booleans: numba compiles a function once per literal argument value,
+    # and closed_loop_rhs (the costliest function to compile) called with a literal True here
+    # and False elsewhere was compiled twice
+    store, no_store = np.bool_(True), np.bool_(False)
     events = 0
     last = stop + 1 if final else stop
     for i in range(start, last):
         t = t_grid[i]
-        closed_loop_rhs(t, y, k1, i, True, t_grid, hist_val, hist_der,
+        closed_loop_rhs(t, y, k1, i, store, t_grid, hist_val, hist_der,
                         lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                         sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                        op_x, op_y, env_code, env_params, local, remote, shared, aux)
+                        op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
         if rec_ptr < rec_idx.shape[0] and rec_idx[rec_ptr] == i:
             record_row(t, i, y, out[rec_ptr], aux, local.X, remote.X, hist_val, hist_der, t_grid, dmax_fwd,
-                       dmax_bwd, n, m, vbuf)
+                       dmax_bwd, at, vbuf)
             rec_ptr += 1
         if i == stop:
             break
@@ -536,7 +611,7 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
         rk4_finish(t, h, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                    sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                   op_x, op_y, env_code, env_params, local, remote, shared, aux)
+                   op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
         if env_code == 1:
             # contact event: split the step where the penetration changes sign
             pen1, pend1 = tip_penetration(rgeom, y, y_qr, y_qdr, env_params, tipbuf)
@@ -549,15 +624,15 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
                     rk4_finish(t, h1, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
                                lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                                sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                               op_x, op_y, env_code, env_params, local, remote, shared, aux)
-                    closed_loop_rhs(t + h1, y, k1, i, False, t_grid, hist_val, hist_der,
+                               op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
+                    closed_loop_rhs(t + h1, y, k1, i, no_store, t_grid, hist_val, hist_der,
                                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                                    op_x, op_y, env_code, env_params, local, remote, shared, aux)
+                                    op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
                     rk4_finish(t + h1, h - h1, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
                                lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                                sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
-                               op_x, op_y, env_code, env_params, local, remote, shared, aux)
+                               op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
                     events += 1
         bad = False
         big = False

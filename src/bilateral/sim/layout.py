@@ -17,11 +17,21 @@ written in the symbols :data:`N` (local joints), :data:`M` (remote joints) and :
   :func:`bilateral.sim.kernel.coupled_rhs`, in that order in one buffer of
   :func:`scratch_size` floats, viewed by :func:`scratch_views` as three named tuples.
 
-Compiled code names a slot by its member of the layout's ``IntEnum`` (``StateSlot.remote_q``)
-and asks for its offset (:func:`state_offset`): the offsets are polynomials in ``n, m, z``
-whose coefficients are constant arrays, so after inlining LLVM folds ``state_offset(
-StateSlot.remote_qd, n, m, z)`` to ``2 n + m``, the same code as the literal it replaces.
 Python code uses :meth:`Layout.offset`, :meth:`Layout.slice` and :meth:`Layout.size`.
+Compiled code never evaluates the tables: :func:`kernel_index` evaluates them once per run, in
+Python, for the run's ``(n, m, z)``, into a :class:`KernelIndex` of small integer arrays that
+the kernel receives, and the kernel names a slot by its member of the layout's ``IntEnum``
+(numba folds the member to its integer): ``at.state[StateSlot.remote_q]`` is the first index
+of ``q_r`` in ``y``, ``at.aux[AuxSlot.penetration]`` the penetration's place in ``aux``.
+
+Why not polynomials in ``n, m, z`` evaluated inside the compiled code (an earlier version of
+this module): the kernel inlines its callees at numba's IR level (``inline="always"``, see
+:mod:`bilateral.sim.kernel`), and numba's inliner copies a callee's IR once per block with
+all of its variables, a cost that grows as blocks times variables. Each inlined offset
+polynomial added some fifty variables to :func:`bilateral.sim.kernel.coupled_rhs`; together
+they nearly doubled its variables and more than doubled the cold compile (74 s to 164 s). An
+element of an integer array costs the compiler a few variables and the warm kernel nothing
+measurable (the offsets are loaded once per right-hand side, outside its loops).
 """
 
 from __future__ import annotations
@@ -39,16 +49,19 @@ from bilateral.jit import njit
 __all__ = [
     "AUX",
     "HISTORY",
+    "INDEX_LAYOUTS",
     "LOCAL_SCRATCH",
     "ONE",
     "RECORDED_OUTPUTS",
     "REMOTE_SCRATCH",
     "ROW",
+    "SCRATCH_LAYOUTS",
     "SHARED_SCRATCH",
     "STATE",
     "AuxSlot",
     "Extent",
     "HistorySlot",
+    "KernelIndex",
     "Layout",
     "LocalScratch",
     "M",
@@ -62,16 +75,11 @@ __all__ = [
     "Slot",
     "StateSlot",
     "Z",
-    "aux_offset",
-    "aux_size",
-    "history_offset",
-    "history_size",
-    "row_offset",
-    "row_size",
+    "flat_kernel_index",
+    "kernel_index",
+    "kernel_index_view",
     "scratch_size",
     "scratch_views",
-    "state_offset",
-    "state_size",
 ]
 
 # The monomials an offset is a polynomial in (a slot's size is a product of two extents).
@@ -324,140 +332,151 @@ LocalScratch = namedtuple("LocalScratch", LOCAL_SCRATCH.names)  # type: ignore[m
 RemoteScratch = namedtuple("RemoteScratch", REMOTE_SCRATCH.names)  # type: ignore[misc]
 SharedScratch = namedtuple("SharedScratch", SHARED_SCRATCH.names)  # type: ignore[misc]
 
-# constant arrays for compiled code (numba freezes module-level arrays into the machine code)
-STATE_OFFSETS = STATE.offsets
-HISTORY_OFFSETS = HISTORY.offsets
-AUX_OFFSETS = AUX.offsets
-ROW_OFFSETS = ROW.offsets
-LOCAL_OFFSETS, LOCAL_SHAPES = LOCAL_SCRATCH.offsets, LOCAL_SCRATCH.shapes
-REMOTE_OFFSETS, REMOTE_SHAPES = REMOTE_SCRATCH.offsets, REMOTE_SCRATCH.shapes
-SHARED_OFFSETS = SHARED_SCRATCH.offsets
 
 
-@njit(cache=True, inline="always")
-def _evaluate(c, n, m, z):
-    """The polynomial with coefficients ``c`` over :data:`MONOMIALS` at ``(n, m, z)``."""
-    return (c[0] + c[1] * n + c[2] * m + c[3] * z + c[4] * n * n + c[5] * m * m + c[6] * z * z
-            + c[7] * m * n + c[8] * n * z + c[9] * m * z)
+# ---- the tables evaluated once per run, for compiled code -------------------------------------
+class KernelIndex(NamedTuple):
+    """Where every slot of the tables lies for one run's ``(n, m, z)``: small integer arrays
+    made once per run by :func:`kernel_index` (in Python, from the tables) and passed into the
+    compiled code, which reads them by slot, e.g. ``at.state[StateSlot.remote_q]``.
+
+    Attributes
+    ----------
+    state, history, aux, row : (slots + 1,) int64 arrays
+        The first index of each slot of :data:`STATE`, :data:`HISTORY`, :data:`AUX` and
+        :data:`ROW` in table order, then the length of the buffer.
+    local, remote, shared : (slots + 1, 3) int64 arrays
+        For each slot of :data:`LOCAL_SCRATCH`, :data:`REMOTE_SCRATCH` and
+        :data:`SHARED_SCRATCH`: its first float in the one scratch buffer of
+        :func:`scratch_views` (the three layouts end to end), its rows and its columns (1 for
+        a vector); the last row is ``[end of the layout, 0, 0]``.
+    """
+
+    state: np.ndarray
+    history: np.ndarray
+    aux: np.ndarray
+    row: np.ndarray
+    local: np.ndarray
+    remote: np.ndarray
+    shared: np.ndarray
 
 
-@njit(cache=True, inline="always")
-def state_offset(slot, n, m, z):
-    """First index of ``slot`` (a :data:`StateSlot`) in ``y``."""
-    return _evaluate(STATE_OFFSETS[slot], n, m, z)
+INDEX_LAYOUTS = (STATE, HISTORY, AUX, ROW)  # the offset fields of KernelIndex, in its order
+# lengths of the fields of KernelIndex, for kernel_index_view (numba folds module-level ints)
+_N_STATE, _N_HISTORY, _N_AUX, _N_ROW = (len(lay.slots) + 1 for lay in INDEX_LAYOUTS)
+_N_LOCAL, _N_REMOTE, _N_SHARED = (len(lay.slots) + 1 for lay in SCRATCH_LAYOUTS)
 
 
-@njit(cache=True, inline="always")
-def state_size(n, m, z):
-    """Length of ``y``."""
-    return _evaluate(STATE_OFFSETS[STATE_OFFSETS.shape[0] - 1], n, m, z)
-
-
-@njit(cache=True, inline="always")
-def history_offset(slot, n, m, z):
-    """First column of ``slot`` (a :data:`HistorySlot`) in ``hist_val`` and ``hist_der``."""
-    return _evaluate(HISTORY_OFFSETS[slot], n, m, z)
-
-
-@njit(cache=True, inline="always")
-def history_size(n, m, z):
-    """Columns of ``hist_val`` and ``hist_der``."""
-    return _evaluate(HISTORY_OFFSETS[HISTORY_OFFSETS.shape[0] - 1], n, m, z)
-
-
-@njit(cache=True, inline="always")
-def aux_offset(slot, n, m, z):
-    """First index of ``slot`` (an :data:`AuxSlot`) in ``aux``."""
-    return _evaluate(AUX_OFFSETS[slot], n, m, z)
-
-
-@njit(cache=True, inline="always")
-def aux_size(n, m, z):
-    """Length of ``aux``."""
-    return _evaluate(AUX_OFFSETS[AUX_OFFSETS.shape[0] - 1], n, m, z)
-
-
-@njit(cache=True, inline="always")
-def row_offset(slot, n, m, z):
-    """First column of ``slot`` (a :data:`RowSlot`) in a recorded row."""
-    return _evaluate(ROW_OFFSETS[slot], n, m, z)
-
-
-@njit(cache=True, inline="always")
-def row_size(n, m, z):
-    """Columns of a recorded row."""
-    return _evaluate(ROW_OFFSETS[ROW_OFFSETS.shape[0] - 1], n, m, z)
-
-
-@njit(cache=True, inline="always")
-def scratch_size(n, m, z):
+def scratch_size(n: int, m: int, z: int) -> int:
     """Floats of the flat scratch buffer of :func:`scratch_views`."""
-    return (_evaluate(LOCAL_OFFSETS[LOCAL_OFFSETS.shape[0] - 1], n, m, z)
-            + _evaluate(REMOTE_OFFSETS[REMOTE_OFFSETS.shape[0] - 1], n, m, z)
-            + _evaluate(SHARED_OFFSETS[SHARED_OFFSETS.shape[0] - 1], n, m, z))
+    return sum(lay.size(n, m, z) for lay in SCRATCH_LAYOUTS)
+
+
+def kernel_index(n: int, m: int, z: int) -> KernelIndex:
+    """The tables evaluated for ``n`` local joints, ``m`` remote joints and task dimension ``z``."""
+    offsets = [np.array([lay.offset(k, n, m, z) for k in range(len(lay.slots))] + [lay.size(n, m, z)],
+                        dtype=np.int64) for lay in INDEX_LAYOUTS]
+    placements = []
+    base = 0
+    for lay in SCRATCH_LAYOUTS:
+        rows = []
+        for k, slot in enumerate(lay.slots):
+            shape = lay.shape(k, n, m, z)
+            rows.append((base + lay.offset(k, n, m, z), shape[0], shape[1] if len(slot.shape) == 2 else 1))
+        base += lay.size(n, m, z)
+        rows.append((base, 0, 0))
+        placements.append(np.array(rows, dtype=np.int64))
+    return KernelIndex(*offsets, *placements)
+
+
+def flat_kernel_index(n: int, m: int, z: int) -> np.ndarray:
+    """The fields of :func:`kernel_index` raveled end to end into one int64 array, for code that
+    passes one array per call (:func:`kernel_index_view` reads it back)."""
+    return np.concatenate([np.ravel(a) for a in kernel_index(n, m, z)]).astype(np.int64)
 
 
 @njit(cache=True, inline="always")
-def _vector(work, base, offsets, slot, n, m, z):
-    return work[base + _evaluate(offsets[slot], n, m, z):base + _evaluate(offsets[slot + 1], n, m, z)]
+def kernel_index_view(flat):
+    """The :class:`KernelIndex` of :func:`flat_kernel_index` (views of ``flat``, no copy)."""
+    a = 0
+    state = flat[a:a + _N_STATE]
+    a += _N_STATE
+    history = flat[a:a + _N_HISTORY]
+    a += _N_HISTORY
+    aux = flat[a:a + _N_AUX]
+    a += _N_AUX
+    row = flat[a:a + _N_ROW]
+    a += _N_ROW
+    local = flat[a:a + 3 * _N_LOCAL].reshape((_N_LOCAL, 3))
+    a += 3 * _N_LOCAL
+    remote = flat[a:a + 3 * _N_REMOTE].reshape((_N_REMOTE, 3))
+    a += 3 * _N_REMOTE
+    shared = flat[a:a + 3 * _N_SHARED].reshape((_N_SHARED, 3))
+    return KernelIndex(state, history, aux, row, local, remote, shared)
 
 
 @njit(cache=True, inline="always")
-def _matrix(work, base, offsets, shapes, slot, n, m, z):
-    start = base + _evaluate(offsets[slot], n, m, z)
-    rows = _evaluate(shapes[slot, 0], n, m, z)
-    cols = _evaluate(shapes[slot, 1], n, m, z)
-    return work[start:start + rows * cols].reshape((rows, cols))
+def _vector(work, place, slot):
+    first = place[slot, 0]
+    return work[first:first + place[slot, 1]]
 
 
 @njit(cache=True, inline="always")
-def _robot_views(work, base, offsets, shapes, n, m, z):
-    """The :data:`RobotSlot` views of one robot's scratch at ``work[base:]``, in table order."""
-    return (_matrix(work, base, offsets, shapes, RobotSlot.M, n, m, z),
-            _matrix(work, base, offsets, shapes, RobotSlot.C, n, m, z),
-            _vector(work, base, offsets, RobotSlot.G, n, m, z),
-            _vector(work, base, offsets, RobotSlot.X, n, m, z),
-            _matrix(work, base, offsets, shapes, RobotSlot.J, n, m, z),
-            _matrix(work, base, offsets, shapes, RobotSlot.Jdot, n, m, z),
-            _vector(work, base, offsets, RobotSlot.terms_work, n, m, z),
-            _vector(work, base, offsets, RobotSlot.Xdot, n, m, z),
-            _vector(work, base, offsets, RobotSlot.tau_cmd, n, m, z),
-            _vector(work, base, offsets, RobotSlot.tau, n, m, z),
-            _vector(work, base, offsets, RobotSlot.dynamics_rhs, n, m, z),
-            _matrix(work, base, offsets, shapes, RobotSlot.cholesky, n, m, z),
-            _vector(work, base, offsets, RobotSlot.e, n, m, z),
-            _vector(work, base, offsets, RobotSlot.coordination, n, m, z),
-            _vector(work, base, offsets, RobotSlot.qdd, n, m, z),
-            _vector(work, base, offsets, RobotSlot.q, n, m, z),
-            _vector(work, base, offsets, RobotSlot.qd, n, m, z))
+def _matrix(work, place, slot):
+    first = place[slot, 0]
+    rows = place[slot, 1]
+    cols = place[slot, 2]
+    return work[first:first + rows * cols].reshape((rows, cols))
+
+
+@njit(cache=True, inline="always")
+def _robot_views(work, place):
+    """The :data:`RobotSlot` views of one robot's scratch (``place``: its rows of
+    :class:`KernelIndex`), in table order."""
+    return (_matrix(work, place, RobotSlot.M),
+            _matrix(work, place, RobotSlot.C),
+            _vector(work, place, RobotSlot.G),
+            _vector(work, place, RobotSlot.X),
+            _matrix(work, place, RobotSlot.J),
+            _matrix(work, place, RobotSlot.Jdot),
+            _vector(work, place, RobotSlot.terms_work),
+            _vector(work, place, RobotSlot.Xdot),
+            _vector(work, place, RobotSlot.tau_cmd),
+            _vector(work, place, RobotSlot.tau),
+            _vector(work, place, RobotSlot.dynamics_rhs),
+            _matrix(work, place, RobotSlot.cholesky),
+            _vector(work, place, RobotSlot.e),
+            _vector(work, place, RobotSlot.coordination),
+            _vector(work, place, RobotSlot.qdd),
+            _vector(work, place, RobotSlot.q),
+            _vector(work, place, RobotSlot.qd))
 
 
 @njit(cache=True)
-def scratch_views(work, n, m, z):
+def scratch_views(work, at):
     """The scratch of :func:`bilateral.sim.kernel.coupled_rhs` as views of one flat buffer of
-    at least :func:`scratch_size` floats: ``(local, remote, shared)``, a :class:`LocalScratch`,
-    :class:`RemoteScratch` and :class:`SharedScratch` whose fields are the slots of
-    :data:`LOCAL_SCRATCH`, :data:`REMOTE_SCRATCH` and :data:`SHARED_SCRATCH`."""
-    remote_base = _evaluate(LOCAL_OFFSETS[LOCAL_OFFSETS.shape[0] - 1], n, m, z)
-    shared_base = remote_base + _evaluate(REMOTE_OFFSETS[REMOTE_OFFSETS.shape[0] - 1], n, m, z)
-    local = LocalScratch(*_robot_views(work, 0, LOCAL_OFFSETS, LOCAL_SHAPES, n, m, z))
-    ro, rs = REMOTE_OFFSETS, REMOTE_SHAPES
-    remote = RemoteScratch(*_robot_views(work, remote_base, ro, rs, n, m, z),
-                           _vector(work, remote_base, ro, RemoteSlot.grad, n, m, z),
-                           _matrix(work, remote_base, ro, rs, RemoteSlot.hess, n, m, z),
-                           _vector(work, remote_base, ro, RemoteSlot.psi, n, m, z),
-                           _vector(work, remote_base, ro, RemoteSlot.psid, n, m, z),
-                           _matrix(work, remote_base, ro, rs, RemoteSlot.gram, n, m, z),
-                           _matrix(work, remote_base, ro, rs, RemoteSlot.gram_inverse, n, m, z),
-                           _vector(work, remote_base, ro, RemoteSlot.zeta, n, m, z),
-                           _vector(work, remote_base, ro, RemoteSlot.zetad, n, m, z),
-                           _vector(work, remote_base, ro, RemoteSlot.ste, n, m, z),
-                           _vector(work, remote_base, ro, RemoteSlot.cost_work, n, m, z),
-                           _vector(work, remote_base, ro, RemoteSlot.null_space_work, n, m, z))
-    so = SHARED_OFFSETS
-    shared = SharedScratch(_vector(work, shared_base, so, SharedSlot.delayed_position, n, m, z),
-                           _vector(work, shared_base, so, SharedSlot.F_op, n, m, z),
-                           _vector(work, shared_base, so, SharedSlot.F_env, n, m, z),
-                           _vector(work, shared_base, so, SharedSlot.zero_zeta, n, m, z),
-                           _vector(work, shared_base, so, SharedSlot.stack, n, m, z))
+    at least :func:`scratch_size` floats, placed by the :class:`KernelIndex` ``at``:
+    ``(local, remote, shared)``, a :class:`LocalScratch`, :class:`RemoteScratch` and
+    :class:`SharedScratch` whose fields are the slots of :data:`LOCAL_SCRATCH`,
+    :data:`REMOTE_SCRATCH` and :data:`SHARED_SCRATCH`."""
+    local = LocalScratch(*_robot_views(work, at.local))
+    ro = at.remote
+    remote = RemoteScratch(*_robot_views(work, ro),
+                           _vector(work, ro, RemoteSlot.grad),
+                           _matrix(work, ro, RemoteSlot.hess),
+                           _vector(work, ro, RemoteSlot.psi),
+                           _vector(work, ro, RemoteSlot.psid),
+                           _matrix(work, ro, RemoteSlot.gram),
+                           _matrix(work, ro, RemoteSlot.gram_inverse),
+                           _vector(work, ro, RemoteSlot.zeta),
+                           _vector(work, ro, RemoteSlot.zetad),
+                           _vector(work, ro, RemoteSlot.ste),
+                           _vector(work, ro, RemoteSlot.cost_work),
+                           _vector(work, ro, RemoteSlot.null_space_work))
+    so = at.shared
+    shared = SharedScratch(_vector(work, so, SharedSlot.delayed_position),
+                           _vector(work, so, SharedSlot.F_op),
+                           _vector(work, so, SharedSlot.F_env),
+                           _vector(work, so, SharedSlot.zero_zeta),
+                           _vector(work, so, SharedSlot.stack))
     return local, remote, shared

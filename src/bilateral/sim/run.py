@@ -14,7 +14,7 @@ import numpy as np
 from bilateral.scenario import Scenario, ScenarioError
 from bilateral.sim import budget
 from bilateral.sim import kernel as K
-from bilateral.sim.layout import HISTORY
+from bilateral.sim.layout import HISTORY, kernel_index
 from bilateral.sim.plan import Plan, compile_plan, default_step, fastest_modes
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
 
@@ -109,7 +109,7 @@ def run_plan(plan: Plan, *, progress: bool | None = None,
               plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
               plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params,
               plan.op_x, plan.op_y, plan.env_code, plan.env_params, plan.dmax_fwd, plan.dmax_bwd,
-              plan.rate_limit)
+              plan.rate_limit, kernel_index(plan.n, plan.m, 2))  # the layouts, evaluated once per run
     compile_seconds = 0.0
     if not K.advance.signatures:  # first call in this process: compile (or load from the disk cache)
         if bar is not None:

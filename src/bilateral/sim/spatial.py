@@ -23,7 +23,17 @@ import numpy as np
 
 from bilateral.jit import njit
 from bilateral.sim import kernel as K
-from bilateral.sim.layout import AUX, HISTORY, STATE, StateSlot, scratch_size, scratch_views, state_offset
+from bilateral.sim.layout import (
+    AUX,
+    HISTORY,
+    STATE,
+    StateSlot,
+    flat_kernel_index,
+    kernel_index,
+    kernel_index_view,
+    scratch_size,
+    scratch_views,
+)
 from bilateral.subtask import cost_gradient_hessian_into, spatial_manipulability_into, spatial_manipulability_work_size
 
 __all__ = ["pack_constants", "run_spatial_plan", "seconds_per_rhs", "spatial_rhs", "workspace_size", "workspace_views"]
@@ -32,13 +42,12 @@ __all__ = ["pack_constants", "run_spatial_plan", "seconds_per_rhs", "spatial_rhs
 workspace_size = scratch_size  # floats of the flat scratch of one right-hand side (bilateral.sim.layout)
 
 
-@njit(cache=True)
 def workspace_views(work, n, m, z):
     """The scratch of :func:`bilateral.sim.kernel.coupled_rhs` as views of one flat buffer of
     :func:`workspace_size` floats (:func:`bilateral.sim.layout.scratch_views`): a single array
     crosses the Python/compiled boundary per call instead of fifty. Returns the local, remote
     and shared scratch and the number of floats they take."""
-    local, remote, shared = scratch_views(work, n, m, z)
+    local, remote, shared = scratch_views(work, kernel_index(n, m, z))
     return local, remote, shared, scratch_size(n, m, z)
 
 
@@ -64,22 +73,29 @@ def _load_terms(Mu, Cp, Gp, X3, J6, Jd6, rows, q_off, qd_off, dof, y, ws):
             Jd[j, i] = Jd6[r, i]
 
 
-# layout of the packed constants of spatial_rhs (see pack_constants)
-_I_N, _I_M, _I_Z, _I_SHAPING, _I_SUB, _I_FWD, _I_BWD, _I_ENV, _I_OFFSETS = range(9)
+# layout of the packed constants of spatial_rhs (see pack_constants): _I_SCRATCH holds the
+# floats of the kernel's scratch in `work` (the manipulability scratch follows), _I_INDEX the
+# start in iconst of the run's flat KernelIndex (bilateral.sim.layout.flat_kernel_index)
+_I_N, _I_M, _I_Z, _I_SHAPING, _I_SUB, _I_FWD, _I_BWD, _I_ENV, _I_SCRATCH, _I_INDEX, _I_OFFSETS = range(11)
 _N_SEGMENTS = 14  # lB, lsigma, rB, rsigma, phi, Q, cvec, fwd, bwd, env, op0, op1, op2, (b, sub_gain)
 
 
 def pack_constants(plan):
     """The plan's arrays and codes that :func:`spatial_rhs` reads, packed into one float and
     one integer array: ``(fconst, iconst)``. Two arrays cross the Python/compiled boundary
-    per call instead of twenty-three."""
+    per call instead of twenty-three. ``iconst`` ends with the run's layouts
+    (:func:`bilateral.sim.layout.flat_kernel_index`)."""
     ops = plan.ops
     segments = [plan.lB, plan.lsigma, plan.rB, plan.rsigma, plan.phi, np.ravel(plan.Q), plan.cvec, plan.fwd_params,
                 plan.bwd_params, plan.env_params, ops[0], ops[1], ops[2], np.array([plan.b, plan.sub_gain])]
     offsets = np.concatenate([[0], np.cumsum([len(x) for x in segments])])
     fconst = np.ascontiguousarray(np.concatenate([np.asarray(x, dtype=float).ravel() for x in segments]))
-    head = [plan.n, plan.m, plan.z, plan.shaping_code, plan.sub_code, plan.fwd_code, plan.bwd_code, plan.env_code]
-    iconst = np.array(head + list(offsets) + list(plan.task_rows), dtype=np.int64)
+    n, m, z = plan.n, plan.m, plan.z
+    head = [n, m, z, plan.shaping_code, plan.sub_code, plan.fwd_code, plan.bwd_code, plan.env_code,
+            scratch_size(n, m, z)]
+    rest = list(offsets) + list(plan.task_rows)
+    head.append(len(head) + 1 + len(rest))  # _I_INDEX
+    iconst = np.concatenate([np.array(head + rest, dtype=np.int64), flat_kernel_index(n, m, z)])
     return fconst, iconst
 
 
@@ -112,12 +128,12 @@ def spatial_rhs(t, y, dy, nstep, store, lMu, lCp, lGp, lX3, lJ6, lJd6, rMu, rCp,
     b = fconst[o[13]]
     sub_gain = fconst[o[13] + 1]
     env_code = iconst[_I_ENV]
-    local, remote, shared = scratch_views(work, n, m, z)
-    mwork = work[scratch_size(n, m, z):]
-    _load_terms(lMu, lCp, lGp, lX3, lJ6, lJd6, rows, state_offset(StateSlot.local_q, n, m, z),
-                state_offset(StateSlot.local_qd, n, m, z), n, y, local)
-    _load_terms(rMu, rCp, rGp, rX3, rJ6, rJd6, rows, state_offset(StateSlot.remote_q, n, m, z),
-                state_offset(StateSlot.remote_qd, n, m, z), m, y, remote)
+    at = kernel_index_view(iconst[iconst[_I_INDEX]:])
+    local, remote, shared = scratch_views(work, at)
+    mwork = work[iconst[_I_SCRATCH]:]
+    so = at.state
+    _load_terms(lMu, lCp, lGp, lX3, lJ6, lJd6, rows, so[StateSlot.local_q], so[StateSlot.local_qd], n, y, local)
+    _load_terms(rMu, rCp, rGp, rX3, rJ6, rJd6, rows, so[StateSlot.remote_q], so[StateSlot.remote_qd], m, y, remote)
     if iconst[_I_SUB] == 1:
         spatial_manipulability_into(sub_gain, rJ6, rows, remote.grad, remote.hess, mwork)
     else:
@@ -126,7 +142,7 @@ def spatial_rhs(t, y, dy, nstep, store, lMu, lCp, lGp, lX3, lJ6, lJd6, rMu, rCp,
                                    remote.cost_work)
     K.coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi,
                   iconst[_I_SHAPING], b, iconst[_I_FWD], fwd_params, iconst[_I_BWD], bwd_params, ops, env_code,
-                  env_params, local, remote, shared, aux)
+                  env_params, local, remote, shared, aux, at)
     if coef != 0.0:
         for a in range(y.shape[0]):
             y_next[a] = y_base[a] + coef * dy[a]
@@ -151,10 +167,9 @@ def rk4_combine(y, k1, k2, k3, k4, h, out):
 
 
 @njit(cache=True, error_model="numpy")
-def max_rate(y, n, m, z):
-    """Largest joint rate [rad/s] of the state ``y``."""
-    y_qdl = state_offset(StateSlot.local_qd, n, m, z)
-    y_qdr = state_offset(StateSlot.remote_qd, n, m, z)
+def max_rate(y, y_qdl, n, y_qdr, m):
+    """Largest joint rate [rad/s] of the state ``y`` whose ``n`` local and ``m`` remote joint
+    rates start at ``y[y_qdl]`` and ``y[y_qdr]``."""
     r = 0.0
     for a in range(n):
         r = max(r, abs(y[y_qdl + a]))
@@ -178,14 +193,16 @@ class _Loop:
         N = plan.t_grid.shape[0] - 1
         self.hist_val = np.zeros((N + 1, HISTORY.size(n, m, z)))
         self.hist_der = np.zeros((N + 1, HISTORY.size(n, m, z)))
+        self.at = kernel_index(n, m, z)  # the layouts, evaluated once per run
         self.work = np.zeros(scratch_size(n, m, z) + spatial_manipulability_work_size(m, z))
-        local, remote, _ = scratch_views(self.work, n, m, z)
+        local, remote, _ = scratch_views(self.work, self.at)
         self.lX, self.rX = local.X, remote.X  # views: written by every right-hand side
         self.aux = np.zeros(AUX.size(n, m, z))
         self.pen_col = AUX.offset("penetration", n, m, z)
         self.rows = np.ascontiguousarray(plan.task_rows, dtype=np.int64)
         self.sl = (STATE.slice("local_q", n, m, z), STATE.slice("local_qd", n, m, z))
         self.sr = (STATE.slice("remote_q", n, m, z), STATE.slice("remote_qd", n, m, z))
+        self.y_qdl, self.y_qdr = STATE.offset("local_qd", n, m, z), STATE.offset("remote_qd", n, m, z)
         self.nfev = 0
         fconst, iconst = pack_constants(plan)
         # the arguments of spatial_rhs that do not change during a run, in its order
@@ -231,7 +248,7 @@ class _Loop:
             t = p.t_grid[i]
             if rec_ptr < p.record_index.shape[0] and p.record_index[rec_ptr] == i:
                 K.record_row(t, i, y, out[rec_ptr], self.aux, self.lX, self.rX, self.hist_val, self.hist_der,
-                             p.t_grid, p.dmax_fwd, p.dmax_bwd, n, m, vbuf)
+                             p.t_grid, p.dmax_fwd, p.dmax_bwd, self.at, vbuf)
                 rec_ptr += 1
             if i == N:
                 break
@@ -258,7 +275,7 @@ class _Loop:
                         events += 1
             y, y_new = y_new, y
             k1, k1_new = k1_new, k1
-            if max_rate(y, n, m, self.z) > p.rate_limit:
+            if max_rate(y, self.y_qdl, n, self.y_qdr, m) > p.rate_limit:
                 return K.STATUS_EXPLODED, i + 1, rec_ptr, events
             if bar is not None and i % tick == 0:
                 bar.update(i - bar.n)
