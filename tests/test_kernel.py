@@ -17,7 +17,13 @@ from bilateral.forces import force_value
 from bilateral.sim.plan import StepWarning, compile_plan, fastest_modes, time_grid
 from bilateral.sim.reference import ReferenceLoop
 from bilateral.sim.run import simulate
-from conftest import shortened
+from conftest import shortened as _shortened
+
+
+def shortened(name: str, duration: float, **solver):
+    """The scenario shortened, run by the fixed-step RK4 kernel this file tests (the adaptive
+    default is tested in test_rosenbrock.py)."""
+    return _shortened(name, duration, method="rk4", **solver)
 
 
 def _positions(result) -> np.ndarray:

@@ -21,7 +21,7 @@ DATA = Path(__file__).parent / "data"
 def test_paper_s1_through_urdf_arms_matches_the_planar_kernel_to_1e8_m():
     # the cross-check: the same trajectory to 1e-8 m, over the whole 150 s run
     urdf = load_scenario(DATA / "paper-s1-urdf.toml")
-    planar = load_scenario("paper-s1")
+    planar = load_scenario("paper-s1").with_changes({"solver.method": "rk4"})  # the URDF path runs RK4
     a, b = simulate(urdf, progress=False), simulate(planar, progress=False)
     assert a.status == b.status == "finished"
     assert a.step == b.step

@@ -61,13 +61,12 @@ def test_urdf_errors_name_the_file_and_the_element(tmp_path):
 def test_paper_s1_through_the_urdf_arms_matches_the_planar_kernel():
     # the closed loop driven by Pinocchio's terms of the URDF arms against the compiled kernel
     # with the closed-form planar model: the same trajectory to 1e-8 m
-    from dataclasses import replace
 
     from bilateral.scenario import load_scenario
     from bilateral.sim.reference import ReferenceLoop
     from bilateral.sim.run import simulate
 
-    sc = replace(load_scenario("paper-s1"), duration=3.0)
+    sc = load_scenario("paper-s1").with_changes({"duration": 3.0, "solver.method": "rk4"})
     res = simulate(sc, progress=False)
     gravity = (0.0, -9.81, 0.0)
     loop = ReferenceLoop(sc, res.plan,

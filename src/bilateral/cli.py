@@ -57,10 +57,10 @@ def _load(arg: str, duration: float | None = None, step: float | None = None):
     from bilateral.scenario import ScenarioError, load_scenario
 
     sc = load_scenario(arg)
-    for option, path, value in (("--duration", "duration", duration), ("--step", "solver.step", step)):
+    for option, change, value in (("--duration", sc.with_duration, duration), ("--step", None, step)):
         if value is not None:
             try:
-                sc = sc.with_changes({path: value})
+                sc = sc.with_duration(value) if change is not None else sc.with_step(value)
             except ScenarioError as exc:
                 raise ScenarioError(f"{option} {value!r}: {exc}") from None
     _settle_gc()
@@ -399,7 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help=scenario_help)
     r.add_argument("--out", required=True, help="output folder (replaced atomically; created if missing)")
     r.add_argument("--duration", type=float, help="override the duration [s]")
-    r.add_argument("--step", type=float, help="override the RK4 step [s] (default: chosen per scenario)")
+    r.add_argument("--step", type=float, help="run with RK4 at this fixed step [s] (default: the adaptive method)")
     r.add_argument("--no-figures", action="store_true", help="skip PNG figures and the GIF")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--max-memory", type=float, metavar="GIB", help=memory_help)

@@ -49,6 +49,7 @@ COMPILED_MODULES = (
     "sim/kernel.py",
     "sim/layout.py",
     "sim/plan.py",
+    "sim/rosenbrock.py",
     "sim/spatial.py",
     "subtask.py",
 )

@@ -140,13 +140,18 @@ def _load_urdf_chain(urdf: str, end_effector: str, task_axes: tuple[str, ...], g
 
 @dataclass(frozen=True)
 class SolverSpec:
-    """Integration settings: ``step`` [s] (None: chosen per scenario), ``record_every`` [s],
-    ``method`` (``"rk4"``) and the joint-rate bound [rad/s] beyond which a run is declared
-    diverged."""
+    """Integration settings: ``method`` (``"auto"``: adaptive ROS34PW2 with tolerances
+    ``rtol`` and ``atol`` [rad, rad/s] and at most ``max_step`` [s] per step,
+    :mod:`bilateral.sim.rosenbrock`; ``"rk4"``: fixed step ``step`` [s], None: chosen per
+    scenario), the output interval ``record_every`` [s] and the joint-rate bound [rad/s]
+    beyond which a run is declared diverged."""
 
     step: float | None = None
     record_every: float = 0.01
-    method: str = "rk4"
+    method: str = "auto"
+    rtol: float = 1.0e-6
+    atol: float = 1.0e-8
+    max_step: float | None = None
     divergence_rate: float = 1.0e3
 
 
@@ -216,9 +221,12 @@ class Scenario:
         return self.local.model == "urdf" or self.remote.model == "urdf"
 
     def with_step(self, step: float | None) -> Scenario:
-        """A copy with another integration step [s] (None: chosen per scenario), validated as
-        ``solver.step`` in a file is (:class:`ScenarioError` otherwise)."""
-        return self.with_changes({"solver.step": step})
+        """A copy with another integration step [s], validated as ``solver.step`` in a file is
+        (:class:`ScenarioError` otherwise). A step selects the fixed-step ``"rk4"`` method;
+        None keeps the method (RK4's step is then chosen per scenario)."""
+        if step is None:
+            return self.with_changes({"solver.step": None})
+        return self.with_changes({"solver.step": step, "solver.method": "rk4"})
 
     def with_duration(self, duration: float) -> Scenario:
         """A copy with another duration [s], validated as the file's ``duration`` is, with

@@ -849,6 +849,26 @@ def _scenario_class(name: str):
     return build
 
 
+def _dump_method(solver: Any, ctx: Context) -> str | None:
+    """``solver.method`` written back only where it is not what the file's step implies, so
+    that an override of ``solver.step`` on a written-back scenario selects RK4 as in a file."""
+    implied = "rk4" if solver.step is not None else "auto"
+    return None if solver.method == implied else solver.method
+
+
+def _build_solver(values: dict, scope: Scope):
+    """``solver.method`` defaults to "auto", or to "rk4" when the file sets ``solver.step`` (the
+    fixed step is RK4's); "auto" with a step is refused rather than ignoring the step."""
+    from bilateral import scenario
+
+    if values.get("method") is None:
+        values = {**values, "method": "rk4" if values.get("step") is not None else "auto"}
+    elif values["method"] != "rk4" and values.get("step") is not None:
+        fail(scope.at("step"), values["step"], f'no fixed step with method = "{values["method"]}" (only "rk4" has '
+             'one; bound the adaptive step with solver.max_step, or set method = "rk4")')
+    return scenario.SolverSpec(**values)
+
+
 def _not_after_duration(key: str):
     def check(value: float | None, scope: Scope) -> None:
         if value is not None and value > scope.ctx.duration:
@@ -1055,11 +1075,19 @@ _declare(
               default_text="chosen per scenario", check=_not_after_duration("step")),
         Field("record_every", Number(lo=0.0, lo_open=True, unit="s"), "output sample interval, <= duration",
               default=0.01, check=_not_after_duration("record_every")),
-        Field("method", Choice({"rk4": "classical 4th-order Runge-Kutta, fixed step"}), "integration method",
-              default="rk4"),
+        Field("method", Choice({"auto": "adaptive Rosenbrock-W ROS34PW2 (order 3), steps set by rtol/atol",
+                                "rk4": "classical 4th-order Runge-Kutta, fixed step solver.step"}),
+              "integration method", default=None, default_text='"auto" ("rk4" when solver.step is set)',
+              dump=_dump_method),
+        Field("rtol", Number(lo=0.0, lo_open=True, hi=0.1), "relative tolerance of the adaptive method",
+              default=1.0e-6),
+        Field("atol", Number(lo=0.0, lo_open=True, unit="rad, rad/s"),
+              "absolute tolerance of the adaptive method (joint angles and rates)", default=1.0e-8),
+        Field("max_step", Number(lo=0.0, lo_open=True, unit="s"), "longest adaptive step, <= duration",
+              default=None, default_text="unbounded", check=_not_after_duration("max_step")),
         Field("divergence_rate", Number(lo=0.0, lo_open=True, unit="rad/s"),
               "a joint faster than this stops the run (diverged)", default=1.0e3),
-    ), build=_scenario_class("SolverSpec")),)),
+    ), build=_build_solver),)),
     TableSchema("robot", "robot models", "local, remote", kind_key="model", kind_default="planar", kind_attr="model",
                 kinds=(
         Kind("planar", "n-link planar revolute chain in the vertical X-Y plane, point masses at the link ends "

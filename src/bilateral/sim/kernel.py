@@ -50,11 +50,14 @@ STATUS_RUNNING = 0
 STATUS_FINISHED = 1
 STATUS_NONFINITE = 2
 STATUS_EXPLODED = 3
+STATUS_STEP_TOO_SMALL = 4  # the adaptive step fell below round-off (bilateral.sim.rosenbrock)
+STATUS_NEEDS_ROOM = 5  # the adaptive step history is full: the driver enlarges it and continues
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def spd_solve(A, b, x, L):
-    """Solve ``A x = b`` for symmetric positive-definite ``A`` by Cholesky (L is scratch)."""
+def cholesky_factor(A, L):
+    """Lower Cholesky factor ``L`` of the symmetric ``A``; returns False when ``A`` is not
+    (numerically) positive definite."""
     n = A.shape[0]
     for i in range(n):
         for j in range(i + 1):
@@ -62,9 +65,18 @@ def spd_solve(A, b, x, L):
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             if i == j:
-                L[i, i] = math.sqrt(s) if s > 0.0 else 1e-300
+                if not s > 0.0:
+                    return False
+                L[i, i] = math.sqrt(s)
             else:
                 L[i, j] = s / L[j, j]
+    return True
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def cholesky_solve(L, b, x):
+    """``x = (L L^T)^-1 b``."""
+    n = L.shape[0]
     for i in range(n):
         s = b[i]
         for k in range(i):
@@ -75,6 +87,17 @@ def spd_solve(A, b, x, L):
         for k in range(i + 1, n):
             s -= L[k, i] * x[k]
         x[i] = s / L[i, i]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def spd_solve(A, b, x, L):
+    """Solve ``A x = b`` for symmetric positive-definite ``A`` by Cholesky (L is scratch); ``x``
+    is NaN when ``A`` is not positive definite (the run then stops as diverged)."""
+    if cholesky_factor(A, L):
+        cholesky_solve(L, b, x)
+    else:
+        for i in range(x.shape[0]):
+            x[i] = math.nan
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -111,14 +134,26 @@ def delayed(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out):
     if s >= t_grid[nstep]:
         k = nstep - 1
     else:
+        # a guess from the first step (exact on a uniform grid), then bisection (adaptive steps)
         h0 = t_grid[1] - t_grid[0]
         k = int((s - t_grid[0]) / h0)
         k = min(k, nstep - 1)
         k = max(k, 0)
-        while k > 0 and t_grid[k] > s:
-            k -= 1
-        while k < nstep - 1 and t_grid[k + 1] <= s:
-            k += 1
+        if not (t_grid[k] <= s < t_grid[k + 1]):
+            if k > 0 and t_grid[k - 1] <= s < t_grid[k]:
+                k -= 1
+            elif k < nstep - 1 and t_grid[k + 1] <= s < t_grid[k + 2]:
+                k += 1
+            else:
+                lo = 0
+                hi = nstep  # t_grid[lo] <= s < t_grid[hi]
+                while hi - lo > 1:
+                    mid = (lo + hi) // 2
+                    if t_grid[mid] <= s:
+                        lo = mid
+                    else:
+                        hi = mid
+                k = lo
     t0 = t_grid[k]
     h = t_grid[k + 1] - t0
     th = (s - t0) / h
@@ -286,6 +321,26 @@ def _torques_and_forces(t, lB, lsigma, rB, rsigma, phi, shaping_code, b, ops, en
     return det_r, diss, pen
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def lyapunov_v1_v3_into(local, remote, phi, shaping_code, b, aux, at):
+    """V1 (eq. 15) and V3 (eq. 17) into ``aux`` from the scratch of the last right-hand side
+    (``M``, ``qd``, ``zeta``, ``X`` of both robots) [J]."""
+    n = local.M.shape[0]
+    m = remote.M.shape[0]
+    v1 = 0.0
+    for i in range(n):
+        for k in range(n):
+            v1 += 0.5 * local.qd[i] * local.M[i, k] * local.qd[k]
+    for i in range(m):
+        for k in range(m):
+            v1 += 0.5 * (remote.qd[i] - remote.zeta[i]) * remote.M[i, k] * (remote.qd[k] - remote.zeta[k])
+    v3 = 0.0
+    for j in range(local.X.shape[0]):
+        v3 += phi[j] * shape_integral(shaping_code, b, local.X[j] - remote.X[j])
+    aux[at.aux[AuxSlot.lyapunov_v1]] = v1
+    aux[at.aux[AuxSlot.lyapunov_v3]] = v3
+
+
 @njit(cache=True, error_model="numpy", inline=_inline_into_callers_of_coupled_rhs)
 def _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, local, remote, shared, aux, at, wl, wr, d_f, d_b,
                           det_r, diss, pen):
@@ -295,10 +350,10 @@ def _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, local, remote, 
     lM, lC, lG, lX, lJ, qdl = local.M, local.C, local.G, local.X, local.J, local.qd
     lXd, ltc, lta, lb, lL, lqdd = (local.Xdot, local.tau_cmd, local.tau, local.dynamics_rhs, local.cholesky,
                                    local.qdd)
-    rM, rC, rG, rX, rJ, qdr = remote.M, remote.C, remote.G, remote.X, remote.J, remote.qd
+    rM, rC, rG, rJ, qdr = remote.M, remote.C, remote.G, remote.J, remote.qd
     rXd, rtc, rta, rb, rL, rcoord, rqdd = (remote.Xdot, remote.tau_cmd, remote.tau, remote.dynamics_rhs,
                                            remote.cholesky, remote.coordination, remote.qdd)
-    zeta, Fop, Fenv = remote.zeta, shared.F_op, shared.F_env
+    Fop, Fenv = shared.F_op, shared.F_env
     n = lM.shape[0]
     m = rM.shape[0]
     z = lX.shape[0]
@@ -363,18 +418,7 @@ def _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, local, remote, 
     # V1 (eq. 15) and V3 (eq. 17), at grid times only (where rows are recorded); V2 and V4
     # are assembled by the caller
     if store:
-        v1 = 0.0
-        for i in range(n):
-            for k in range(n):
-                v1 += 0.5 * qdl[i] * lM[i, k] * qdl[k]
-        for i in range(m):
-            for k in range(m):
-                v1 += 0.5 * (qdr[i] - zeta[i]) * rM[i, k] * (qdr[k] - zeta[k])
-        v3 = 0.0
-        for j in range(z):
-            v3 += phi[j] * shape_integral(shaping_code, b, lX[j] - rX[j])
-        aux[ao[AuxSlot.lyapunov_v1]] = v1
-        aux[ao[AuxSlot.lyapunov_v3]] = v3
+        lyapunov_v1_v3_into(local, remote, phi, shaping_code, b, aux, at)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -522,6 +566,23 @@ def advance(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, rec_ptr,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def divergence_status(y, y_qdl, n, y_qdr, m, rate_limit):
+    """``STATUS_NONFINITE`` if the state ``y`` is not finite, ``STATUS_EXPLODED`` if a joint
+    rate (``n`` local from ``y[y_qdl]``, ``m`` remote from ``y[y_qdr]``) exceeds
+    ``rate_limit`` [rad/s], else ``STATUS_RUNNING``."""
+    for a in range(y.shape[0]):
+        if not math.isfinite(y[a]):
+            return STATUS_NONFINITE
+    for a in range(n):
+        if abs(y[y_qdl + a]) > rate_limit:
+            return STATUS_EXPLODED
+    for a in range(m):
+        if abs(y[y_qdr + a]) > rate_limit:
+            return STATUS_EXPLODED
+    return STATUS_RUNNING
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _copy_slot(dst, dst_start, src, offsets, slot):
     """Copy the slot ``slot`` of the layout whose offsets are ``offsets`` (a field of a
     :class:`bilateral.sim.layout.KernelIndex`) from ``src`` to ``dst[dst_start:]``."""
@@ -634,19 +695,7 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
                                sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                                op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
                     events += 1
-        bad = False
-        big = False
-        for a in range(ny):
-            if not math.isfinite(y[a]):
-                bad = True
-        for a in range(n):
-            if abs(y[y_qdl + a]) > rate_limit:
-                big = True
-        for a in range(m):
-            if abs(y[y_qdr + a]) > rate_limit:
-                big = True
-        if bad:
-            return STATUS_NONFINITE, i + 1, rec_ptr, events
-        if big:
-            return STATUS_EXPLODED, i + 1, rec_ptr, events
+        health = divergence_status(y, y_qdl, n, y_qdr, m, rate_limit)
+        if health != STATUS_RUNNING:
+            return health, i + 1, rec_ptr, events
     return (STATUS_FINISHED if final else STATUS_RUNNING), last - 1, rec_ptr, events

@@ -452,7 +452,7 @@ def _robot_views(work, place):
             _vector(work, place, RobotSlot.qd))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def scratch_views(work, at):
     """The scratch of :func:`bilateral.sim.kernel.coupled_rhs` as views of one flat buffer of
     at least :func:`scratch_size` floats, placed by the :class:`KernelIndex` ``at``:

@@ -162,6 +162,24 @@ def breakpoints(sc: Scenario) -> list[float]:
     return sorted(p for p in pts if 0.0 < p < sc.duration)
 
 
+def delay_breakpoints(sc: Scenario) -> list[float]:
+    """Times [s] in ``(0, duration)`` where a delay profile's slope jumps (the points of a
+    piecewise-linear profile or a trace)."""
+    pts: set[float] = set()
+    for profile in (sc.forward, sc.backward):
+        points = getattr(profile, "points", None)
+        if points is not None:
+            pts |= {float(p[0]) for p in points}
+    return sorted(p for p in pts if 0.0 < p < sc.duration)
+
+
+def adaptive_knots(sc: Scenario) -> np.ndarray:
+    """Where the adaptive method's steps must end (:mod:`bilateral.sim.rosenbrock`): the force
+    and delay breakpoints, then the duration."""
+    pts = sorted(set(breakpoints(sc)) | set(delay_breakpoints(sc)))
+    return np.array([*pts, float(sc.duration)], dtype=float)
+
+
 def time_grid(duration: float, step: float, record_every: float, extra_knots: list[float]):
     """Step boundaries: uniform steps of at most ``step`` between consecutive knots (output
     times and breakpoints). Returns ``(t_grid, record_index)``."""
@@ -223,24 +241,40 @@ class Plan:
     task_rows: tuple[int, ...] = (0, 1)
     ops: tuple[np.ndarray, ...] | None = None  # one encoded operator force per task axis, padded to 3
     step_reason: str = ""
+    method: str = "rk4"
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    max_step: float = math.inf
+    knots: np.ndarray | None = None  # "auto": breakpoints, then the duration
+    record_times: np.ndarray | None = None  # "auto": output times [s]
 
 
 def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
     """Compile a validated scenario. Warns (:class:`StepWarning`) when a user-set step is
     beyond the RK4 stability limit of the fastest mode."""
-    modes = modes or fastest_modes(sc)
-    limit = modes.stability_limit()
-    if sc.solver.step is None:
-        step = default_step(sc, modes)
+    # the URDF path has no adaptive driver yet: it runs RK4 (and its plan says so)
+    adaptive = sc.solver.method == "auto" and not sc.uses_urdf
+    record_times = None
+    if adaptive:
+        # no step to choose, so no workspace modes to sample; rows at the output times
+        limit, step = math.inf, 0.0
+        n_rec = math.floor(sc.duration / sc.solver.record_every + 1e-9)
+        record_times = np.arange(n_rec + 1) * sc.solver.record_every
+        grid, rec = np.array([0.0, float(sc.duration)]), np.zeros(0, dtype=np.int64)
     else:
-        step = sc.solver.step
-        if step > limit:
-            warnings.warn(
-                f"solver.step = {step:g} s exceeds the RK4 stability limit {limit:.3g} s of the fastest mode "
-                f"(damping {modes.damping_rate:.3g} 1/s, contact {modes.contact_frequency:.3g} rad/s); "
-                "the run may diverge where the arm reaches that configuration. Omit solver.step to use the default.",
-                StepWarning, stacklevel=2)
-    grid, rec = time_grid(sc.duration, step, sc.solver.record_every, breakpoints(sc))
+        modes = modes or fastest_modes(sc)
+        limit = modes.stability_limit()
+        if sc.solver.step is None:
+            step = default_step(sc, modes)
+        else:
+            step = sc.solver.step
+            if step > limit:
+                warnings.warn(
+                    f"solver.step = {step:g} s exceeds the RK4 stability limit {limit:.3g} s of the fastest mode "
+                    f"(damping {modes.damping_rate:.3g} 1/s, contact {modes.contact_frequency:.3g} rad/s); "
+                    "the run may diverge where the arm reaches that configuration. Omit solver.step to use the "
+                    "default.", StepWarning, stacklevel=2)
+        grid, rec = time_grid(sc.duration, step, sc.solver.record_every, breakpoints(sc))
     n, m = sc.local.dof, sc.remote.dof
     y0 = np.zeros(STATE.size(n, m, len(sc.task_axes)))  # the quadratures of V2 and V4 start at 0
     for slot, values in (("local_q", sc.local.q0), ("local_qd", sc.local.qd0), ("remote_q", sc.remote.q0),
@@ -280,5 +314,9 @@ def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
         dmax_fwd=sc.forward.bounds(sc.duration).maximum, dmax_bwd=sc.backward.bounds(sc.duration).maximum,
         rate_limit=float(sc.solver.divergence_rate), n=n, m=m,
         z=len(axes), task_rows=tuple("xyz".index(a) for a in axes), ops=tuple(ops),
-        step_reason=step_reason(sc, step, modes),
+        step_reason=(f"the adaptive method (ROS34PW2, rtol = {sc.solver.rtol:g}, atol = {sc.solver.atol:g})"
+                     if adaptive else step_reason(sc, step, modes)),
+        method="auto" if adaptive else "rk4", rtol=float(sc.solver.rtol), atol=float(sc.solver.atol),
+        max_step=math.inf if sc.solver.max_step is None else float(sc.solver.max_step),
+        knots=adaptive_knots(sc) if adaptive else None, record_times=record_times,
     )

@@ -20,7 +20,17 @@ from bilateral.sim.trajectory import Trajectory, trajectory_columns
 
 __all__ = ["RunResult", "run_plan", "simulate"]
 
-STATUS_NAMES = {K.STATUS_FINISHED: "finished", K.STATUS_NONFINITE: "diverged", K.STATUS_EXPLODED: "diverged"}
+STATUS_NAMES = {K.STATUS_FINISHED: "finished", K.STATUS_NONFINITE: "diverged", K.STATUS_EXPLODED: "diverged",
+                K.STATUS_STEP_TOO_SMALL: "diverged"}
+
+
+def _divergence_cause(status: int, plan: Plan, step: float | None = None) -> str:
+    if status == K.STATUS_NONFINITE:
+        return "non-finite state"
+    if status == K.STATUS_EXPLODED:
+        return f"a joint rate exceeded {plan.rate_limit:g} rad/s"
+    return (f"the adaptive step fell to {step:.3g} s, below round-off (rtol = {plan.rtol:g}, "
+            f"atol = {plan.atol:g})")
 
 
 @dataclass(frozen=True)
@@ -36,11 +46,12 @@ class RunResult:
     trajectory : Trajectory
         Recorded rows up to the end (or up to the divergence).
     step : float
-        Nominal RK4 step [s].
+        The RK4 step [s], or the mean accepted step of the adaptive method.
     steps : int
-        Steps taken.
+        Steps taken (accepted steps of the adaptive method).
     nfev : int
-        Right-hand-side evaluations (4 per step, plus one per recorded row at the end).
+        Right-hand-side evaluations (RK4: 4 per step, plus one per recorded row at the end;
+        adaptive: 4 per attempted step, plus one per output row inside a step).
     wall_seconds : float
         Wall-clock time of the kernel [s], compile time excluded.
     contact_events : int
@@ -48,6 +59,10 @@ class RunResult:
     compile_seconds : float
         Time spent compiling (or loading from the disk cache) the kernel in this run [s]; 0
         when it was already loaded in the process.
+    method : str
+        ``"rk4"`` or ``"auto"`` (:mod:`bilateral.sim.rosenbrock`).
+    rejected_steps : int
+        Steps the adaptive method rejected and retook shorter (0 for RK4).
     """
 
     status: str
@@ -61,6 +76,8 @@ class RunResult:
     scenario: Scenario | None = None
     plan: Plan | None = None
     compile_seconds: float = 0.0
+    method: str = "rk4"
+    rejected_steps: int = 0
 
     @property
     def success(self) -> bool:
@@ -139,9 +156,109 @@ def run_plan(plan: Plan, *, progress: bool | None = None,
     rows = out[:rec_ptr]
     if status == K.STATUS_FINISHED:
         return "finished", f"finished at t = {plan.t_grid[-1]:g} s", rows, N, seconds, events, compile_seconds
-    cause = "non-finite state" if status == K.STATUS_NONFINITE else f"a joint rate exceeded {plan.rate_limit:g} rad/s"
+    cause = _divergence_cause(status, plan)
     return ("diverged", f"diverged at t = {plan.t_grid[where]:.6g} s: {cause}", rows, where, seconds, events,
             compile_seconds)
+
+
+@dataclass(frozen=True)
+class AdaptiveOutcome:
+    """What :func:`run_adaptive_plan` returns."""
+
+    status: str
+    message: str
+    rows: np.ndarray
+    steps: int
+    rejected: int
+    nfev: int
+    events: int
+    seconds: float
+    compile_seconds: float
+    step_times: np.ndarray  # the accepted step boundaries [s]
+
+
+INITIAL_STEP = 1e-3  # s; the controller grows it by up to 5x per step
+
+
+def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int = 50,
+                      max_memory: int | None = None, capacity: int | None = None) -> AdaptiveOutcome:
+    """Integrate a planar plan with the adaptive method (:func:`bilateral.sim.rosenbrock.advance_adaptive`)
+    in ``chunks`` pauses of simulated time (for the progress bar); the step history starts
+    with room for one step per output interval and doubles when full, up to ``max_memory``
+    bytes (default :func:`bilateral.sim.budget.default_memory_limit`). ``capacity``: the
+    history's first size in steps (tests)."""
+    from bilateral.sim import rosenbrock as R
+
+    assert plan.knots is not None and plan.record_times is not None
+    T = float(plan.knots[-1])
+    columns = HISTORY.size(plan.n, plan.m, 2)
+    cap = capacity if capacity is not None else max(1024, plan.record_times.shape[0] + 16)
+    t_grid = np.zeros(cap)
+    hist_val = np.zeros((cap, columns))
+    hist_der = np.zeros((cap, columns))
+    cols = trajectory_columns(plan.n, plan.m)
+    out = np.full((plan.record_times.shape[0], len(cols)), np.nan)
+    y = plan.y0.copy()
+    fctl = np.array([0.0, min(INITIAL_STEP, plan.max_step, T)])
+    ictl = np.zeros(8, dtype=np.int64)
+    ictl[7] = -1
+    limit = budget.default_memory_limit() if max_memory is None else max_memory
+    consts = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
+              plan.phi, plan.shaping_code, plan.b,
+              plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
+              plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params,
+              plan.op_x, plan.op_y, plan.env_code, plan.env_params, plan.dmax_fwd, plan.dmax_bwd,
+              plan.rate_limit, plan.rtol, plan.atol, plan.max_step, kernel_index(plan.n, plan.m, 2))
+    bar = _progress_bar(1000, progress)
+    compile_seconds = 0.0
+    if not R.advance_adaptive.signatures:  # first call in this process: compile (or load from the disk cache)
+        if bar is not None:
+            bar.set_description("compiling (once)")
+        tc = time.perf_counter()
+        R.advance_adaptive(y.copy(), fctl.copy(), ictl.copy(), t_grid.copy(), hist_val.copy(), hist_der.copy(),
+                           plan.record_times, out.copy(), plan.knots, -1.0, *consts)
+        compile_seconds = time.perf_counter() - tc
+        if bar is not None:
+            bar.set_description("simulating")
+    t0 = time.perf_counter()
+    pause = 0.0
+    try:
+        while True:
+            pause = min(T, pause + T / chunks) if fctl[0] >= pause else pause
+            status = R.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out,
+                                        plan.knots, pause, *consts)
+            if bar is not None:
+                bar.update(int(1000 * fctl[0] / T) - bar.n)
+            if status == K.STATUS_NEEDS_ROOM:
+                new = 2 * t_grid.shape[0]
+                if 2 * new * columns * 8 > limit:
+                    status = K.STATUS_STEP_TOO_SMALL
+                    break
+                t_grid = np.concatenate([t_grid, np.zeros(new - t_grid.shape[0])])
+                hist_val = np.concatenate([hist_val, np.zeros((new - hist_val.shape[0], columns))])
+                hist_der = np.concatenate([hist_der, np.zeros((new - hist_der.shape[0], columns))])
+                continue
+            if status != K.STATUS_RUNNING:
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+    seconds = time.perf_counter() - t0
+    nstep, rec_ptr, _, events, nfev, accepted, rejected, _ = (int(v) for v in ictl)
+    rows = out[:rec_ptr]
+    if status == K.STATUS_FINISHED:
+        message = f"finished at t = {T:g} s"
+        name = "finished"
+    else:
+        name = "diverged"
+        if status == K.STATUS_STEP_TOO_SMALL and 2 * 2 * t_grid.shape[0] * columns * 8 > limit:
+            cause = (f"more than {t_grid.shape[0]:,} steps would exceed the memory limit of "
+                     f"{limit / 2**30:.3g} GiB (the step fell to {fctl[1]:.3g} s)")
+        else:
+            cause = _divergence_cause(status, plan, float(fctl[1]))
+        message = f"diverged at t = {fctl[0]:.6g} s: {cause}"
+    return AdaptiveOutcome(name, message, rows, accepted, rejected, nfev, events, seconds, compile_seconds,
+                           t_grid[:nstep + 1].copy())
 
 
 def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
@@ -162,7 +279,7 @@ def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
     rows = out[:rec_ptr]
     if status == K.STATUS_FINISHED:
         return "finished", f"finished at t = {plan.t_grid[-1]:g} s", rows, N, seconds, events, nfev
-    cause = "non-finite state" if status == K.STATUS_NONFINITE else f"a joint rate exceeded {plan.rate_limit:g} rad/s"
+    cause = _divergence_cause(status, plan)
     return ("diverged", f"diverged at t = {plan.t_grid[where]:.6g} s: {cause}", rows, where, seconds, events,
             nfev)
 
@@ -187,6 +304,10 @@ def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = 
     Planar chains run in the compiled kernel; URDF robots through Pinocchio
     (:mod:`bilateral.sim.spatial`)."""
     _check_runnable(sc)
+    adaptive = sc.solver.method == "auto" and not sc.uses_urdf
+    if plan is None and adaptive:
+        budget.check(sc, max_memory=max_memory)
+        plan = compile_plan(sc)
     if plan is None:
         budget.check(sc, max_memory=max_memory)  # before the workspace sampling allocates
         modes = fastest_modes(sc)
@@ -195,6 +316,13 @@ def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = 
             warnings.warn(f"{sc.name}: {cost.steps:,} steps, estimated {cost.seconds / 60:.0f} min of simulation",
                           budget.LongRunWarning, stacklevel=2)
         plan = compile_plan(sc, modes)
+    if adaptive:
+        res = run_adaptive_plan(plan, progress=progress, max_memory=max_memory)
+        traj = Trajectory(trajectory_columns(plan.n, plan.m, sc.task_axes), res.rows)
+        t_end = float(res.rows[-1, 0]) if len(res.rows) else 0.0
+        mean_step = t_end / res.steps if res.steps else 0.0
+        return RunResult(res.status, res.message, traj, mean_step, res.steps, res.nfev, res.seconds, res.events, sc,
+                         plan, res.compile_seconds, method="auto", rejected_steps=res.rejected)
     if sc.uses_urdf:
         status, message, rows, steps, seconds, events, nfev = run_urdf_plan(sc, plan, progress=progress)
         compile_seconds = 0.0

@@ -99,7 +99,10 @@ def pack_constants(plan):
     return fconst, iconst
 
 
-@njit(cache=True, error_model="numpy")
+# no reference counting, as in the planar step loop (bilateral.sim.kernel._advance_loop): the
+# views spatial_rhs makes of `work` and `iconst` (the scratch, the KernelIndex) live no longer
+# than the call, and counting their references took half of its compiled time (~2.5 us)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def spatial_rhs(t, y, dy, nstep, store, lMu, lCp, lGp, lX3, lJ6, lJd6, rMu, rCp, rGp, rX3, rJ6, rJd6,
                 t_grid, hist_val, hist_der, fconst, iconst, work, aux, y_base, coef, y_next):
     """Right-hand side at ``(t, y)`` from both robots' Pinocchio buffers (see

@@ -1,0 +1,99 @@
+"""Work-precision of the integrators on the paper scenarios (150 s each): the adaptive default
+(``solver.method = "auto"``, ROS34PW2) over a range of tolerances and the fixed-step RK4
+kernel over a range of steps, each against RK4 at a 16x smaller step than its default.
+Prints one JSON line per run:
+
+    {"scenario", "method", "setting", "seconds" (kernel, warm), "nfev", "steps", "rejected",
+     "max_dx" [m] (over the whole run, every output row), "final_dx" [m],
+     "max_dx_small_delay" [m] (rows within 0.3 s of a time where d(t) < 0.02 s),
+     "ratio_to_rk4_default" (kernel seconds)}
+
+and writes the diagram (error against kernel seconds) to ``benchmarks/work_precision.png``.
+
+    .venv/bin/python benchmarks/work_precision.py [--scenarios paper-s1,paper-s2,paper-s3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from bilateral.channel import evaluate_delay
+from bilateral.scenario import load_scenario
+from bilateral.sim.run import simulate
+
+TOLERANCES = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)  # rtol; atol = rtol / 100
+RK4_DIVISORS = (1, 2, 4)
+RK4_DEFAULT_STEP = 1.25e-3  # s, the paper scenarios' default (benchmarks/RESULTS.md)
+
+
+def positions(result) -> np.ndarray:
+    tr = result.trajectory
+    return np.stack([tr["local_x"], tr["local_y"], tr["remote_x"], tr["remote_y"]], axis=1)
+
+
+def best_of(sc, repeats: int = 3):
+    runs = [simulate(sc, progress=False) for _ in range(repeats)]
+    return min(runs, key=lambda r: r.wall_seconds)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenarios", default="paper-s1,paper-s2,paper-s3")
+    ap.add_argument("--plot", default=str(Path(__file__).with_name("work_precision.png")))
+    args = ap.parse_args()
+    curves: dict[str, dict[str, list[tuple[float, float]]]] = {}
+    for name in args.scenarios.split(","):
+        sc = load_scenario(name)
+        simulate(sc.with_duration(1.0), progress=False)  # compile / load both kernels first
+        simulate(sc.with_duration(1.0).with_step(RK4_DEFAULT_STEP), progress=False)
+        ref_run = simulate(sc.with_step(RK4_DEFAULT_STEP / 16), progress=False)
+        ref = positions(ref_run)
+        t = ref_run.trajectory.t
+        d = np.minimum(evaluate_delay(sc.forward, t), evaluate_delay(sc.backward, t))
+        small = np.zeros_like(t, dtype=bool)
+        for tz in t[d < 0.02]:
+            small |= np.abs(t - tz) <= 0.3
+        base_seconds = None
+        runs = [("rk4", f"h = {RK4_DEFAULT_STEP / k:.4g} s", sc.with_step(RK4_DEFAULT_STEP / k)) for k in RK4_DIVISORS]
+        runs += [("auto", f"rtol = {r:g}", sc.with_changes({"solver.rtol": r, "solver.atol": r / 100}))
+                 for r in TOLERANCES]
+        for method, setting, variant in runs:
+            res = best_of(variant)
+            dx = np.abs(positions(res) - ref).max(axis=1)
+            if base_seconds is None:
+                base_seconds = res.wall_seconds
+            line = {"scenario": name, "method": method, "setting": setting, "seconds": res.wall_seconds,
+                    "nfev": res.nfev, "steps": res.steps, "rejected": res.rejected_steps,
+                    "contact_events": res.contact_events, "max_dx": float(dx.max()), "final_dx": float(dx[-1]),
+                    "max_dx_small_delay": float(dx[small].max()) if small.any() else None,
+                    "ratio_to_rk4_default": res.wall_seconds / base_seconds}
+            print(json.dumps(line), flush=True)
+            curves.setdefault(name, {}).setdefault(method, []).append((res.wall_seconds, float(dx.max())))
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, len(curves), figsize=(4.2 * len(curves), 3.6), squeeze=False)
+        for ax, (name, by_method) in zip(axes[0], curves.items(), strict=True):
+            for method, pts in by_method.items():
+                s, e = zip(*pts, strict=True)
+                ax.loglog(s, e, "o-", label={"auto": "auto (ROS34PW2), rtol 1e-4..1e-8",
+                                              "rk4": "rk4, h = 1.25, 0.625, 0.3125 ms"}[method])
+            ax.axhline(1e-6, color="0.6", lw=0.8, ls="--")
+            ax.set_title(f"{name}, 150 s")
+            ax.set_xlabel("kernel time [s]")
+            ax.set_ylabel("max |X - X_ref| over the run [m]")
+            ax.grid(True, which="both", lw=0.3)
+        axes[0][0].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=120)
+
+
+if __name__ == "__main__":
+    main()
