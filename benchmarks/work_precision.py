@@ -1,22 +1,25 @@
 """Work-precision of the integrators on the paper scenarios (150 s each): the adaptive default
-(``solver.method = "auto"``, ROS34PW2) over a range of tolerances and the fixed-step RK4
-kernel over a range of steps, each against RK4 at a 16x smaller step than its default.
-Prints one JSON line per run:
+(``solver.method = "auto"``, ROS34PW2) over a range of tolerances, the fixed-step RK4
+kernel over a range of steps and, when installed (``pip install -e '.[bench]'``), jitcdde
+over a range of tolerances (``benchmarks/jitcdde_loop.py``), each against RK4 at a 16x
+smaller step than its default. Prints one JSON line per run:
 
     {"scenario", "method", "setting", "seconds" (kernel, warm), "nfev", "steps", "rejected",
      "max_dx" [m] (over the whole run, every output row), "final_dx" [m],
      "max_dx_small_delay" [m] (rows within 0.3 s of a time where d(t) < 0.02 s),
      "ratio_to_rk4_default" (kernel seconds)}
 
-and writes the diagram (error against kernel seconds) to ``benchmarks/work_precision.png``.
+and writes the diagram (final-time error against kernel seconds: jitcdde returns the final
+state only, so the final error is what all three share) to ``benchmarks/work_precision.png``.
 
-    .venv/bin/python benchmarks/work_precision.py [--scenarios paper-s1,paper-s2,paper-s3]
+    .venv/bin/python benchmarks/work_precision.py [--scenarios paper-s1,paper-s3]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +29,7 @@ from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
 
 TOLERANCES = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)  # rtol; atol = rtol / 100
+JITCDDE_TOLERANCES = (1e-5, 1e-6, 1e-8, 1e-10)  # rtol = atol
 RK4_DIVISORS = (1, 2, 4)
 RK4_DEFAULT_STEP = 1.25e-3  # s, the paper scenarios' default (benchmarks/RESULTS.md)
 
@@ -42,7 +46,7 @@ def best_of(sc, repeats: int = 3):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenarios", default="paper-s1,paper-s2,paper-s3")
+    ap.add_argument("--scenarios", default="paper-s1,paper-s3")
     ap.add_argument("--plot", default=str(Path(__file__).with_name("work_precision.png")))
     args = ap.parse_args()
     curves: dict[str, dict[str, list[tuple[float, float]]]] = {}
@@ -72,7 +76,20 @@ def main() -> None:
                     "max_dx_small_delay": float(dx[small].max()) if small.any() else None,
                     "ratio_to_rk4_default": res.wall_seconds / base_seconds}
             print(json.dumps(line), flush=True)
-            curves.setdefault(name, {}).setdefault(method, []).append((res.wall_seconds, float(dx.max())))
+            curves.setdefault(name, {}).setdefault(method, []).append((res.wall_seconds, float(dx[-1])))
+        try:
+            sys.path.insert(0, str(Path(__file__).parent))
+            from jitcdde_loop import run_scenario
+        except ImportError:
+            continue
+        for tol in JITCDDE_TOLERANCES:
+            jit = run_scenario(sc, tol, tol)
+            final = float(np.abs(np.array(jit["x_final"]) - ref[-1]).max())
+            print(json.dumps({"scenario": name, "method": "jitcdde", "setting": f"rtol = atol = {tol:g}",
+                              "seconds": jit["seconds"], "steps": jit["steps"], "final_dx": final,
+                              "compile_seconds": jit["compile_seconds"],
+                              "ratio_to_rk4_default": jit["seconds"] / base_seconds}), flush=True)
+            curves[name].setdefault("jitcdde", []).append((jit["seconds"], final))
     if args.plot:
         import matplotlib
 
@@ -84,11 +101,12 @@ def main() -> None:
             for method, pts in by_method.items():
                 s, e = zip(*pts, strict=True)
                 ax.loglog(s, e, "o-", label={"auto": "auto (ROS34PW2), rtol 1e-4..1e-8",
-                                              "rk4": "rk4, h = 1.25, 0.625, 0.3125 ms"}[method])
+                                              "rk4": "rk4, h = 1.25, 0.625, 0.3125 ms",
+                                              "jitcdde": "jitcdde, rtol = atol 1e-5..1e-10"}[method])
             ax.axhline(1e-6, color="0.6", lw=0.8, ls="--")
             ax.set_title(f"{name}, 150 s")
             ax.set_xlabel("kernel time [s]")
-            ax.set_ylabel("max |X - X_ref| over the run [m]")
+            ax.set_ylabel("|X - X_ref| at 150 s [m]")
             ax.grid(True, which="both", lw=0.3)
         axes[0][0].legend(fontsize=7)
         fig.tight_layout()

@@ -183,3 +183,28 @@ def test_a_step_with_the_adaptive_method_is_refused():
         sc.with_changes({"solver.method": "auto", "solver.step": 1e-3})
     assert sc.with_step(1e-3).solver.method == "rk4"  # a step selects RK4
     assert replace(sc.solver).method == "auto"
+
+
+DATA = __import__("pathlib").Path(__file__).parent / "data"
+
+
+def test_the_urdf_driver_takes_the_compiled_drivers_steps():
+    # the same method through Pinocchio's terms of the 2R/3R URDF arms (a Python step loop)
+    # and through the closed-form planar model (the compiled loop): the same steps, the same run
+    urdf = load_scenario(DATA / "paper-s1-urdf.toml").with_duration(20.0)
+    planar = load_scenario("paper-s1").with_duration(20.0)
+    a, b = simulate(urdf, progress=False), simulate(planar, progress=False)
+    assert a.method == b.method == "auto"
+    assert (a.steps, a.rejected_steps) == (b.steps, b.rejected_steps)
+    assert 0 <= b.nfev - a.nfev <= 49  # the compiled loop re-evaluates stage 1 at each of its 49 pauses
+    assert np.nanmax(np.abs(a.trajectory.data - b.trajectory.data)) < 1e-9
+
+
+def test_panda_wall_agrees_with_fine_rk4():
+    sc = load_scenario("panda-wall").with_duration(6.0)
+    res = simulate(sc, progress=False)
+    ref = simulate(sc.with_changes({"solver.method": "rk4"}).with_step(1.0 / 700 / 8), progress=False)
+    assert res.status == ref.status == "finished"
+    for who in ("local", "remote"):
+        assert np.abs(res.trajectory.positions(who) - ref.trajectory.positions(who)).max() < 1e-6
+    assert res.nfev < ref.nfev / 10

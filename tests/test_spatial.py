@@ -20,8 +20,9 @@ DATA = Path(__file__).parent / "data"
 @pytest.mark.slow
 def test_paper_s1_through_urdf_arms_matches_the_planar_kernel_to_1e8_m():
     # the issue's cross-check: the same trajectory to 1e-8 m, over the whole 150 s run
-    urdf = load_scenario(DATA / "paper-s1-urdf.toml")
-    planar = load_scenario("paper-s1").with_changes({"solver.method": "rk4"})  # the URDF path runs RK4
+    # the RK4 paths (the adaptive ones: tests/test_rosenbrock.py)
+    urdf = load_scenario(DATA / "paper-s1-urdf.toml").with_changes({"solver.method": "rk4"})
+    planar = load_scenario("paper-s1").with_changes({"solver.method": "rk4"})
     a, b = simulate(urdf, progress=False), simulate(planar, progress=False)
     assert a.status == b.status == "finished"
     assert a.step == b.step
@@ -99,7 +100,7 @@ def test_urdf_path_matches_the_independent_numpy_loop_in_3d_with_contact():
     from bilateral import forces as fo
     from bilateral.sim.reference import ReferenceLoop
 
-    sc = load_scenario("panda-wall")
+    sc = load_scenario("panda-wall").with_changes({"solver.method": "rk4"})  # the reference loop is RK4's
     table = replace(sc.environment, position=0.585)  # 5 mm below the Panda hand's start
     sc = replace(sc, duration=1.5, environment=table, operator_z=fo.ConstantForce(-2.0),
                  operator_x=fo.ConstantForce(0.0), operator_y=fo.ConstantForce(0.0))
@@ -138,7 +139,7 @@ def test_two_robots_from_one_urdf_file_match_the_independent_numpy_loop(name):
     # its own Pinocchio Data. The reference loop computes each robot's terms with its own Data.
     from bilateral.sim.reference import ReferenceLoop
 
-    sc = load_scenario(DATA / f"{name}.toml")
+    sc = load_scenario(DATA / f"{name}.toml").with_changes({"solver.method": "rk4"})  # as the reference loop
     assert sc.local.urdf == sc.remote.urdf
     res = simulate(sc, progress=False)
     assert res.status == "finished"

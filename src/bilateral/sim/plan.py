@@ -252,8 +252,7 @@ class Plan:
 def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
     """Compile a validated scenario. Warns (:class:`StepWarning`) when a user-set step is
     beyond the RK4 stability limit of the fastest mode."""
-    # the URDF path has no adaptive driver yet: it runs RK4 (and its plan says so)
-    adaptive = sc.solver.method == "auto" and not sc.uses_urdf
+    adaptive = sc.solver.method == "auto"
     record_times = None
     if adaptive:
         # no step to choose, so no workspace modes to sample; rows at the output times

@@ -241,6 +241,15 @@ def advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knot
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _finite(v):
+    """Whether every entry of ``v`` is finite."""
+    ok = True
+    for a in range(v.shape[0]):
+        ok = ok and math.isfinite(v[a])
+    return ok
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _wall_on(shared):
     """Whether the wall pushes (its force is not zero)."""
     on = False
@@ -313,10 +322,12 @@ def _adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots,
         K.record_row(t, nstep, y, out[rec_ptr], aux, local.X, remote.X, hist_val, hist_der, t_grid, dmax_fwd,
                      dmax_bwd, at, vbuf)
         rec_ptr += 1
-    status = K.STATUS_RUNNING
+    status = K.divergence_status(y, y_qdl, n, y_qdr, m, rate_limit)
+    if status == K.STATUS_RUNNING and not _finite(f0):
+        status = K.STATUS_NONFINITE
     split = False
     after_reject = False
-    while True:
+    while status == K.STATUS_RUNNING:
         if t >= t_end - tol_t:
             status = K.STATUS_FINISHED
             break
@@ -396,6 +407,8 @@ def _adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots,
                     split = True
                     continue
         health = K.divergence_status(y1, y_qdl, n, y_qdr, m, rate_limit)
+        if health == K.STATUS_RUNNING and not _finite(f1):
+            health = K.STATUS_NONFINITE  # a finite state whose dynamics are not (M singular there)
         if health != K.STATUS_RUNNING:
             for a in range(ny):
                 y[a] = y1[a]

@@ -261,6 +261,29 @@ def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int =
                            t_grid[:nstep + 1].copy())
 
 
+def run_urdf_adaptive_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None) -> AdaptiveOutcome:
+    """Integrate a plan of two URDF robots with the adaptive method
+    (:func:`bilateral.sim.spatial.run_spatial_adaptive_plan`)."""
+    from bilateral.sim.spatial import run_spatial_adaptive_plan
+
+    assert plan.record_times is not None and plan.knots is not None
+    cols = trajectory_columns(plan.n, plan.m, sc.task_axes)
+    out = np.full((plan.record_times.shape[0], len(cols)), np.nan)
+    bar = _progress_bar(200, progress)
+    try:
+        status, steps, rec_ptr, events, seconds, nfev, rejected, t_end, last = run_spatial_adaptive_plan(
+            plan, sc.local.chain(), sc.remote.chain(), out, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    if status == K.STATUS_FINISHED:
+        name, message = "finished", f"finished at t = {float(plan.knots[-1]):g} s"
+    else:
+        name, message = "diverged", f"diverged at t = {t_end:.6g} s: {_divergence_cause(status, plan, last)}"
+    return AdaptiveOutcome(name, message, out[:rec_ptr], steps, rejected, nfev, events, seconds, 0.0,
+                           np.zeros(0))
+
+
 def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
     """Integrate a plan of two URDF robots (:mod:`bilateral.sim.spatial`); returns
     ``(status, message, rows, steps, seconds, contact_events, nfev)``."""
@@ -304,7 +327,7 @@ def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = 
     Planar chains run in the compiled kernel; URDF robots through Pinocchio
     (:mod:`bilateral.sim.spatial`)."""
     _check_runnable(sc)
-    adaptive = sc.solver.method == "auto" and not sc.uses_urdf
+    adaptive = sc.solver.method == "auto"
     if plan is None and adaptive:
         budget.check(sc, max_memory=max_memory)
         plan = compile_plan(sc)
@@ -317,7 +340,10 @@ def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = 
                           budget.LongRunWarning, stacklevel=2)
         plan = compile_plan(sc, modes)
     if adaptive:
-        res = run_adaptive_plan(plan, progress=progress, max_memory=max_memory)
+        if sc.uses_urdf:
+            res = run_urdf_adaptive_plan(sc, plan, progress=progress)
+        else:
+            res = run_adaptive_plan(plan, progress=progress, max_memory=max_memory)
         traj = Trajectory(trajectory_columns(plan.n, plan.m, sc.task_axes), res.rows)
         t_end = float(res.rows[-1, 0]) if len(res.rows) else 0.0
         mean_step = t_end / res.steps if res.steps else 0.0

@@ -11,7 +11,10 @@ planar kernel (:func:`bilateral.sim.kernel.coupled_rhs`: delays with the cubic H
 delay line, eq. 4; null-space terms, eqs. 5 and 45; the nP+D law, eq. 7; saturation, eq. 2;
 operator and environment forces; the dynamics, eq. 1; the Lyapunov quadratures). The RK4
 step, the contact-event splitting and the recording follow :mod:`bilateral.sim.kernel`
-exactly; only the step loop itself runs in Python.
+exactly; only the step loop itself runs in Python. The adaptive method (``"auto"``) follows
+:func:`bilateral.sim.rosenbrock.advance_adaptive` step for step, with the same compiled stiff
+terms, linear solves and error norm (:class:`_AdaptiveLoop`); its stages are combined in
+NumPy and its loop is Python, once per step (a step costs four Pinocchio right-hand sides).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import numpy as np
 
 from bilateral.jit import njit
 from bilateral.sim import kernel as K
+from bilateral.sim import rosenbrock as R
 from bilateral.sim.layout import (
     AUX,
     HISTORY,
@@ -36,7 +40,8 @@ from bilateral.sim.layout import (
 )
 from bilateral.subtask import cost_gradient_hessian_into, spatial_manipulability_into, spatial_manipulability_work_size
 
-__all__ = ["pack_constants", "run_spatial_plan", "seconds_per_rhs", "spatial_rhs", "workspace_size", "workspace_views"]
+__all__ = ["pack_constants", "run_spatial_adaptive_plan", "run_spatial_plan", "seconds_per_rhs", "spatial_rhs",
+           "workspace_size", "workspace_views"]
 
 
 workspace_size = scratch_size  # floats of the flat scratch of one right-hand side (bilateral.sim.layout)
@@ -155,6 +160,55 @@ def spatial_rhs(t, y, dy, nstep, store, lMu, lCp, lGp, lX3, lJ6, lJd6, rMu, rCp,
         for j in range(z):
             pend -= env_params[1 + j] * rXd[j]
     return pend
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def spatial_stiff_terms(work, iconst, fconst, mats_l, mats_r):
+    """After a :func:`spatial_rhs`, the stiff part of both robots
+    (:func:`bilateral.sim.rosenbrock.stiff_terms_into`) into ``mats_*[0:3]`` (``M, D, K``),
+    and V1, V3 (eqs. 15, 17) into the outputs; returns the wall's penetration rate [m/s]."""
+    o = iconst[_I_OFFSETS:_I_OFFSETS + _N_SEGMENTS + 1]
+    at = kernel_index_view(iconst[iconst[_I_INDEX]:])
+    local, remote, shared = scratch_views(work, at)
+    env_params = fconst[o[9]:o[10]]
+    wall = False
+    if iconst[_I_ENV] == 1:
+        for j in range(shared.F_env.shape[0]):
+            if shared.F_env[j] != 0.0:
+                wall = True
+    R.stiff_terms_into(local, fconst[o[0]:o[1]], fconst[o[1]:o[2]], False, env_params, mats_l[0], mats_l[1],
+                       mats_l[2])
+    R.stiff_terms_into(remote, fconst[o[2]:o[3]], fconst[o[3]:o[4]], wall, env_params, mats_r[0], mats_r[1],
+                       mats_r[2])
+    rate = 0.0
+    if iconst[_I_ENV] == 1:
+        for j in range(remote.Xdot.shape[0]):
+            rate -= env_params[1 + j] * remote.Xdot[j]
+    return rate
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def spatial_lyapunov(work, iconst, fconst, aux):
+    """V1 and V3 (eqs. 15, 17) into ``aux`` from the scratch of the last :func:`spatial_rhs`."""
+    o = iconst[_I_OFFSETS:_I_OFFSETS + _N_SEGMENTS + 1]
+    at = kernel_index_view(iconst[iconst[_I_INDEX]:])
+    local, remote, _ = scratch_views(work, at)
+    K.lyapunov_v1_v3_into(local, remote, fconst[o[4]:o[5]], iconst[_I_SHAPING], fconst[o[13]], aux, at)
+
+
+@njit(cache=True, error_model="numpy")
+def spatial_stage(hg, r, u, at, mats_l, mats_r, small, factor):
+    """One stage's linear solve of ROS34PW2 (:func:`bilateral.sim.rosenbrock.solve_stage`), with
+    ``factor`` the Cholesky factorisation of the iteration matrices first (``mats_*[3]``,
+    ``[4]``); returns False when one is not positive definite."""
+    n = mats_l.shape[1]
+    m = mats_r.shape[1]
+    if factor and not (R.factor_iteration_matrix(hg, mats_l[0], mats_l[1], mats_l[2], mats_l[3], mats_l[4])
+                       and R.factor_iteration_matrix(hg, mats_r[0], mats_r[1], mats_r[2], mats_r[3], mats_r[4])):
+        return False
+    R.solve_stage(hg, r, u, at, mats_l[0], mats_l[2], mats_l[4], mats_r[0], mats_r[2], mats_r[4], small[0, :n],
+                  small[1, :n], small[2, :m], small[3, :m])
+    return True
 
 
 @njit(cache=True, error_model="numpy")
@@ -283,6 +337,162 @@ class _Loop:
             if bar is not None and i % tick == 0:
                 bar.update(i - bar.n)
         return K.STATUS_FINISHED, N, rec_ptr, events
+
+
+class _AdaptiveLoop(_Loop):
+    """The adaptive ROS34PW2 step loop over a plan of URDF robots: the algorithm of
+    :func:`bilateral.sim.rosenbrock.advance_adaptive` (stages, step control, knots, contact
+    events, dense outputs), with Pinocchio in every right-hand side."""
+
+    def __init__(self, plan, local, remote, capacity: int = 1024):
+        super().__init__(plan, local, remote)
+        self._allocate(max(capacity, 16))
+
+    def _allocate(self, cap: int) -> None:
+        cols = HISTORY.size(self.n, self.m, self.z)
+        old = getattr(self, "t_grid", None)
+        t_grid, hist_val, hist_der = np.zeros(cap), np.zeros((cap, cols)), np.zeros((cap, cols))
+        if old is not None:
+            k = old.shape[0]
+            t_grid[:k], hist_val[:k], hist_der[:k] = old, self.hist_val, self.hist_der
+        self.t_grid, self.hist_val, self.hist_der = t_grid, hist_val, hist_der
+        fconst, iconst = self.constants[3], self.constants[4]
+        self.constants = (t_grid, hist_val, hist_der, fconst, iconst, self.work, self.aux)
+
+    def stiff(self, mats_l, mats_r):
+        """The stiff terms at the last right-hand side; returns the penetration rate."""
+        return spatial_stiff_terms(self.work, self.constants[4], self.constants[3], mats_l, mats_r)
+
+    def run(self, out, bar=None):
+        p = self.p
+        n, m, ny = self.n, self.m, p.y0.shape[0]
+        a_t, cc_t, c_t, mw, ew = R.transformed_coefficients(R.ROS34PW2)
+        gamma = R.ROS34PW2["gamma"]
+        knots, rec_t = p.knots, p.record_times
+        T = float(knots[-1])
+        tol_t = 1e-12 * max(1.0, abs(T))
+        fconst, iconst = self.constants[3], self.constants[4]
+        cur_l, cur_r = np.zeros((5, n, n)), np.zeros((5, m, m))
+        nxt_l, nxt_r = np.zeros((5, n, n)), np.zeros((5, m, m))
+        small = np.zeros((4, max(n, m)))
+        y = p.y0.copy()
+        f0, f1, fs = np.empty(ny), np.empty(ny), np.empty(ny)
+        u = np.zeros((R.STAGES, ny))
+        vbuf = np.zeros(2)
+        pen_col = self.pen_col
+        t, h = 0.0, min(1e-3, p.max_step, T)
+        nstep = rec_ptr = kp = events = accepted = rejected = 0
+        self.t_grid[0] = t
+        self.rhs(t, y, f0, 0, True)
+        pend0 = self.stiff(cur_l, cur_r)
+        pen0 = self.aux[pen_col]
+        inside = pen0 > 0.0
+        while rec_ptr < rec_t.shape[0] and rec_t[rec_ptr] <= t + tol_t:
+            K.record_row(t, 0, y, out[rec_ptr], self.aux, self.lX, self.rX, self.hist_val, self.hist_der,
+                         self.t_grid, p.dmax_fwd, p.dmax_bwd, self.at, vbuf)
+            rec_ptr += 1
+        split = after_reject = False
+        status = K.divergence_status(y, self.y_qdl, n, self.y_qdr, m, p.rate_limit)
+        if status == K.STATUS_RUNNING and not np.all(np.isfinite(f0)):
+            status = K.STATUS_NONFINITE
+        tick = T / 200
+        while status == K.STATUS_RUNNING:
+            if t >= T - tol_t:
+                status = K.STATUS_FINISHED
+                break
+            if nstep + 1 >= self.t_grid.shape[0]:
+                self._allocate(2 * self.t_grid.shape[0])
+            while kp < knots.shape[0] - 1 and knots[kp] <= t + tol_t:
+                kp += 1
+            h = min(h, p.max_step)
+            wanted, land = h, False
+            if t + R.KNOT_STRETCH * h >= knots[kp] - tol_t:
+                h, land = knots[kp] - t, True
+            if h <= 1e-14 * max(1.0, abs(t)):
+                status = K.STATUS_STEP_TOO_SMALL
+                break
+            hg = h * gamma
+            if not spatial_stage(hg, f0, u[0], self.at, cur_l, cur_r, small, True):
+                h *= R.SHRINK_MIN
+                rejected += 1
+                after_reject = True
+                continue
+            for i in range(1, R.STAGES):
+                ys = y + a_t[i, :i] @ u[:i]
+                self.rhs(t + c_t[i] * h, ys, fs, nstep, False)
+                spatial_stage(hg, fs + (cc_t[i, :i] / h) @ u[:i], u[i], self.at, cur_l, cur_r, small, False)
+            y1 = y + mw @ u
+            en = R.error_norm(ew @ u, y, y1, p.rtol, p.atol, self.at, n, m)
+            if not en <= 1.0:
+                h *= R.SHRINK_MIN if not math.isfinite(en) else max(R.SHRINK_MIN, R.SAFETY * en ** (-1.0 / 3.0))
+                rejected += 1
+                after_reject = True
+                continue
+            t1 = float(knots[kp]) if land else t + h
+            self.t_grid[nstep + 1] = t1
+            pend1 = self.rhs(t1, y1, f1, nstep + 1, True)
+            if p.env_code == 1 and not split:
+                pen1 = self.aux[pen_col]
+                if (pen1 > 0.0) != inside and (pen0 > 0.0) == inside:
+                    theta = K.hermite_root(pen0, pend0 * h, pen1, pend1 * h)
+                    if 1e-9 < theta < 1.0 - 1e-9:
+                        h *= theta
+                        split = True
+                        continue
+            health = K.divergence_status(y1, self.y_qdl, n, self.y_qdr, m, p.rate_limit)
+            if health == K.STATUS_RUNNING and not np.all(np.isfinite(f1)):
+                health = K.STATUS_NONFINITE
+            if health != K.STATUS_RUNNING:
+                y, t, nstep, status = y1, t1, nstep + 1, health
+                break
+            accepted += 1
+            if split:
+                events += 1
+                inside = not inside
+            elif p.env_code == 1:
+                inside = self.aux[pen_col] > 0.0
+            pend0 = self.stiff(nxt_l, nxt_r)
+            pen0 = self.aux[pen_col]
+            aux1, lX1, rX1 = self.aux.copy(), self.lX.copy(), self.rX.copy()
+            hs = t1 - t
+            while rec_ptr < rec_t.shape[0] and rec_t[rec_ptr] < t1 - tol_t:
+                tau = float(rec_t[rec_ptr])
+                ys = np.empty(ny)
+                R.hermite_state(y, f0, y1, f1, (tau - t) / hs, hs, ys)
+                self.rhs(tau, ys, fs, nstep + 1, False)
+                spatial_lyapunov(self.work, iconst, fconst, self.aux)
+                K.record_row(tau, nstep + 1, ys, out[rec_ptr], self.aux, self.lX, self.rX, self.hist_val,
+                             self.hist_der, self.t_grid, p.dmax_fwd, p.dmax_bwd, self.at, vbuf)
+                rec_ptr += 1
+            if rec_ptr < rec_t.shape[0] and rec_t[rec_ptr] <= t1 + tol_t:
+                K.record_row(t1, nstep + 1, y1, out[rec_ptr], aux1, lX1, rX1, self.hist_val, self.hist_der,
+                             self.t_grid, p.dmax_fwd, p.dmax_bwd, self.at, vbuf)
+                rec_ptr += 1
+            fac = R.GROW_MAX if en == 0.0 else min(R.GROW_MAX, max(R.SHRINK_MIN, R.SAFETY * en ** (-1.0 / 3.0)))
+            if after_reject:
+                fac = min(fac, 1.0)
+            h_next = hs * fac
+            if land and not split:
+                h_next = max(h_next, min(wanted, hs * R.GROW_MAX))
+            y, f0, f1 = y1, f1, f0
+            cur_l, nxt_l, cur_r, nxt_r = nxt_l, cur_l, nxt_r, cur_r
+            t, h, nstep = t1, h_next, nstep + 1
+            split = after_reject = False
+            if bar is not None and t >= tick * (bar.n + 1) * 1.0:
+                bar.update(min(int(t / tick), 200) - bar.n)
+        self.steps, self.accepted, self.rejected, self.t_end, self.last_step = nstep, accepted, rejected, t, h
+        return status, nstep, rec_ptr, events
+
+
+def run_spatial_adaptive_plan(plan, local, remote, out, bar=None, capacity: int = 1024) -> tuple:
+    """Integrate a plan of URDF robots with the adaptive method into the preallocated rows
+    ``out`` (:class:`_AdaptiveLoop`). Returns ``(status, steps, rows_recorded, contact_events,
+    seconds, nfev, rejected, t_end, last_step)`` with the kernel's status codes."""
+    loop = _AdaptiveLoop(plan, local, remote, capacity)
+    t0 = time.perf_counter()
+    status, _, rec_ptr, events = loop.run(out, bar)
+    return (status, loop.accepted, rec_ptr, events, time.perf_counter() - t0, loop.nfev, loop.rejected, loop.t_end,
+            loop.last_step)
 
 
 def run_spatial_plan(plan, local, remote, out, bar=None) -> tuple[int, int, int, int, float, int]:
