@@ -90,7 +90,7 @@ def transformed_coefficients(tableau: dict) -> tuple[np.ndarray, np.ndarray, np.
     return np.tril(a, -1), np.tril(cc, -1), c, m, e
 
 
-_A, _CC, _C, _MW, _EW = transformed_coefficients(ROS34PW2)
+A, CC, C, MW, EW = transformed_coefficients(ROS34PW2)  # the compiled loops read these
 STAGES = 4
 ERROR_ORDER = 3.0  # the embedded error is O(h^3): the controller's exponent is 1/3
 GROW_MAX = 5.0
@@ -200,7 +200,6 @@ def hermite_state(y0, f0, y1, f1, theta, h, out):
         out[a] = h00 * y0[a] + h10 * f0[a] + h01 * y1[a] + h11 * f1[a]
 
 
-@njit(cache=True, error_model="numpy")
 def advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, t_pause,
                      lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                      sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
@@ -218,13 +217,17 @@ def advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knot
     duration. Returns the status (:data:`bilateral.sim.kernel.STATUS_FINISHED`, a divergence
     status, :data:`~bilateral.sim.kernel.STATUS_STEP_TOO_SMALL`, :data:`~bilateral.sim.kernel.STATUS_NEEDS_ROOM` or
     ``STATUS_RUNNING`` at ``t_pause``). Calling it again continues bit for bit as one call
-    would (the first right-hand side of a call is re-evaluated, no more)."""
-    work = np.zeros(at.shared[at.shared.shape[0] - 1, 0])
+    would (the first right-hand side of a call is re-evaluated, no more).
+
+    Plain Python around the compiled loop: it allocates the scratch (a compiled function
+    around the loop only to allocate would be optimised again with the whole loop linked in,
+    ~9 s more of the cold compile)."""
+    work = np.zeros(int(at.shared[at.shared.shape[0] - 1, 0]))
     local, remote, shared = scratch_views(work, at)
     ny = y.shape[0]
     n = lgeom.shape[1]
     m = rgeom.shape[1]
-    aux = np.zeros(at.aux[at.aux.shape[0] - 1])
+    aux = np.zeros(int(at.aux[at.aux.shape[0] - 1]))
     vec = np.zeros((8, ny))  # f0, f1, fs, ys, y1, r, err, the positions at the step's end
     aux1 = np.zeros(aux.shape[0])  # the outputs at the step's end
     stages = np.zeros((STAGES, ny))
@@ -232,7 +235,7 @@ def advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knot
     mats_r = np.zeros((8, m, m))
     small = np.zeros((4, max(n, m)))
     vbuf = np.zeros(2)
-    return _adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, t_pause,
+    return adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, t_pause,
                           lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                           sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                           op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
@@ -269,13 +272,13 @@ def _penetration_rate(env_params, Xd):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, t_pause,
+def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, t_pause,
                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                    sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                    op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
                    rtol, atol, max_step, at, local, remote, shared, aux, aux1, vec, stages, mats_l, mats_r,
                    small, vbuf):
-    """The step loop of :func:`advance_adaptive`: no allocation and no reference counting."""
+    """The compiled step loop of :func:`advance_adaptive`: no allocation and no reference counting."""
     ny = y.shape[0]
     n = lgeom.shape[1]
     m = rgeom.shape[1]
@@ -359,9 +362,9 @@ def _adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots,
             for a in range(ny):
                 v = y[a]
                 for j in range(i):
-                    v += _A[i, j] * stages[j, a]
+                    v += A[i, j] * stages[j, a]
                 ys[a] = v
-            K.closed_loop_rhs(t + _C[i] * h, ys, fs, nstep, no_store, t_grid, hist_val, hist_der,
+            K.closed_loop_rhs(t + C[i] * h, ys, fs, nstep, no_store, t_grid, hist_val, hist_der,
                               lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
                               sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                               op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
@@ -369,15 +372,15 @@ def _adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots,
             for a in range(ny):
                 v = fs[a]
                 for j in range(i):
-                    v += _CC[i, j] / h * stages[j, a]
+                    v += CC[i, j] / h * stages[j, a]
                 r[a] = v
             solve_stage(hg, r, stages[i], at, lM, lK, lL, rM, rK, rL, sl, xl, sr, xr)
         for a in range(ny):
             v = y[a]
             e = 0.0
             for i in range(STAGES):
-                v += _MW[i] * stages[i, a]
-                e += _EW[i] * stages[i, a]
+                v += MW[i] * stages[i, a]
+                e += EW[i] * stages[i, a]
             y1[a] = v
             err[a] = e
         en = error_norm(err, y, y1, rtol, atol, at, n, m)

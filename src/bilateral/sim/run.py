@@ -211,7 +211,7 @@ def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int =
               plan.rate_limit, plan.rtol, plan.atol, plan.max_step, kernel_index(plan.n, plan.m, 2))
     bar = _progress_bar(1000, progress)
     compile_seconds = 0.0
-    if not R.advance_adaptive.signatures:  # first call in this process: compile (or load from the disk cache)
+    if not R.adaptive_loop.signatures:  # first call in this process: compile (or load from the disk cache)
         if bar is not None:
             bar.set_description("compiling (once)")
         tc = time.perf_counter()

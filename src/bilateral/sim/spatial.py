@@ -197,18 +197,48 @@ def spatial_lyapunov(work, iconst, fconst, aux):
 
 
 @njit(cache=True, error_model="numpy")
-def spatial_stage(hg, r, u, at, mats_l, mats_r, small, factor):
-    """One stage's linear solve of ROS34PW2 (:func:`bilateral.sim.rosenbrock.solve_stage`), with
-    ``factor`` the Cholesky factorisation of the iteration matrices first (``mats_*[3]``,
-    ``[4]``); returns False when one is not positive definite."""
+def spatial_stage(i, h, f, y, u, ys, iconst, mats_l, mats_r, small):
+    """Stage ``i`` of ROS34PW2 (:mod:`bilateral.sim.rosenbrock`) after its right-hand side
+    ``f``: ``u[i]`` from the stage system (:func:`bilateral.sim.rosenbrock.solve_stage`; at
+    ``i = 0`` the iteration matrices ``mats_*[3]`` are factored first, into ``mats_*[4]``),
+    then the argument ``ys`` of the next stage, or the new state when ``i`` is the last.
+    Returns False when an iteration matrix is not positive definite. The layouts come from
+    the packed ``iconst`` (a flat array crosses the boundary faster than the KernelIndex)."""
+    at = kernel_index_view(iconst[iconst[_I_INDEX]:])
     n = mats_l.shape[1]
     m = mats_r.shape[1]
-    if factor and not (R.factor_iteration_matrix(hg, mats_l[0], mats_l[1], mats_l[2], mats_l[3], mats_l[4])
+    hg = h * R.GAMMA
+    if i == 0 and not (R.factor_iteration_matrix(hg, mats_l[0], mats_l[1], mats_l[2], mats_l[3], mats_l[4])
                        and R.factor_iteration_matrix(hg, mats_r[0], mats_r[1], mats_r[2], mats_r[3], mats_r[4])):
         return False
-    R.solve_stage(hg, r, u, at, mats_l[0], mats_l[2], mats_l[4], mats_r[0], mats_r[2], mats_r[4], small[0, :n],
+    ny = y.shape[0]
+    r = small[4, :ny]
+    for a in range(ny):
+        v = f[a]
+        for j in range(i):
+            v += R.CC[i, j] / h * u[j, a]
+        r[a] = v
+    R.solve_stage(hg, r, u[i], at, mats_l[0], mats_l[2], mats_l[4], mats_r[0], mats_r[2], mats_r[4], small[0, :n],
                   small[1, :n], small[2, :m], small[3, :m])
+    for a in range(ny):
+        v = y[a]
+        for j in range(i + 1):
+            v += (R.A[i + 1, j] if i + 1 < R.STAGES else R.MW[j]) * u[j, a]
+        ys[a] = v
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def spatial_error_norm(u, y0, y1, rtol, atol, iconst, err):
+    """:func:`bilateral.sim.rosenbrock.error_norm` of the step's embedded error estimate from
+    the stages ``u``, with the layouts from the packed ``iconst``."""
+    at = kernel_index_view(iconst[iconst[_I_INDEX]:])
+    for a in range(y0.shape[0]):
+        e = 0.0
+        for i in range(R.STAGES):
+            e += R.EW[i] * u[i, a]
+        err[a] = e
+    return R.error_norm(err, y0, y1, rtol, atol, at, iconst[_I_N], iconst[_I_M])
 
 
 @njit(cache=True, error_model="numpy")
@@ -366,17 +396,17 @@ class _AdaptiveLoop(_Loop):
     def run(self, out, bar=None):
         p = self.p
         n, m, ny = self.n, self.m, p.y0.shape[0]
-        a_t, cc_t, c_t, mw, ew = R.transformed_coefficients(R.ROS34PW2)
-        gamma = R.ROS34PW2["gamma"]
+        c_t = R.C
         knots, rec_t = p.knots, p.record_times
         T = float(knots[-1])
         tol_t = 1e-12 * max(1.0, abs(T))
         fconst, iconst = self.constants[3], self.constants[4]
         cur_l, cur_r = np.zeros((5, n, n)), np.zeros((5, m, m))
         nxt_l, nxt_r = np.zeros((5, n, n)), np.zeros((5, m, m))
-        small = np.zeros((4, max(n, m)))
+        small = np.zeros((5, max(n, m, ny)))
         y = p.y0.copy()
-        f0, f1, fs = np.empty(ny), np.empty(ny), np.empty(ny)
+        f0, f1, fs, ys, err = np.empty(ny), np.empty(ny), np.empty(ny), np.empty(ny), np.empty(ny)
+        y1, yo = np.empty(ny), np.empty(ny)  # the step's end, an output's state
         u = np.zeros((R.STAGES, ny))
         vbuf = np.zeros(2)
         pen_col = self.pen_col
@@ -411,18 +441,15 @@ class _AdaptiveLoop(_Loop):
             if h <= 1e-14 * max(1.0, abs(t)):
                 status = K.STATUS_STEP_TOO_SMALL
                 break
-            hg = h * gamma
-            if not spatial_stage(hg, f0, u[0], self.at, cur_l, cur_r, small, True):
+            if not spatial_stage(0, h, f0, y, u, ys, iconst, cur_l, cur_r, small):
                 h *= R.SHRINK_MIN
                 rejected += 1
                 after_reject = True
                 continue
             for i in range(1, R.STAGES):
-                ys = y + a_t[i, :i] @ u[:i]
                 self.rhs(t + c_t[i] * h, ys, fs, nstep, False)
-                spatial_stage(hg, fs + (cc_t[i, :i] / h) @ u[:i], u[i], self.at, cur_l, cur_r, small, False)
-            y1 = y + mw @ u
-            en = R.error_norm(ew @ u, y, y1, p.rtol, p.atol, self.at, n, m)
+                spatial_stage(i, h, fs, y, u, ys if i + 1 < R.STAGES else y1, iconst, cur_l, cur_r, small)
+            en = spatial_error_norm(u, y, y1, p.rtol, p.atol, iconst, err)
             if not en <= 1.0:
                 h *= R.SHRINK_MIN if not math.isfinite(en) else max(R.SHRINK_MIN, R.SAFETY * en ** (-1.0 / 3.0))
                 rejected += 1
@@ -457,11 +484,10 @@ class _AdaptiveLoop(_Loop):
             hs = t1 - t
             while rec_ptr < rec_t.shape[0] and rec_t[rec_ptr] < t1 - tol_t:
                 tau = float(rec_t[rec_ptr])
-                ys = np.empty(ny)
-                R.hermite_state(y, f0, y1, f1, (tau - t) / hs, hs, ys)
-                self.rhs(tau, ys, fs, nstep + 1, False)
+                R.hermite_state(y, f0, y1, f1, (tau - t) / hs, hs, yo)
+                self.rhs(tau, yo, fs, nstep + 1, False)
                 spatial_lyapunov(self.work, iconst, fconst, self.aux)
-                K.record_row(tau, nstep + 1, ys, out[rec_ptr], self.aux, self.lX, self.rX, self.hist_val,
+                K.record_row(tau, nstep + 1, yo, out[rec_ptr], self.aux, self.lX, self.rX, self.hist_val,
                              self.hist_der, self.t_grid, p.dmax_fwd, p.dmax_bwd, self.at, vbuf)
                 rec_ptr += 1
             if rec_ptr < rec_t.shape[0] and rec_t[rec_ptr] <= t1 + tol_t:
@@ -474,7 +500,7 @@ class _AdaptiveLoop(_Loop):
             h_next = hs * fac
             if land and not split:
                 h_next = max(h_next, min(wanted, hs * R.GROW_MAX))
-            y, f0, f1 = y1, f1, f0
+            y, y1, f0, f1 = y1, y, f1, f0
             cur_l, nxt_l, cur_r, nxt_r = nxt_l, cur_l, nxt_r, cur_r
             t, h, nstep = t1, h_next, nstep + 1
             split = after_reject = False
