@@ -156,9 +156,10 @@ def test_steps_land_on_every_breakpoint():
     assert 7.3 in plan.knots and 21.1 in plan.knots and plan.knots[-1] == 30.0
 
 
-def test_saturated_and_delay_free_runs_stay_accurate():
+def test_saturation_and_a_delay_shorter_than_the_step_stay_accurate():
     # torque limits that bind (the damping Jacobian drops a saturated joint) and a delay that
-    # touches 0 (delayed values inside the step are extrapolated)
+    # touches 0 every pi s, far shorter than the steps there (the delayed values inside the
+    # step are extrapolated), against RK4 at a short step
     sc = shortened("paper-s1", 10.0).with_changes({
         "local.torque_limit": [2.0, 2.0], "remote.torque_limit": [4.0, 4.0, 4.0],
         "channel.backward": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 2.0}})
@@ -208,3 +209,17 @@ def test_panda_wall_agrees_with_fine_rk4():
     for who in ("local", "remote"):
         assert np.abs(res.trajectory.positions(who) - ref.trajectory.positions(who)).max() < 1e-6
     assert res.nfev < ref.nfev / 10
+
+
+def test_a_four_link_remote_with_stiffer_damping_agrees_with_fine_rk4():
+    # a stiffer problem than the paper's: 4 light links and 3x the damping (eig(M^-1 Sigma) up
+    # to 2.1e4 1/s, RK4 stable below 0.13 ms); the adaptive steps (17.5 ms on average) do not see it
+    sc = shortened("paper-s2", 12.0).with_changes({
+        "remote.link_lengths": [0.3, 0.3, 0.25, 0.2], "remote.link_masses": [0.3, 0.2, 0.15, 0.1],
+        "remote.q0": [0.5, 0.5, -0.5, 0.3], "remote.qd0": [0.0] * 4, "remote.torque_limit": 20.0,
+        "subtask": {"kind": "none"}, "controller.sigma_remote": 18.7})
+    res = simulate(sc, progress=False)
+    ref = simulate(sc.with_step(2e-5), progress=False)
+    assert res.status == ref.status == "finished"
+    assert np.abs(_positions(res.trajectory) - _positions(ref.trajectory)).max() < 1e-6
+    assert res.step > 100 * 1.3e-4

@@ -104,7 +104,8 @@ def _cmd_run(args) -> int:
     summary, result = run_to_directory(sc, out, figures=not args.no_figures,
                                        progress=None if not args.quiet else False,
                                        max_memory=_gib_to_bytes(args.max_memory))
-    print(f"{sc.name}: {summary['message']}  (step {summary['step']:.4g} s, {summary['steps']} steps, "
+    step_text = "mean step" if summary["method"] == "auto" else "step"
+    print(f"{sc.name}: {summary['message']}  ({step_text} {summary['step']:.4g} s, {summary['steps']} steps, "
           f"kernel {summary['kernel_seconds']:.3f} s)")
     if result.plan is not None:
         print(f"  step set by {result.plan.step_reason}")

@@ -13,7 +13,7 @@ The folder's parent is the first writable one of
 2. the package's ``__pycache__`` folder;
 3. ``~/.cache/bilateral``;
 4. a ``bilateral-cache-<uid>`` folder in the system's temporary directory (with a warning:
-   it may be cleaned, and the next run compiles again, ~45 s).
+   it may be cleaned, and the next run compiles again, ~50 s).
 
 If none is writable the package compiles without caching (a warning says so) instead of
 failing. Only functions defined in this package's files go through this locator: a user's
@@ -122,7 +122,7 @@ def choose_location(candidates: list[tuple[Path, str]]) -> CacheLocation:
         skipped.append((parent, reason))
     warnings.warn("bilateral: no writable folder for the compile cache (tried "
                   + ", ".join(str(p) for p, _ in candidates) + "); compiling without caching "
-                  "(every process compiles again, ~45 s). Set BILATERAL_CACHE_DIR to a writable folder.",
+                  "(every process compiles again, ~50 s). Set BILATERAL_CACHE_DIR to a writable folder.",
                   CacheWarning, stacklevel=2)
     return CacheLocation(None, "no writable folder")
 

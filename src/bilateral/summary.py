@@ -31,7 +31,8 @@ def summarize(result: RunResult) -> dict:
     n, m = sc.local.dof, sc.remote.dof
     out: dict = {"scenario": sc.name, "local_dof": n, "remote_dof": m, "status": result.status,
                  "message": result.message,
-                 "step": result.step, "steps": result.steps, "nfev": result.nfev,
+                 "method": result.method, "step": result.step, "steps": result.steps,
+                 "rejected_steps": result.rejected_steps, "nfev": result.nfev,
                  "kernel_seconds": result.wall_seconds, "compile_seconds": result.compile_seconds,
                  "step_reason": result.plan.step_reason if result.plan is not None else "",
                  "contact_events": result.contact_events, "seed": sc.seed}
