@@ -201,6 +201,18 @@ def _cmd_tune(args) -> int:
     return EXIT_OK
 
 
+def _cmd_keygen(args) -> int:
+    from bilateral.live.packets import keygen
+
+    try:
+        path = keygen(args.file)
+    except FileExistsError:
+        print(f"bilateral keygen: {args.file} exists; a key is never overwritten (remove it first)", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"wrote {path} (a random 256-bit key, readable by you only): give both nodes the same file")
+    return EXIT_OK
+
+
 def _cmd_init(args) -> int:
     from importlib import resources
 
@@ -460,6 +472,11 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--duration", type=float, help="override the duration [s]")
     cp.add_argument("--quiet", action="store_true", help="no progress bar")
     cp.set_defaults(func=_cmd_compare)
+
+    kg = sub.add_parser("keygen", help="write a random key for authenticating live packets (owner-only file)",
+                        epilog=_examples("bilateral keygen link.key"))
+    kg.add_argument("file", help="the key file to create (refused if it exists)")
+    kg.set_defaults(func=_cmd_keygen)
 
     it = sub.add_parser("init", help="write a commented scenario template to start from",
                         epilog=_examples("bilateral init my-setup", "bilateral run my-setup.toml --out runs/mine"))

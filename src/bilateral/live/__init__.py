@@ -1,0 +1,1 @@
+"""Live operation: the packets two nodes exchange and the network emulator between them."""

@@ -1,0 +1,171 @@
+"""The packets the two sides of a live run exchange: a versioned, fixed-layout binary format
+authenticated with HMAC-SHA256 under a shared key, with a replay window on the sequence
+number.
+
+Layout (network byte order, 120 bytes)::
+
+    offset size  field
+    0      4     magic b"BLTP"
+    4      1     version (1)
+    5      1     sender side (0 local, 1 remote)
+    6      1     task dimension z (2 or 3)
+    7      1     reserved (0)
+    8      8     sequence number (uint64, from 1, +1 per packet sent)
+    16     8     send time [s] (float64, the sender's clock since the common start)
+    24     16    run id (random, the same on both sides of a run)
+    40     24    X [m] (3 float64; the unused axis 0)
+    64     24    Xdot [m/s] (3 float64)
+    88     32    HMAC-SHA256 of bytes 0..87 under the shared key
+
+A receiver (:class:`PacketReceiver`) never raises on what the network delivers: each datagram
+is accepted or rejected with a reason that is counted (``malformed``: wrong size, magic,
+version, dimension or a non-finite number; ``forged``: the tag does not verify, which is also
+what a wrong key gives; ``reflected``: the receiver's own side; ``wrong_run``; ``replayed``: a
+sequence number seen before or older than the window; ``stale``: authentic and new, but older
+than the newest accepted, so not acted on). The tag is checked before any field is trusted.
+The replay window is a 64-packet sliding bitmap as in IPsec's anti-replay service (RFC 4303,
+sec. 3.4.3).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import math
+import os
+import secrets
+import stat
+import struct
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["KEY_BYTES", "PACKET_BYTES", "Packet", "PacketReceiver", "encode", "keygen", "read_key"]
+
+MAGIC = b"BLTP"
+VERSION = 1
+LOCAL, REMOTE = 0, 1
+KEY_BYTES = 32
+_BODY = struct.Struct("!4sBBBxQd16s3d3d")
+TAG_BYTES = 32
+PACKET_BYTES = _BODY.size + TAG_BYTES
+REPLAY_WINDOW = 64
+REJECTIONS = ("malformed", "forged", "reflected", "wrong_run", "replayed", "stale")
+
+
+@dataclass(frozen=True)
+class Packet:
+    """One side's signal at one tick: ``X`` [m] and ``Xdot`` [m/s] (``z`` entries used), its
+    ``send_time`` [s] on the sender's clock since the run's common start, its sequence number
+    and the sender's side (0 local, 1 remote)."""
+
+    seq: int
+    send_time: float
+    side: int
+    run_id: bytes
+    X: tuple[float, ...]
+    Xdot: tuple[float, ...]
+
+
+def encode(packet: Packet, key: bytes) -> bytes:
+    """The authenticated datagram of ``packet`` under ``key``."""
+    z = len(packet.X)
+    if z not in (2, 3) or len(packet.Xdot) != z:
+        raise ValueError(f"a packet carries 2 or 3 task coordinates and as many rates, got {z} and "
+                         f"{len(packet.Xdot)}")
+    if len(packet.run_id) != 16:
+        raise ValueError(f"run id: expected 16 bytes, got {len(packet.run_id)}")
+    pad = (0.0,) * (3 - z)
+    body = _BODY.pack(MAGIC, VERSION, packet.side, z, packet.seq, packet.send_time, packet.run_id,
+                      *packet.X, *pad, *packet.Xdot, *pad)
+    return body + hmac.new(key, body, hashlib.sha256).digest()
+
+
+class PacketReceiver:
+    """Accepts the peer's packets for one side of one run; :attr:`counts` holds the accepted
+    and every rejection by reason. Not thread-safe: one receive loop owns it."""
+
+    def __init__(self, key: bytes, own_side: int, run_id: bytes) -> None:
+        self._key = key
+        self._own_side = own_side
+        self._run_id = run_id
+        self._highest = 0  # highest authentic sequence number seen
+        self._window = 0  # bit k: sequence number highest - k seen
+        self._newest_accepted = 0
+        self.counts: Counter[str] = Counter()
+
+    def _reject(self, reason: str) -> None:
+        self.counts[reason] += 1
+
+    def accept(self, data: bytes) -> Packet | None:
+        """The packet in ``data`` if it is authentic, from the peer, of this run, not seen
+        before and newer than every packet accepted so far; None (and the reason counted)
+        otherwise."""
+        if len(data) != PACKET_BYTES:
+            self._reject("malformed")
+            return None
+        body, tag = data[:_BODY.size], data[_BODY.size:]
+        if not hmac.compare_digest(hmac.new(self._key, body, hashlib.sha256).digest(), tag):
+            self._reject("forged")
+            return None
+        magic, version, side, z, seq, send_time, run_id, *values = _BODY.unpack(body)
+        if (magic != MAGIC or version != VERSION or z not in (2, 3) or side not in (LOCAL, REMOTE) or seq < 1
+                or not all(math.isfinite(v) for v in (send_time, *values))):
+            self._reject("malformed")
+            return None
+        if side == self._own_side:
+            self._reject("reflected")
+            return None
+        if run_id != self._run_id:
+            self._reject("wrong_run")
+            return None
+        if not self._mark(seq):
+            self._reject("replayed")
+            return None
+        if seq < self._newest_accepted:
+            self._reject("stale")
+            return None
+        self._newest_accepted = seq
+        self.counts["accepted"] += 1
+        return Packet(seq, send_time, side, run_id, tuple(values[:z]), tuple(values[3:3 + z]))
+
+    def _mark(self, seq: int) -> bool:
+        """Record ``seq`` in the replay window; False if it was seen or is older than the window."""
+        if seq > self._highest:
+            shift = seq - self._highest
+            self._window = ((self._window << shift) | 1) & ((1 << REPLAY_WINDOW) - 1) if shift < REPLAY_WINDOW else 1
+            self._highest = seq
+            return True
+        age = self._highest - seq
+        if age >= REPLAY_WINDOW or self._window >> age & 1:
+            return False
+        self._window |= 1 << age
+        return True
+
+
+def keygen(path: str | Path) -> Path:
+    """Write a new random key of :data:`KEY_BYTES` bytes (hex, one line) to ``path``, readable
+    and writable by its owner only; refuses to overwrite an existing file."""
+    path = Path(path)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(secrets.token_hex(KEY_BYTES) + "\n")
+    return path
+
+
+def read_key(path: str | Path) -> bytes:
+    """The key in ``path`` (written by :func:`keygen`). Raises ValueError naming the file when
+    it is readable by others than its owner or is not a key."""
+    path = Path(path)
+    mode = path.stat().st_mode
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise ValueError(f"{path}: the key file is accessible to others (mode {stat.filemode(mode)}); expected "
+                         f"owner-only access (chmod 600 {path})")
+    text = path.read_text().strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        raise ValueError(f"{path}: expected a key of {KEY_BYTES} bytes in hex (bilateral keygen writes one)") from None
+    if len(key) < KEY_BYTES:
+        raise ValueError(f"{path}: the key has {len(key)} bytes; expected at least {KEY_BYTES}")
+    return key

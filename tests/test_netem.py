@@ -1,0 +1,115 @@
+"""The network emulator (:mod:`bilateral.live.netem`): the statistics of its link model
+against their closed forms, its determinism, and the UDP relay on loopback."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from bilateral.channel import SinusoidDelay
+from bilateral.live.netem import Bernoulli, GilbertElliott, LinkEmulator, LinkModel, UdpRelay, parse_address
+
+N = 20000
+
+
+def _fates(model, seed=1, n=N, rate=1000.0):
+    link = LinkEmulator(model, seed)
+    return [link.deliveries(k / rate) for k in range(n)], link
+
+
+def test_delay_follows_the_profile_at_the_send_time():
+    profile = SinusoidDelay(0.1, 0.1, 1.0)
+    fates, _ = _fates(LinkModel(delay=profile), n=5000)
+    sent = np.arange(5000) / 1000.0
+    arrive = np.array([f[0] for f in fates])
+    assert np.allclose(arrive - sent, 0.1 + 0.1 * np.sin(sent), atol=1e-12)
+
+
+def test_gamma_jitter_has_its_mean_and_variance():
+    model = LinkModel(jitter_shift=0.002, jitter_shape=2.0, jitter_scale=0.005)
+    fates, _ = _fates(model)
+    jitter = np.array([f[0] for f in fates]) - np.arange(N) / 1000.0
+    assert jitter.min() >= 0.002
+    # mean shift + k theta = 12 ms, variance k theta^2 = 5e-5 s^2; 4 standard errors
+    assert abs(jitter.mean() - 0.012) < 4 * np.sqrt(5e-5 / N)
+    assert abs(jitter.var() - 5e-5) < 0.05 * 5e-5
+
+
+def test_bernoulli_loss_rate():
+    fates, link = _fates(LinkModel(loss=Bernoulli(0.05)))
+    lost = sum(1 for f in fates if not f)
+    assert abs(lost / N - 0.05) < 4 * np.sqrt(0.05 * 0.95 / N)
+    assert link.counts["lost"] == lost
+
+
+def test_gilbert_elliott_bursts_are_geometric_with_the_stated_mean():
+    ge = GilbertElliott(p_gb=0.01, p_bg=0.25)
+    fates, _ = _fates(LinkModel(loss=ge), n=200000)
+    lost = np.array([not f for f in fates])
+    assert abs(lost.mean() - ge.mean_loss) < 0.15 * ge.mean_loss
+    # burst lengths: geometric with mean 1 / p_bg = 4
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], lost.astype(int), [0]])))
+    bursts = edges[1::2] - edges[::2]
+    assert abs(bursts.mean() - 4.0) < 0.3
+    assert abs(np.mean(bursts >= 5) - ge.burst_probability(5)) < 0.03
+
+
+def test_duplication_and_reordering():
+    model = LinkModel(delay=SinusoidDelay(0.05, 0.0, 0.0), duplicate=0.1, reorder=0.2, reorder_delay=0.01)
+    fates, link = _fates(model)
+    assert abs(sum(len(f) == 2 for f in fates) / N - 0.1) < 0.01
+    arrivals = np.array([f[0] for f in fates])
+    overtaken = np.mean(np.diff(arrivals) < 0)
+    assert 0.1 < overtaken < 0.25  # a held packet is overtaken by the next ones
+    assert link.counts["reordered"] > 0.15 * N
+
+
+def test_the_same_seed_gives_the_same_fates():
+    model = LinkModel(jitter_shape=1.0, jitter_scale=0.003, loss=GilbertElliott(0.02, 0.3), duplicate=0.05)
+    a, _ = _fates(model, seed=7, n=3000)
+    b, _ = _fates(model, seed=7, n=3000)
+    c, _ = _fates(model, seed=8, n=3000)
+    assert a == b and a != c
+
+
+def test_bad_model_values_name_the_field():
+    with pytest.raises(ValueError, match=r"duplicate = 1\.5: expected a probability"):
+        LinkModel(duplicate=1.5)
+    with pytest.raises(ValueError, match=r"jitter_shift = -0\.001"):
+        LinkModel(jitter_shift=-0.001)
+    with pytest.raises(ValueError, match="expected HOST:PORT"):
+        parse_address("localhost")
+
+
+def test_relay_delays_both_directions_on_loopback():
+    local = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    remote = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    local.bind(("127.0.0.1", 0))
+    remote.bind(("127.0.0.1", 0))
+    for s in (local, remote):
+        s.settimeout(2.0)
+    relay = UdpRelay(local.getsockname(), remote.getsockname(), ("127.0.0.1", 0), ("127.0.0.1", 0),
+                     LinkModel(delay=SinusoidDelay(0.03, 0.0, 0.0)), LinkModel(delay=SinusoidDelay(0.06, 0.0, 0.0)))
+    to_remote, to_local = relay.addresses
+    relay.start()
+    try:
+        for direction, (src, dst, via, delay) in enumerate(((local, remote, to_remote, 0.03),
+                                                            (remote, local, to_local, 0.06))):
+            lags = []
+            for k in range(5):
+                t = time.monotonic()
+                src.sendto(b"packet %d %d" % (direction, k), via)
+                data, sender = dst.recvfrom(100)
+                lags.append(time.monotonic() - t)
+                assert data == b"packet %d %d" % (direction, k)
+                assert sender == (to_local if direction == 0 else to_remote)
+            # the emulated delay, plus at most a few ms of scheduling on a loaded machine
+            assert delay - 1e-3 <= min(lags) and max(lags) < delay + 0.02, lags
+    finally:
+        relay.stop()
+        local.close()
+        remote.close()
+    assert relay.forward.counts["delivered"] == 5 and relay.backward.counts["delivered"] == 5
