@@ -35,7 +35,7 @@ def main() -> None:
         if args.duration:
             sc = replace(sc, duration=args.duration)
         h = default_step(sc)
-        run = simulate(sc, progress=False)
+        run = simulate(sc.with_step(h), progress=False)  # RK4 at its default step
         ref = simulate(sc.with_step(h / args.factor), progress=False)
         dx = np.abs(positions(run) - positions(ref))
         print(json.dumps({"scenario": name, "duration": sc.duration, "step": h, "reference_step": h / args.factor,

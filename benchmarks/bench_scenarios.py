@@ -71,8 +71,14 @@ def main() -> None:
     args = ap.parse_args()
     compile_s = cold_compile_seconds()
     for name in SCENARIOS:
-        sc = load_scenario(name)
-        simulate(replace(sc, duration=0.1), progress=False)  # warm (cache load)
+        # the fixed-step RK4 kernel here (the NumPy loop runs its grid); the adaptive default
+        # has its own line and its work-precision in benchmarks/work_precision.py
+        sc = load_scenario(name).with_changes({"solver.method": "rk4"})
+        auto = load_scenario(name)
+        simulate(replace(auto, duration=0.1), progress=False)  # warm (cache load)
+        runs = [simulate(auto, progress=False) for _ in range(args.repeat)]
+        fastest = min(runs, key=lambda r: r.wall_seconds)
+        simulate(replace(sc, duration=0.1), progress=False)
         best = None
         for _ in range(args.repeat):
             t0 = time.perf_counter()
@@ -83,6 +89,11 @@ def main() -> None:
         emit(scenario=name, impl="kernel", simulated_seconds=sc.duration, seconds=best,
              seconds_per_simulated_second=per_s, compile_seconds=compile_s, x_final=x_final_of(res),
              kernel_only_seconds=res.wall_seconds, step=res.step, ratio_to_kernel=1.0)
+        emit(scenario=name, impl="auto", simulated_seconds=auto.duration, seconds=fastest.wall_seconds,
+             seconds_per_simulated_second=fastest.wall_seconds / auto.duration, x_final=x_final_of(fastest),
+             steps=fastest.steps, nfev=fastest.nfev, max_dx_vs_kernel=float(np.max(np.abs(
+                 np.array(x_final_of(fastest)) - x_final_of(res)))),
+             ratio_to_kernel=fastest.wall_seconds / res.wall_seconds, note="kernel seconds, best of --repeat")
         # NumPy reference on a shortened horizon, same grid
         short = replace(sc, duration=args.numpy_horizon)
         kern_short = simulate(short, progress=False)

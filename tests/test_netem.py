@@ -113,3 +113,45 @@ def test_relay_delays_both_directions_on_loopback():
         local.close()
         remote.close()
     assert relay.forward.counts["delivered"] == 5 and relay.backward.counts["delivered"] == 5
+
+
+def test_the_netem_command_relays_with_the_scenarios_delays(capsys):
+    import threading
+
+    from bilateral.cli import main
+
+    local = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    remote = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    local.bind(("127.0.0.1", 0))
+    remote.bind(("127.0.0.1", 0))
+    remote.settimeout(3.0)
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    (lh, lp), (rh, rp) = local.getsockname(), remote.getsockname()
+    args = ["netem", "paper-s1", "--local", f"{lh}:{lp}", "--remote", f"{rh}:{rp}",
+            "--bind-local", f"127.0.0.1:{port}", "--bind-remote", "127.0.0.1:0", "--duration", "1.5"]
+    codes = []
+    thread = threading.Thread(target=lambda: codes.append(main(args)))
+    thread.start()
+    time.sleep(0.3)
+    t = time.monotonic()
+    local.sendto(b"hello", ("127.0.0.1", port))
+    data, _ = remote.recvfrom(100)
+    lag = time.monotonic() - t
+    thread.join()
+    local.close()
+    remote.close()
+    # paper-s1's forward delay 0.1 + 0.1 sin t at t ~ 0.3 s (the relay's clock): ~0.13 s
+    assert data == b"hello" and 0.1 < lag < 0.2
+    assert codes == [0]
+    out = capsys.readouterr().out
+    assert "forward: delivered 1, sent 1" in out
+
+
+def test_the_netem_command_refuses_a_bad_address(capsys):
+    from bilateral.cli import main
+
+    assert main(["netem", "paper-s1", "--local", "nowhere", "--remote", "127.0.0.1:1"]) == 64
+    assert "expected HOST:PORT" in capsys.readouterr().err

@@ -32,7 +32,7 @@ def _set(raw: dict, path: str, value) -> None:
     *tables, key = path.split(".")
     node = raw
     for name in tables:
-        node = node[name]
+        node = node.setdefault(name, {})  # a table the file leaves to its defaults ([network])
     node[key] = value
 
 

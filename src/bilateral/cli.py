@@ -213,6 +213,37 @@ def _cmd_keygen(args) -> int:
     return EXIT_OK
 
 
+def _cmd_netem(args) -> int:
+    from bilateral.live.netem import UdpRelay, parse_address
+
+    sc = _load(args.scenario)
+    try:
+        local, remote, bind_local, bind_remote = (parse_address(a) for a in (args.local, args.remote, args.bind_local,
+                                                                             args.bind_remote))
+    except ValueError as exc:
+        print(f"bilateral netem: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    seed = sc.seed if args.seed is None else args.seed
+    try:
+        relay = UdpRelay(local, remote, bind_local, bind_remote, sc.network.link_model(sc.forward),
+                         sc.network.link_model(sc.backward), seed)
+    except OSError as exc:
+        print(f"bilateral netem: cannot bind {args.bind_local} / {args.bind_remote}: {exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
+    bl, br = relay.addresses
+    print(f"netem {sc.name}: local node -> {bl[0]}:{bl[1]} -> remote node {args.remote}; remote node -> "
+          f"{br[0]}:{br[1]} -> local node {args.local} (seed {seed}; Ctrl-C stops)", flush=True)
+    try:
+        relay.run(args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        relay.stop()
+    for name, link in (("forward", relay.forward), ("backward", relay.backward)):
+        print(f"  {name}: " + ", ".join(f"{k} {v}" for k, v in sorted(link.counts.items())))
+    return EXIT_OK
+
+
 def _cmd_init(args) -> int:
     from importlib import resources
 
@@ -477,6 +508,21 @@ def build_parser() -> argparse.ArgumentParser:
                         epilog=_examples("bilateral keygen link.key"))
     kg.add_argument("file", help="the key file to create (refused if it exists)")
     kg.set_defaults(func=_cmd_keygen)
+
+    ne = sub.add_parser("netem", help="emulate the scenario's network between two live nodes (a UDP relay)",
+                        epilog=_examples("bilateral netem paper-s1 --local 127.0.0.1:9001 --remote 127.0.0.1:9002",
+                                         "bilateral netem my-setup.toml --local 127.0.0.1:9001 --remote "
+                                         "127.0.0.1:9002 --bind-local 127.0.0.1:9101 --duration 60"))
+    ne.add_argument("scenario", help="its channel delays and [network] (jitter, loss, duplication, reordering)")
+    ne.add_argument("--local", required=True, metavar="ADDR:PORT", help="the local node's address")
+    ne.add_argument("--remote", required=True, metavar="ADDR:PORT", help="the remote node's address")
+    ne.add_argument("--bind-local", default="127.0.0.1:9101", metavar="ADDR:PORT",
+                    help="where the local node sends (default 127.0.0.1:9101)")
+    ne.add_argument("--bind-remote", default="127.0.0.1:9102", metavar="ADDR:PORT",
+                    help="where the remote node sends (default 127.0.0.1:9102)")
+    ne.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    ne.add_argument("--seed", type=int, default=None, help="seed of the link's randomness (default: the scenario's)")
+    ne.set_defaults(func=_cmd_netem)
 
     it = sub.add_parser("init", help="write a commented scenario template to start from",
                         epilog=_examples("bilateral init my-setup", "bilateral run my-setup.toml --out runs/mine"))

@@ -156,6 +156,35 @@ class SolverSpec:
 
 
 @dataclass(frozen=True)
+class NetworkSpec:
+    """The packet network of a live run (``[network]``; :mod:`bilateral.live.netem`): each
+    side sends ``rate`` packets per second [Hz]; each direction adds to its delay profile a
+    shifted-gamma jitter (``jitter_shift`` [s] + Gamma(``jitter_shape``, ``jitter_scale`` [s])),
+    loses packets by ``loss`` (Bernoulli or Gilbert-Elliott), duplicates with probability
+    ``duplicate`` and holds a packet ``reorder_delay`` [s] more with probability ``reorder``."""
+
+    rate: float = 1000.0
+    jitter_shift: float = 0.0
+    jitter_shape: float = 0.0
+    jitter_scale: float = 0.0
+    loss: Any = field(default_factory=lambda: _netem().Bernoulli(0.0))
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    reorder_delay: float = 0.0
+
+    def link_model(self, delay: Any):
+        """The :class:`bilateral.live.netem.LinkModel` of one direction whose delay profile is ``delay``."""
+        return _netem().LinkModel(delay, self.jitter_shift, self.jitter_shape, self.jitter_scale, self.loss,
+                                  self.duplicate, self.reorder, self.reorder_delay)
+
+
+def _netem():
+    from bilateral.live import netem
+
+    return netem
+
+
+@dataclass(frozen=True)
 class ControllerSpec:
     """The control law: ``"npd"`` (eq. 7) with ``phi`` per task axis [N/m], shaping ``P`` and
     its amplitude ``b``; or ``"pd"``, the classical task-space P+D law ``tau = -Theta - J^T K_p e
@@ -201,6 +230,7 @@ class Scenario:
     environment: fo.Wall | None
     source: str = field(default="", compare=False)
     operator_z: Any = fo.ConstantForce(0.0)  # noqa: RUF009 - a frozen (immutable) profile, safe to share
+    network: NetworkSpec = field(default_factory=NetworkSpec)
 
     @property
     def task_axes(self) -> tuple[str, ...]:
@@ -259,7 +289,7 @@ def parse_scenario(raw: dict, *, source: str = "", base_dir: Path | None = None)
     channel, operator = top["channel"], top["operator"]
     sc = Scenario(top["name"], top["duration"], top["seed"], top["solver"], top["local"], top["remote"],
                   channel["forward"], channel["backward"], top["controller"], top["subtask"],
-                  operator["x"], operator["y"], top["environment"], source, operator["z"])
+                  operator["x"], operator["y"], top["environment"], source, operator["z"], top["network"])
     _warn_likely_slips(sc)
     return sc
 
@@ -325,6 +355,7 @@ def scenario_to_dict(sc: Scenario) -> dict:
            "local": sc.local, "remote": sc.remote,
            "channel": {"forward": sc.forward, "backward": sc.backward},
            "controller": sc.controller, "subtask": sc.subtask,
-           "operator": {a: sc.operator_force(a) for a in TASK_AXES}, "environment": sc.environment}
+           "operator": {a: sc.operator_force(a) for a in TASK_AXES}, "environment": sc.environment,
+           "network": sc.network}
     ctx = schema.Context(seed=sc.seed, duration=sc.duration, local=sc.local, remote=sc.remote)
     return schema.dump("scenario", top, ctx)

@@ -52,6 +52,7 @@ from typing import Any, NoReturn
 from bilateral import channel as ch
 from bilateral import forces as fo
 from bilateral.expression import ExpressionError, parse_expression
+from bilateral.live import netem
 from bilateral.shaping import LINEAR
 
 __all__ = [
@@ -756,7 +757,7 @@ def switch_kind(table_path: str, table: dict, kind: str) -> dict:
 
 # ----------------------------------------------------------------------------- the listing
 _LISTING_ORDER = ("scenario", "solver", "robot", "channel", "delay", "controller", "subtask", "operator", "force",
-                  "environment")
+                  "environment", "network", "loss")
 
 
 def _default_text(f: Field) -> str:
@@ -1035,6 +1036,7 @@ def _on_axis(axis: str) -> Callable[[Context], bool]:
 
 
 _SECONDS_NONNEG = Number(lo=0.0, unit="s")  # a time or a delay, >= 0
+_PROBABILITY = Number(lo=0.0, hi=1.0)
 _ZERO_FORCE = {"kind": "constant", "value": 0.0}
 
 _PLANAR_FIELDS = (
@@ -1069,6 +1071,7 @@ _declare(
         Field("subtask", Sub("subtask"), "the remote robot's null-space sub-task cost", default={"kind": "none"}),
         Field("operator", Sub("operator"), "the operator force on the local end-effector", default={}),
         Field("environment", Sub("environment"), "what the remote end-effector touches", default={"kind": "none"}),
+        Field("network", Sub("network"), "the packet network of live runs (bilateral netem)", default={}),
     )),)),
     TableSchema("solver", "solver", "solver", kind_key=None, kinds=(Kind(None, "", (
         Field("step", Number(lo=0.0, lo_open=True, unit="s"), "integration step, <= duration", default=None,
@@ -1201,6 +1204,30 @@ _declare(
         Kind("sum", "the sum of the terms", (
             Field("terms", SubList("force"), "force profiles to add", attr="terms_"),
         ), build=fo.SumForce),
+    )),
+    TableSchema("network", "packet network (live runs: bilateral netem)", "network", kind_key=None,
+                kinds=(Kind(None, "", (
+        Field("rate", Number(lo=0.0, lo_open=True, hi=1.0e5, unit="Hz"), "packets each side sends per second",
+              default=1000.0),
+        Field("jitter_shift", _SECONDS_NONNEG, "jitter = shift + Gamma(shape, scale), added to the delay",
+              default=0.0),
+        Field("jitter_shape", Number(lo=0.0), "gamma shape k of the jitter (0: no gamma part)", default=0.0),
+        Field("jitter_scale", _SECONDS_NONNEG, "gamma scale theta of the jitter", default=0.0),
+        Field("loss", Sub("loss"), "packet loss, each direction", default={"kind": "bernoulli"}),
+        Field("duplicate", _PROBABILITY, "probability that a packet arrives twice", default=0.0),
+        Field("reorder", _PROBABILITY, "probability that a packet is held reorder_delay more", default=0.0),
+        Field("reorder_delay", _SECONDS_NONNEG, "extra delay of a reordered packet", default=0.0),
+    ), build=_scenario_class("NetworkSpec")),)),
+    TableSchema("loss", "loss models", "network.loss", kinds=(
+        Kind("bernoulli", "each packet lost independently with probability p", (
+            Field("p", _PROBABILITY, "loss probability per packet", default=0.0),
+        ), build=netem.Bernoulli),
+        Kind("gilbert-elliott", "two-state Markov bursts: good -> bad p_gb, bad -> good p_bg per packet", (
+            Field("p_gb", _PROBABILITY, "probability of going from the good to the bad state"),
+            Field("p_bg", Number(lo=0.0, lo_open=True, hi=1.0), "probability of going back to the good state"),
+            Field("loss_good", _PROBABILITY, "loss probability in the good state", default=0.0),
+            Field("loss_bad", _PROBABILITY, "loss probability in the bad state", default=1.0),
+        ), build=netem.GilbertElliott),
     )),
     TableSchema("environment", "environments", "environment", kinds=(
         Kind("none", "free motion", (), build=lambda values, scope: None, matches=lambda w: w is None),
