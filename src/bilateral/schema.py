@@ -1074,7 +1074,8 @@ _declare(
         Field("network", Sub("network"), "the packet network of live runs (bilateral netem)", default={}),
     )),)),
     TableSchema("solver", "solver", "solver", kind_key=None, kinds=(Kind(None, "", (
-        Field("step", Number(lo=0.0, lo_open=True, unit="s"), "integration step, <= duration", default=None,
+        Field("step", Number(lo=0.0, lo_open=True, unit="s"), 'fixed RK4 step (selects method = "rk4"), <= duration',
+              default=None,
               default_text="chosen per scenario", check=_not_after_duration("step")),
         Field("record_every", Number(lo=0.0, lo_open=True, unit="s"), "output sample interval, <= duration",
               default=0.01, check=_not_after_duration("record_every")),
