@@ -103,7 +103,7 @@ def _reference(sc):
     return simulate(sc.with_step(1.25e-3 / 16), progress=False)
 
 
-@pytest.mark.parametrize("name,duration,longer", [("paper-s1", 20.0, 5), ("paper-s3", 12.0, 2)])
+@pytest.mark.parametrize("name,duration,longer", [("paper-s1", 20.0, 5), ("paper-s2", 20.0, 2), ("paper-s3", 12.0, 2)])
 def test_closed_loop_agrees_with_fine_rk4_within_a_micrometre(name, duration, longer):
     sc = shortened(name, duration)
     assert sc.solver.method == "auto"
