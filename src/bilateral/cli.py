@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import math
 import sys
 import warnings
 from pathlib import Path
@@ -241,6 +242,36 @@ def _cmd_netem(args) -> int:
         relay.stop()
     for name, link in (("forward", relay.forward), ("backward", relay.backward)):
         print(f"  {name}: " + ", ".join(f"{k} {v}" for k, v in sorted(link.counts.items())))
+    return EXIT_OK
+
+
+def _cmd_node(args) -> int:
+    from bilateral.live.netem import parse_address
+    from bilateral.live.node import NodeConfig, run_node
+    from bilateral.live.packets import read_key
+
+    sc = _load(args.scenario)
+    try:
+        bind, peer = parse_address(args.bind), parse_address(args.peer)
+        key = read_key(args.key)
+    except (ValueError, OSError) as exc:
+        print(f"bilateral node: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    for name, value in (("--rate", args.rate), ("--duration", args.duration), ("--link-timeout", args.link_timeout)):
+        if not (math.isfinite(value) and value > 0):
+            print(f"bilateral node: {name} {value!r}: expected a finite number > 0", file=sys.stderr)
+            return EXIT_USAGE
+    cfg = NodeConfig(args.side, bind, peer, key, Path(args.out), args.rate, args.duration, args.link_timeout)
+    try:
+        summary = run_node(sc, cfg)
+    except TimeoutError as exc:
+        print(f"bilateral node: {exc}", file=sys.stderr)
+        return EXIT_DIVERGED
+    late = summary["lateness"]
+    print(f"{args.side} node: {summary['ticks']} ticks to t = {summary['t_final']:.3f} s, lateness p50 "
+          f"{late['p50'] * 1e6:.0f} us, p99 {late['p99'] * 1e6:.0f} us, max {late['max'] * 1e6:.0f} us, "
+          f"{summary['missed_deadlines']} missed deadlines, watchdog trips {summary['watchdog_trips']}; "
+          f"packets {summary['packets']}; wrote {args.out}/")
     return EXIT_OK
 
 
@@ -508,6 +539,25 @@ def build_parser() -> argparse.ArgumentParser:
                         epilog=_examples("bilateral keygen link.key"))
     kg.add_argument("file", help="the key file to create (refused if it exists)")
     kg.set_defaults(func=_cmd_keygen)
+
+    nd = sub.add_parser("node", help="run one side of the closed loop live, over UDP, in real time",
+                        epilog=_examples("bilateral keygen link.key",
+                                         "bilateral node local paper-s1 --bind 127.0.0.1:9001 --peer 127.0.0.1:9101 "
+                                         "--key link.key --out runs/live-local",
+                                         "bilateral node remote paper-s1 --bind 127.0.0.1:9002 --peer 127.0.0.1:9102 "
+                                         "--key link.key --out runs/live-remote"))
+    nd.add_argument("side", choices=("local", "remote"), help="which robot this node runs")
+    nd.add_argument("scenario", help="the scenario (planar robots)")
+    nd.add_argument("--bind", required=True, metavar="ADDR:PORT", help="this node's address")
+    nd.add_argument("--peer", required=True, metavar="ADDR:PORT",
+                    help="where to send (the other node, or the emulator's --bind-local/--bind-remote)")
+    nd.add_argument("--key", required=True, help="the shared key file (bilateral keygen)")
+    nd.add_argument("--out", required=True, help="folder for trajectory.parquet and summary.json")
+    nd.add_argument("--rate", type=float, default=1000.0, help="ticks per second [Hz] (default 1000)")
+    nd.add_argument("--duration", type=float, default=10.0, help="seconds to run (default 10)")
+    nd.add_argument("--link-timeout", type=float, default=0.1,
+                    help="seconds without a valid packet before the watchdog drops the coordination force")
+    nd.set_defaults(func=_cmd_node)
 
     ne = sub.add_parser("netem", help="emulate the scenario's network between two live nodes (a UDP relay)",
                         epilog=_examples("bilateral netem paper-s1 --local 127.0.0.1:9001 --remote 127.0.0.1:9002",

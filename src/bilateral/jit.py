@@ -44,6 +44,7 @@ COMPILED_MODULES = (
     "controllers/npd.py",
     "expression.py",
     "forces.py",
+    "live/side.py",
     "robots/planar.py",
     "shaping.py",
     "sim/kernel.py",

@@ -26,6 +26,7 @@ import heapq
 import math
 import selectors
 import socket
+import struct
 import threading
 import time
 from collections import Counter
@@ -34,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bilateral.channel import ConstantDelay, evaluate_delay
+from bilateral.live.packets import MAGIC, PACKET_BYTES, SEND_TIME_OFFSET
 
 __all__ = ["Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "UdpRelay", "parse_address"]
 
@@ -145,8 +147,11 @@ def parse_address(text: str) -> tuple[str, int]:
 class UdpRelay:
     """The emulator between the two nodes: the local node sends to ``bind_local``, the relay
     forwards to ``remote`` through ``forward`` (local -> remote) from its ``bind_remote``
-    socket, and back the same way through ``backward``. Send times are arrival times at the
-    relay on its monotonic clock. Nothing is parsed: the relay moves datagrams."""
+    socket, and back the same way through ``backward``. The delay profile is evaluated at the
+    packet's send time on the run's clock, read from the packet's plain header
+    (:mod:`bilateral.live.packets`, no key needed: the relay verifies nothing and trusts the
+    field for nothing else); a datagram without that layout is timed by its arrival at the
+    relay. Either way the delay counts from the arrival at the relay."""
 
     def __init__(self, local: tuple[str, int], remote: tuple[str, int], bind_local: tuple[str, int],
                  bind_remote: tuple[str, int], forward: LinkModel, backward: LinkModel, seed: int = 0) -> None:
@@ -171,8 +176,13 @@ class UdpRelay:
         return self.sock_local.getsockname(), self.sock_remote.getsockname()
 
     def _schedule(self, link: LinkEmulator, now: float, out: socket.socket, dest: tuple[str, int], data: bytes):
-        for at in link.deliveries(now):
-            heapq.heappush(self._queue, (at, self._order, out, dest, data))
+        clock = now
+        if len(data) == PACKET_BYTES and data[:4] == MAGIC:
+            sent = struct.unpack_from("!d", data, SEND_TIME_OFFSET)[0]
+            if math.isfinite(sent):
+                clock = sent
+        for at in link.deliveries(clock):
+            heapq.heappush(self._queue, (now + (at - clock), self._order, out, dest, data))
             self._order += 1
 
     def run(self, duration: float | None = None) -> None:

@@ -9,7 +9,7 @@ Layout (network byte order, 120 bytes)::
     4      1     version (1)
     5      1     sender side (0 local, 1 remote)
     6      1     task dimension z (2 or 3)
-    7      1     reserved (0)
+    7      1     kind (0 data, 1 hello, 2 ready, 3 start, 4 bye)
     8      8     sequence number (uint64, from 1, +1 per packet sent)
     16     8     send time [s] (float64, the sender's clock since the common start)
     24     16    run id (random, the same on both sides of a run)
@@ -40,13 +40,16 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["KEY_BYTES", "PACKET_BYTES", "Packet", "PacketReceiver", "encode", "keygen", "read_key"]
+__all__ = ["BYE", "DATA", "HELLO", "KEY_BYTES", "PACKET_BYTES", "READY", "START", "Packet", "PacketReceiver", "encode",
+           "keygen", "read_key"]
 
 MAGIC = b"BLTP"
 VERSION = 1
 LOCAL, REMOTE = 0, 1
 KEY_BYTES = 32
-_BODY = struct.Struct("!4sBBBxQd16s3d3d")
+_BODY = struct.Struct("!4sBBBBQd16s3d3d")
+DATA, HELLO, READY, START, BYE = range(5)  # packet kinds: the signal, then the start handshake and the stop
+SEND_TIME_OFFSET = 16  # bytes: where the send time sits (read by the network emulator)
 TAG_BYTES = 32
 PACKET_BYTES = _BODY.size + TAG_BYTES
 REPLAY_WINDOW = 64
@@ -65,6 +68,7 @@ class Packet:
     run_id: bytes
     X: tuple[float, ...]
     Xdot: tuple[float, ...]
+    kind: int = DATA
 
 
 def encode(packet: Packet, key: bytes) -> bytes:
@@ -76,16 +80,18 @@ def encode(packet: Packet, key: bytes) -> bytes:
     if len(packet.run_id) != 16:
         raise ValueError(f"run id: expected 16 bytes, got {len(packet.run_id)}")
     pad = (0.0,) * (3 - z)
-    body = _BODY.pack(MAGIC, VERSION, packet.side, z, packet.seq, packet.send_time, packet.run_id,
+    body = _BODY.pack(MAGIC, VERSION, packet.side, z, packet.kind, packet.seq, packet.send_time, packet.run_id,
                       *packet.X, *pad, *packet.Xdot, *pad)
     return body + hmac.new(key, body, hashlib.sha256).digest()
 
 
 class PacketReceiver:
     """Accepts the peer's packets for one side of one run; :attr:`counts` holds the accepted
-    and every rejection by reason. Not thread-safe: one receive loop owns it."""
+    and every rejection by reason. ``run_id`` None: the run id of the first authentic packet
+    from the peer is adopted (the remote side learns it from the local side's hello). Not
+    thread-safe: one receive loop owns it."""
 
-    def __init__(self, key: bytes, own_side: int, run_id: bytes) -> None:
+    def __init__(self, key: bytes, own_side: int, run_id: bytes | None) -> None:
         self._key = key
         self._own_side = own_side
         self._run_id = run_id
@@ -108,14 +114,16 @@ class PacketReceiver:
         if not hmac.compare_digest(hmac.new(self._key, body, hashlib.sha256).digest(), tag):
             self._reject("forged")
             return None
-        magic, version, side, z, seq, send_time, run_id, *values = _BODY.unpack(body)
+        magic, version, side, z, kind, seq, send_time, run_id, *values = _BODY.unpack(body)
         if (magic != MAGIC or version != VERSION or z not in (2, 3) or side not in (LOCAL, REMOTE) or seq < 1
-                or not all(math.isfinite(v) for v in (send_time, *values))):
+                or kind > BYE or not all(math.isfinite(v) for v in (send_time, *values))):
             self._reject("malformed")
             return None
         if side == self._own_side:
             self._reject("reflected")
             return None
+        if self._run_id is None:
+            self._run_id = run_id
         if run_id != self._run_id:
             self._reject("wrong_run")
             return None
@@ -127,7 +135,7 @@ class PacketReceiver:
             return None
         self._newest_accepted = seq
         self.counts["accepted"] += 1
-        return Packet(seq, send_time, side, run_id, tuple(values[:z]), tuple(values[3:3 + z]))
+        return Packet(seq, send_time, side, run_id, tuple(values[:z]), tuple(values[3:3 + z]), kind)
 
     def _mark(self, seq: int) -> bool:
         """Record ``seq`` in the replay window; False if it was seen or is older than the window."""

@@ -1,0 +1,100 @@
+"""Live nodes on loopback (:mod:`bilateral.live.node`): the local and remote nodes as two real
+processes, the network emulator between them with the paper's delays, against the offline
+run; the watchdog when the remote node is killed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from bilateral.live.netem import LinkModel, UdpRelay
+from bilateral.live.packets import keygen
+from bilateral.scenario import load_scenario
+from bilateral.sim.run import simulate
+
+
+def _free_ports(count):
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def _node(side, bind, peer, key, out, duration, *extra):
+    code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
+    return subprocess.Popen([sys.executable, "-c", code, "node", side, "paper-s1", "--bind", f"127.0.0.1:{bind}",
+                             "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out), "--duration",
+                             str(duration), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _table(folder):
+    t = pq.read_table(folder / "trajectory.parquet")
+    return {c: t.column(c).to_numpy() for c in t.column_names}
+
+
+@pytest.fixture
+def link(tmp_path):
+    """Ports, a key and the emulator with paper-s1's delays (0.1 + 0.1 sin t both ways)."""
+    local_port, remote_port, relay_l, relay_r = _free_ports(4)
+    key = keygen(tmp_path / "link.key")
+    sc = load_scenario("paper-s1")
+    relay = UdpRelay(("127.0.0.1", local_port), ("127.0.0.1", remote_port), ("127.0.0.1", relay_l),
+                     ("127.0.0.1", relay_r), LinkModel(sc.forward), LinkModel(sc.backward)).start()
+    yield local_port, remote_port, relay_l, relay_r, key
+    relay.stop()
+
+
+def test_two_nodes_over_the_emulated_network_follow_the_offline_run(link, tmp_path):
+    local_port, remote_port, relay_l, relay_r, key = link
+    duration = 4.0
+    remote = _node("remote", remote_port, relay_r, key, tmp_path / "remote", duration)
+    local = _node("local", local_port, relay_l, key, tmp_path / "local", duration)
+    for p in (local, remote):
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err
+    summaries = {s: json.loads((tmp_path / s / "summary.json").read_text()) for s in ("local", "remote")}
+    for s in summaries.values():
+        assert s["ticks"] == 4001 and s["watchdog_trips"] == 0
+        assert s["packets"]["received"]["accepted"] > 3500  # 4000 sent, the first ~0.1-0.2 s in flight
+        assert set(s["packets"]["received"]) <= {"accepted", "stale"}
+    lt, rt = _table(tmp_path / "local"), _table(tmp_path / "remote")
+    offline = simulate(load_scenario("paper-s1").with_duration(duration), progress=False).trajectory
+    rows = np.arange(len(offline.t)) * 10  # the node records every 1 ms tick, the run every 10 ms
+    live = np.stack([lt["x"][rows], lt["y"][rows], rt["x"][rows], rt["y"][rows]], axis=1)
+    ref = np.stack([offline["local_x"], offline["local_y"], offline["remote_x"], offline["remote_y"]], axis=1)
+    # measured 1.2 mm on this machine: a packet is used at the first tick after it arrives
+    # (about 1 ms more delay than offline) and held over the tick
+    assert np.abs(live - ref).max() < 5e-3
+    # the ages: the profile's delay plus less than a few ticks
+    age = lt["peer_age"][~np.isnan(lt["peer_age"])]
+    assert age.min() > 0.0 and age.max() < 0.2 + 0.02
+
+
+def test_a_killed_remote_leaves_the_local_side_at_rest(link, tmp_path):
+    local_port, remote_port, relay_l, relay_r, key = link
+    remote = _node("remote", remote_port, relay_r, key, tmp_path / "remote", 6.0)
+    local = _node("local", local_port, relay_l, key, tmp_path / "local", 6.0, "--link-timeout", "0.1")
+    time.sleep(5.0)  # start-up and handshake (~3 s), then ~2 s of run
+    os.kill(remote.pid, signal.SIGKILL)
+    remote.communicate()
+    _, err = local.communicate(timeout=120)
+    assert local.returncode == 0, err
+    s = json.loads((tmp_path / "local" / "summary.json").read_text())
+    assert s["watchdog_trips"] == 1 and 0.0 < s["link_up_fraction"] < 1.0
+    lt = _table(tmp_path / "local")
+    assert np.all(np.isfinite(lt["x"])) and lt["link_up"][-1] == 0.0
+    # without the coordination force the arm keeps its damping and gravity compensation: the
+    # operator's push is all that moves it, and nothing diverges
+    assert np.abs(lt["qd1"][-1]) < 5.0 and np.abs(lt["qd2"][-1]) < 5.0

@@ -1,0 +1,65 @@
+"""The steppable side (:mod:`bilateral.live.side`) against the offline closed loop: the same
+law (torques to round-off at a common state) and, two sides coupled through a delay line of
+held packets, the offline trajectory to within what holding the packet over a tick explains."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pytest
+
+from bilateral.live.side import Side
+from bilateral.scenario import ScenarioError, load_scenario
+from bilateral.sim.run import simulate
+
+
+@pytest.mark.parametrize("name", ["paper-s1", "paper-s3"])
+def test_a_side_applies_the_offline_law(name):
+    # at t = 0 the offline kernel's delayed positions are the peers' initial positions
+    sc = load_scenario(name).with_changes({"duration": 0.5, "solver.method": "rk4"})
+    row = simulate(sc, progress=False).trajectory
+    local, remote = Side(sc, "local"), Side(sc, "remote")
+    local.outputs(remote.robot.X.copy())
+    remote.outputs(local.robot.X.copy())
+    assert np.allclose(local.robot.tau_cmd, row.block("local_tau_cmd", 2)[0], rtol=0, atol=1e-12)
+    assert np.allclose(remote.robot.tau_cmd, row.block("remote_tau_cmd", 3)[0], rtol=0, atol=1e-12)
+    assert np.allclose(remote.robot.ste, row.block("ste", 3)[0], rtol=0, atol=1e-12)
+
+
+def test_two_sides_through_held_packets_follow_the_offline_run():
+    ticks = 100  # a constant 0.1 s delay, 1 kHz
+    sc = load_scenario("paper-s1").with_changes({
+        "duration": 10.0, "channel.forward": {"kind": "constant", "value": 0.1},
+        "channel.backward": {"kind": "constant", "value": 0.1}})
+    local, remote = Side(sc, "local"), Side(sc, "remote")
+    sent_l = deque([local.robot.X.copy()] * ticks)
+    sent_r = deque([remote.robot.X.copy()] * ticks)
+    xs = [np.concatenate([local.robot.X, remote.robot.X])]
+    for _ in range(10000):
+        local.step(sent_r.popleft())
+        remote.step(sent_l.popleft())
+        sent_l.append(local.robot.X.copy())
+        sent_r.append(remote.robot.X.copy())
+        xs.append(np.concatenate([local.robot.X, remote.robot.X]))
+    live = np.array(xs)[::10]  # the offline rows every 10 ms
+    offline = simulate(sc.with_step(1e-3), progress=False).trajectory
+    ref = np.stack([offline["local_x"], offline["local_y"], offline["remote_x"], offline["remote_y"]], axis=1)
+    # a packet held over its tick (1 ms) against the exact delayed position: |Xdot| h ~ 1e-4 m
+    assert np.abs(live - ref).max() < 3e-4
+    assert abs(local.t - 10.0) < 1e-9
+
+
+def test_uncoupled_side_keeps_damping_and_gravity_compensation_only():
+    sc = load_scenario("paper-s1").with_changes({"subtask": {"kind": "none"}})  # no null-space motion either
+    remote = Side(sc, "remote")
+    x0 = remote.robot.X.copy()
+    for _ in range(2000):
+        remote.step(None)  # the watchdog's safe mode: no coordination force
+    assert np.allclose(remote.robot.coordination, 0.0)
+    assert np.abs(remote.robot.X - x0).max() < 1e-9  # at rest and gravity-compensated: it stays
+
+
+def test_urdf_robots_are_refused_with_the_reason():
+    with pytest.raises(ScenarioError, match="planar robots only"):
+        Side(load_scenario("panda-wall"), "local")
