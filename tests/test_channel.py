@@ -119,9 +119,11 @@ def test_delay_value_clips_negative_delays_to_zero():
 
 
 def test_registry_names_every_profile():
+    from bilateral.live.netem import NetworkDelay  # registers the packet-network kind
+
     assert {
         "constant": ConstantDelay, "sinusoid": SinusoidDelay, "piecewise-linear": PiecewiseLinearDelay,
-        "random": RandomDelay, "trace": TraceDelay, "expression": ExpressionDelay,
+        "random": RandomDelay, "trace": TraceDelay, "expression": ExpressionDelay, "network": NetworkDelay,
     } == DELAY_PROFILES
 
 

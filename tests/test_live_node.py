@@ -70,13 +70,16 @@ def test_two_nodes_over_the_emulated_network_follow_the_offline_run(link, tmp_pa
         assert s["packets"]["received"]["accepted"] > 3500  # 4000 sent, the first ~0.1-0.2 s in flight
         assert set(s["packets"]["received"]) <= {"accepted", "stale"}
     lt, rt = _table(tmp_path / "local"), _table(tmp_path / "remote")
-    offline = simulate(load_scenario("paper-s1").with_duration(duration), progress=False).trajectory
+    # the offline twin: the same network as a packet channel (1 kHz, the newest packet held)
+    net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
+    offline = simulate(load_scenario("paper-s1").with_changes({
+        "duration": duration, "channel.forward": net, "channel.backward": net}), progress=False).trajectory
     rows = np.arange(len(offline.t)) * 10  # the node records every 1 ms tick, the run every 10 ms
     live = np.stack([lt["x"][rows], lt["y"][rows], rt["x"][rows], rt["y"][rows]], axis=1)
     ref = np.stack([offline["local_x"], offline["local_y"], offline["remote_x"], offline["remote_y"]], axis=1)
-    # measured 1.2 mm on this machine: a packet is used at the first tick after it arrives
-    # (about 1 ms more delay than offline) and held over the tick
-    assert np.abs(live - ref).max() < 5e-3
+    # measured 0.3 mm on this machine (1.2 mm against the continuous delay line): a packet is
+    # used at the first tick after it arrives, up to 1 ms after the offline twin uses it
+    assert np.abs(live - ref).max() < 2e-3
     # the ages: the profile's delay plus less than a few ticks
     age = lt["peer_age"][~np.isnan(lt["peer_age"])]
     assert age.min() > 0.0 and age.max() < 0.2 + 0.02

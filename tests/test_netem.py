@@ -155,3 +155,75 @@ def test_the_netem_command_refuses_a_bad_address(capsys):
 
     assert main(["netem", "paper-s1", "--local", "nowhere", "--remote", "127.0.0.1:1"]) == 64
     assert "expected HOST:PORT" in capsys.readouterr().err
+
+
+NET = {"kind": "network", "delay": {"kind": "constant", "value": 0.05}}
+
+
+def _network_scenario(**network):
+    from bilateral.scenario import load_scenario
+
+    changes = {"duration": 6.0, "channel.forward": NET, "channel.backward": NET}
+    changes |= {f"network.{k}": v for k, v in network.items()}
+    return load_scenario("paper-s1").with_changes(changes)
+
+
+def test_the_network_channel_is_the_delay_plus_the_held_packets_age():
+    sc = _network_scenario(rate=100.0)
+    d = sc.forward
+    t = np.linspace(0.0, 6.0, 60001)
+    from bilateral.channel import evaluate_delay
+
+    v = evaluate_delay(d, t)
+    sent = t - v
+    assert np.all(np.diff(sent) >= -1e-12)  # the delayed time never goes back
+    late = t >= 0.05 + 0.01  # after the first packet: the 50 ms network delay plus an age < 10 ms
+    assert np.all(v[late] >= 0.05 - 1e-12) and np.all(v[late] <= 0.06 + 1e-12)
+    assert abs(d.bounds(6.0).maximum - 0.06) < 1e-9
+    bound, how = d.model_bound(6.0)
+    assert bound == pytest.approx(0.06) and how == "deterministic"
+    # the steps land on every arrival (a drop of the sawtooth)
+    from bilateral.sim.plan import adaptive_knots
+
+    knots = adaptive_knots(sc)
+    arrivals = np.arange(0, 596) * 0.01 + 0.05
+    assert np.all(np.min(np.abs(knots[:, None] - arrivals[None, :]), axis=0) < 1e-9)
+
+
+def test_losses_lengthen_the_held_age_and_the_model_bound_covers_them():
+    sc = _network_scenario(loss={"kind": "gilbert-elliott", "p_gb": 0.02, "p_bg": 0.3}, jitter_shape=2.0,
+                           jitter_scale=0.002)
+    realised = sc.forward.bounds(6.0).maximum
+    bound, how = sc.forward.model_bound(6.0)
+    assert 0.06 < realised <= bound
+    assert "burst" in how and "probability" in how
+
+
+def test_the_offline_network_channel_round_trips_and_runs():
+    from bilateral.scenario import parse_scenario, scenario_to_dict
+    from bilateral.sim.run import simulate
+
+    sc = _network_scenario(loss={"kind": "bernoulli", "p": 0.05})
+    assert parse_scenario(scenario_to_dict(sc)) == sc
+    assert sc.forward.seed != sc.backward.seed
+    res = simulate(sc, progress=False)
+    assert res.status == "finished"
+    plain = simulate(sc.with_changes({"channel.forward": {"kind": "constant", "value": 0.05},
+                                      "channel.backward": {"kind": "constant", "value": 0.05}}), progress=False)
+    # 5 % loss at 1 kHz adds ~1 ms of age: the runs stay within a millimetre
+    dx = np.abs(res.trajectory.positions("local") - plain.trajectory.positions("local")).max()
+    assert 1e-6 < dx < 1e-3
+
+
+def test_the_certificate_uses_the_model_bound_of_a_lossy_network():
+    from bilateral.stability import certify
+
+    sc = _network_scenario(loss={"kind": "bernoulli", "p": 0.05})
+    cert = certify(sc)
+    bound, _ = sc.forward.model_bound(6.0)
+    # 0.05 s + (L + 1) / 1000 Hz with L the longest burst but for probability <= 1e-6:
+    # P(burst > L) = p^L, 0.05^5 = 3e-7 (0.05^4 = 6e-6)
+    assert bound == pytest.approx(0.05 + (5 + 1) / 1000.0)
+    assert cert.round_trip_delay == pytest.approx(2 * bound)
+    assert "packet network" in cert.quantities["delay_method"]["forward"]
+    assert "burst 5" in cert.quantities["delay_method"]["forward"]

@@ -122,6 +122,7 @@ def _samples(tmp_path):
             "random": {"offset": 0.1, "amplitude": 0.05},
             "trace": {"file": trace},
             "expression": {"expr": "0.1 + 0.05*sin(t)"},
+            "network": {"delay": {"kind": "constant", "value": 0.1}},
         },
         "operator.x": {
             "constant": {"value": 1.0},

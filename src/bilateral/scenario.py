@@ -14,6 +14,7 @@ whitelisted parser of :mod:`bilateral.expression`.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import tomllib
@@ -287,8 +288,18 @@ def parse_scenario(raw: dict, *, source: str = "", base_dir: Path | None = None)
     against :mod:`bilateral.schema`; :class:`ScenarioError` naming the field otherwise."""
     top = schema.parse("scenario", raw, "", schema.Context(base_dir=base_dir))
     channel, operator = top["channel"], top["operator"]
+    forward, backward = channel["forward"], channel["backward"]
+    from bilateral.live.netem import NetworkDelay
+
+    # a packet-network channel is drawn from [network], the seed and the duration (the
+    # relay's seeds: the scenario's forward, + 1_000_003 backward)
+    if isinstance(forward, NetworkDelay):
+        forward = dataclasses.replace(forward, network=top["network"], seed=top["seed"], horizon=top["duration"])
+    if isinstance(backward, NetworkDelay):
+        backward = dataclasses.replace(backward, network=top["network"], seed=top["seed"] + 1_000_003,
+                                       horizon=top["duration"])
     sc = Scenario(top["name"], top["duration"], top["seed"], top["solver"], top["local"], top["remote"],
-                  channel["forward"], channel["backward"], top["controller"], top["subtask"],
+                  forward, backward, top["controller"], top["subtask"],
                   operator["x"], operator["y"], top["environment"], source, operator["z"], top["network"])
     _warn_likely_slips(sc)
     return sc

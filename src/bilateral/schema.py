@@ -870,6 +870,12 @@ def _build_solver(values: dict, scope: Scope):
     return scenario.SolverSpec(**values)
 
 
+def _not_a_network_delay(value: Any, scope: Scope) -> None:
+    if isinstance(value, netem.NetworkDelay):
+        fail(scope.at("delay"), "network", "a delay profile of the network (constant, sinusoid, ...), not another "
+             "network")
+
+
 def _not_after_duration(key: str):
     def check(value: float | None, scope: Scope) -> None:
         if value is not None and value > scope.ctx.duration:
@@ -1147,6 +1153,11 @@ _declare(
         Kind("expression", "a math expression of t, >= 0 over the run (never executed: a whitelisted parser)", (
             Field("expr", Expression(), "d(t) [s] as an expression of t [s]"),
         ), build=ch.ExpressionDelay, check=_expression_nonnegative),
+        Kind("network", "a packet network: [network]'s rate, jitter, loss, duplication and reordering on top of "
+             "a delay profile, the newest packet held (delay + the packet's age)", (
+            Field("delay", Sub("delay"), "the network's one-way delay at a packet's send time",
+                  check=_not_a_network_delay),
+        ), build=netem.NetworkDelay),
     )),
     TableSchema("controller", "controllers", "controller", kind_default="npd", kind_attr="kind", kinds=(
         Kind("npd", "the paper's nP+D law, eq. (7): bounded proportional term phi P(e) plus damping", (

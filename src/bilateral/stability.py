@@ -93,6 +93,21 @@ class Certificate:
         return d
 
 
+def _certified_delay(profile, horizon: float):
+    """The delay bounds a certificate uses: the profile's own, except for a packet-network
+    channel (:class:`bilateral.live.netem.NetworkDelay`), whose largest delay seen by the
+    controller (network delay plus the held packet's age) is bounded from its model, not from
+    one seed's draw: the profile's largest delay, the jitter and reordering, plus
+    ``(longest loss burst + 1) / rate`` with the probability the loss model leaves."""
+    bounds = profile.bounds(horizon)
+    model_bound = getattr(profile, "model_bound", None)
+    if model_bound is None:
+        return bounds
+    d, how = model_bound(horizon)
+    return replace(bounds, maximum=max(d, bounds.maximum),
+                   method=f"packet network: {how}; this seed's largest {bounds.maximum:g} s")
+
+
 def robot_bounds(name: str, spec, sigma) -> RobotBounds:
     """Model bounds ``Omega_i``, ``J_max``, ``J2_max`` of one robot: the closed form of a planar
     chain (see :class:`PlanarChain`), numeric estimates over the joint limits for a URDF robot
@@ -142,8 +157,8 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None) -> Certif
         certificate uses ``phi_fixed`` alone (``phi_diss = 0``, the value it converges to).
     """
     c = sc.controller
-    dl = sc.forward.bounds(sc.duration)
-    dr = sc.backward.bounds(sc.duration)
+    dl = _certified_delay(sc.forward, sc.duration)
+    dr = _certified_delay(sc.backward, sc.duration)
     T = dl.maximum + dr.maximum
     n_max = shaping_bound(c.shaping, c.b)
     n_unit = shaping_bound(c.shaping, 1.0)

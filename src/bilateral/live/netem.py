@@ -22,6 +22,7 @@ and can drive an offline packet channel.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 import selectors
@@ -31,13 +32,14 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from bilateral.channel import ConstantDelay, evaluate_delay
+from bilateral.channel import DELAY_PROFILES, ConstantDelay, evaluate_delay
 from bilateral.live.packets import MAGIC, PACKET_BYTES, SEND_TIME_OFFSET
 
-__all__ = ["Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "UdpRelay", "parse_address"]
+__all__ = ["Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "NetworkDelay", "UdpRelay", "parse_address"]
 
 
 @dataclass(frozen=True)
@@ -75,7 +77,7 @@ class GilbertElliott:
 class LinkModel:
     """What one direction of the link does to a packet (see the module docstring); times [s]."""
 
-    delay: object = field(default_factory=lambda: ConstantDelay(0.0))
+    delay: Any = field(default_factory=lambda: ConstantDelay(0.0))
     jitter_shift: float = 0.0
     jitter_shape: float = 0.0  # 0: no gamma part
     jitter_scale: float = 0.0
@@ -232,3 +234,105 @@ class UdpRelay:
             self._thread.join(timeout=2.0)
         self.sock_local.close()
         self.sock_remote.close()
+
+
+@dataclass(frozen=True)
+class NetworkDelay:
+    """The delay the controller sees through a packet network, for the offline simulator: the
+    channel kind ``network`` (``[channel.forward] kind = "network"`` with the network's one-way
+    ``delay`` profile; rate, jitter, loss, duplication and reordering from ``[network]``).
+
+    The sender sends its position every ``1 / rate`` s from t = 0; each packet meets the fate
+    :class:`LinkEmulator` gives it (seeded as the relay's: ``seed`` forward, ``seed +
+    1_000_003`` backward); the receiver holds the newest packet (highest sequence number)
+    arrived, the peer's initial position before the first. The controller's delayed position is
+    then ``X(t - d(t))`` with ``d(t) = t - (send time of that packet)``: a sawtooth of slope 1
+    that drops at each arrival of a newer packet, the network delay plus the packet's age. It is
+    encoded as a table with a double point at each drop, and its drops are breakpoints where
+    the steps land. ``max d`` is exact for this seed and horizon; the model's bound (the
+    largest profile delay and jitter plus ``(longest loss burst + 1) / rate``) is what
+    :meth:`model_bound` states."""
+
+    delay: Any
+    network: Any = None  # the scenario's NetworkSpec, bound by the scenario parser
+    seed: int = 0
+    horizon: float = 0.0
+
+    @functools.cached_property
+    def _table(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.network is None or self.horizon <= 0:
+            raise ValueError("a network delay needs its [network] and the run's duration (bound by parse_scenario)")
+        link = LinkEmulator(self.network.link_model(self.delay), self.seed)
+        period = 1.0 / self.network.rate
+        sends = np.arange(math.floor(self.horizon / period) + 1) * period
+        events: list[tuple[float, float]] = []  # (arrival, send time)
+        for s in sends:
+            events.extend((a, float(s)) for a in link.deliveries(float(s)) if a <= self.horizon)
+        events.sort()
+        ts, ds = [0.0], [0.0]
+        newest = -1.0  # the send time held (-1: the initial position, sent "at" t = 0)
+        held = 0.0
+        for arrival, sent in events:
+            if sent <= newest:
+                continue  # older than the held packet: not acted on
+            if arrival > ts[-1]:
+                ts.append(arrival)
+                ds.append(arrival - held)
+            else:  # several packets at the same instant: keep the newest
+                ds.pop()
+                ts.pop()
+            ts.append(arrival)
+            ds.append(arrival - sent)
+            newest = held = sent
+        if ts[-1] < self.horizon:
+            ts.append(self.horizon)
+            ds.append(self.horizon - held)
+        return np.array(ts), np.array(ds)
+
+    @property
+    def points(self) -> tuple[tuple[float, float], ...]:
+        """The table ``((t, d), ...)`` [s] (a double point at each drop)."""
+        ts, ds = self._table
+        return tuple(zip(ts.tolist(), ds.tolist(), strict=True))
+
+    def encode(self) -> tuple[int, np.ndarray]:
+        from bilateral.channel import CODE_TABLE
+
+        ts, ds = self._table
+        return CODE_TABLE, np.concatenate([[float(len(ts))], ts, ds])
+
+    def bounds(self, horizon: float):
+        from bilateral.channel import DelayBounds
+
+        _, ds = self._table
+        return DelayBounds(float(ds.min()), float(ds.max()), 1.0,
+                           "exact for this seed: network delay plus the held packet's age (slope 1, drops at arrivals)")
+
+    def model_bound(self, horizon: float, probability: float = 1e-6) -> tuple[float, str]:
+        """An upper bound [s] of ``d`` from the model (not this seed's draw) and how it holds:
+        the profile's largest delay, the jitter's shift plus its gamma quantile ``1 -
+        probability`` per packet, and ``(L + 1) / rate`` for the longest loss burst ``L``
+        (Gilbert-Elliott or Bernoulli: the burst length exceeded with at most ``probability``
+        per burst)."""
+        from scipy.stats import gamma
+
+        net = self.network
+        jitter = net.jitter_shift
+        if net.jitter_shape > 0 and net.jitter_scale > 0:
+            jitter += float(gamma.ppf(1.0 - probability, net.jitter_shape, scale=net.jitter_scale))
+        burst = 0
+        if not (isinstance(net.loss, Bernoulli) and net.loss.p == 0.0):
+            while net.loss.burst_probability(burst + 1) > probability and burst < 10**6:
+                burst += 1
+        reorder = net.reorder_delay if net.reorder > 0 else 0.0
+        d = self.delay.bounds(horizon).maximum + jitter + reorder + (burst + 1) / net.rate
+        how = (f"profile max {self.delay.bounds(horizon).maximum:g} s + jitter {jitter:g} s + reordering "
+               f"{reorder:g} s + (burst {burst} + 1) / {net.rate:g} Hz; exceeded with probability <= {probability:g} "
+               "per packet and per burst" if burst or jitter > net.jitter_shift else "deterministic")
+        return d, how
+
+
+# the registry of delay profiles by name (bilateral.channel) gets the packet-network kind here:
+# it needs the link model, which needs the channel's profiles (imported whenever the scenario
+# schema is)
+DELAY_PROFILES["network"] = NetworkDelay
