@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,19 +27,10 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from bilateral.channel import evaluate_delay
+from bilateral.live.netem import free_udp_ports
 from bilateral.live.packets import keygen
 from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
-
-
-def free_ports(count: int) -> list[int]:
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
 
 
 def main() -> None:
@@ -48,7 +38,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     args = ap.parse_args()
     cli = [sys.executable, "-c", "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"]
-    lp, rp, bl, br = free_ports(4)
+    lp, rp, bl, br = free_udp_ports(4)
     with tempfile.TemporaryDirectory() as tmp:
         key = keygen(Path(tmp) / "k.key")
         netem = subprocess.Popen([*cli, "netem", "paper-s1", "--local", f"127.0.0.1:{lp}", "--remote",

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,20 +15,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from bilateral.live.netem import LinkModel, UdpRelay
+from bilateral.live.netem import LinkModel, UdpRelay, free_udp_ports
 from bilateral.live.packets import keygen
 from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
-
-
-def _free_ports(count):
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
 
 
 def _node(side, bind, peer, key, out, duration, *extra):
@@ -47,7 +36,7 @@ def _table(folder):
 @pytest.fixture
 def link(tmp_path):
     """Ports, a key and the emulator with paper-s1's delays (0.1 + 0.1 sin t both ways)."""
-    local_port, remote_port, relay_l, relay_r = _free_ports(4)
+    local_port, remote_port, relay_l, relay_r = free_udp_ports(4)
     key = keygen(tmp_path / "link.key")
     sc = load_scenario("paper-s1")
     relay = UdpRelay(("127.0.0.1", local_port), ("127.0.0.1", remote_port), ("127.0.0.1", relay_l),

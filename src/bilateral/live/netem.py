@@ -39,7 +39,8 @@ import numpy as np
 from bilateral.channel import DELAY_PROFILES, ConstantDelay, evaluate_delay
 from bilateral.live.packets import MAGIC, PACKET_BYTES, SEND_TIME_OFFSET
 
-__all__ = ["Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "NetworkDelay", "UdpRelay", "parse_address"]
+__all__ = ["Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "NetworkDelay", "UdpRelay", "free_udp_ports",
+           "parse_address"]
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,19 @@ class LinkEmulator:
             self.counts["duplicated"] += 1
         self.counts["delivered"] += len(times)
         return times
+
+
+def free_udp_ports(count: int, host: str = "127.0.0.1") -> list[int]:
+    """``count`` UDP ports free on ``host`` now (bound together, then released; for tests and
+    benchmarks that start nodes)."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
+    try:
+        for s in socks:
+            s.bind((host, 0))
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
 
 
 def parse_address(text: str) -> tuple[str, int]:
