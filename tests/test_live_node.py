@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from bilateral.live.netem import LinkModel, UdpRelay, free_udp_ports
+from bilateral.live.netem import LinkEmulator, LinkModel, UdpRelay, free_udp_ports
 from bilateral.live.packets import keygen
 from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
@@ -41,12 +41,12 @@ def link(tmp_path):
     sc = load_scenario("paper-s1")
     relay = UdpRelay(("127.0.0.1", local_port), ("127.0.0.1", remote_port), ("127.0.0.1", relay_l),
                      ("127.0.0.1", relay_r), LinkModel(sc.forward), LinkModel(sc.backward)).start()
-    yield local_port, remote_port, relay_l, relay_r, key
+    yield local_port, remote_port, relay_l, relay_r, key, relay
     relay.stop()
 
 
 def test_two_nodes_over_the_emulated_network_follow_the_offline_run(link, tmp_path):
-    local_port, remote_port, relay_l, relay_r, key = link
+    local_port, remote_port, relay_l, relay_r, key, _ = link
     duration = 4.0
     remote = _node("remote", remote_port, relay_r, key, tmp_path / "remote", duration)
     local = _node("local", local_port, relay_l, key, tmp_path / "local", duration)
@@ -74,8 +74,37 @@ def test_two_nodes_over_the_emulated_network_follow_the_offline_run(link, tmp_pa
     assert age.min() > 0.0 and age.max() < 0.2 + 0.02
 
 
+def test_a_blackout_longer_than_the_link_timeout_trips_the_watchdog_and_recovers(link, tmp_path):
+    local_port, remote_port, relay_l, relay_r, key, relay = link
+
+    class Blackout(LinkEmulator):
+        """The remote node's packets sent in [1.0, 1.4) s of the run are all lost."""
+
+        def deliveries(self, send_time):
+            if 1.0 <= send_time < 1.4:
+                self.counts["lost"] += 1
+                return []
+            return super().deliveries(send_time)
+
+    relay.backward = Blackout(LinkModel(load_scenario("paper-s1").backward), 1)
+    remote = _node("remote", remote_port, relay_r, key, tmp_path / "remote", 3.0)
+    local = _node("local", local_port, relay_l, key, tmp_path / "local", 3.0)
+    for p in (local, remote):
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err
+    s = json.loads((tmp_path / "local" / "summary.json").read_text())
+    assert s["watchdog_trips"] == 1
+    lt = _table(tmp_path / "local")
+    down = lt["t"][lt["link_up"] == 0.0]
+    # down from the timeout after the last packet before the blackout to the first after it:
+    # packets sent at 1.0 s would arrive at ~1.0 + d(1.0) = 1.18 s
+    assert 1.2 < down.min() < 1.35 and 1.45 < down.max() < 1.65
+    assert np.all(np.isnan(lt["peer_x"][lt["link_up"] == 0.0]))  # uncoupled while down
+    assert lt["link_up"][-1] == 1.0 and np.all(np.isfinite(lt["x"]))
+
+
 def test_a_killed_remote_leaves_the_local_side_at_rest(link, tmp_path):
-    local_port, remote_port, relay_l, relay_r, key = link
+    local_port, remote_port, relay_l, relay_r, key, _ = link
     remote = _node("remote", remote_port, relay_r, key, tmp_path / "remote", 6.0)
     local = _node("local", local_port, relay_l, key, tmp_path / "local", 6.0, "--link-timeout", "0.1")
     time.sleep(5.0)  # start-up and handshake (~3 s), then ~2 s of run
@@ -90,3 +119,36 @@ def test_a_killed_remote_leaves_the_local_side_at_rest(link, tmp_path):
     # without the coordination force the arm keeps its damping and gravity compensation: the
     # operator's push is all that moves it, and nothing diverges
     assert np.abs(lt["qd1"][-1]) < 5.0 and np.abs(lt["qd2"][-1]) < 5.0
+
+
+def test_loss_and_jitter_live_match_their_offline_twin(tmp_path):
+    # 5 % Bernoulli loss and gamma jitter of 20 ms mean on both directions, the relay seeded as
+    # the scenario's network channel: the offline twin draws the same fate for each packet
+    network = {"network.loss": {"kind": "bernoulli", "p": 0.05}, "network.jitter_shape": 2.0,
+               "network.jitter_scale": 0.01}
+    base = load_scenario("paper-s1").with_changes(network)
+    local_port, remote_port, relay_l, relay_r = free_udp_ports(4)
+    key = keygen(tmp_path / "link.key")
+    relay = UdpRelay(("127.0.0.1", local_port), ("127.0.0.1", remote_port), ("127.0.0.1", relay_l),
+                     ("127.0.0.1", relay_r), base.network.link_model(base.forward),
+                     base.network.link_model(base.backward), seed=base.seed).start()
+    try:
+        remote = _node("remote", remote_port, relay_r, key, tmp_path / "remote", 4.0)
+        local = _node("local", local_port, relay_l, key, tmp_path / "local", 4.0)
+        for p in (local, remote):
+            _, err = p.communicate(timeout=120)
+            assert p.returncode == 0, err
+    finally:
+        relay.stop()
+    lost = relay.forward.counts["lost"] / relay.forward.counts["sent"]
+    assert 0.03 < lost < 0.07
+    s = json.loads((tmp_path / "local" / "summary.json").read_text())
+    assert s["watchdog_trips"] == 0 and s["packets"]["received"]["stale"] > 0  # jitter reorders
+    net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
+    twin = simulate(base.with_changes({"duration": 4.0, "channel.forward": net, "channel.backward": net}),
+                    progress=False).trajectory
+    lt, rt = _table(tmp_path / "local"), _table(tmp_path / "remote")
+    rows = np.arange(len(twin.t)) * 10
+    live = np.stack([lt["x"][rows], lt["y"][rows], rt["x"][rows], rt["y"][rows]], axis=1)
+    ref = np.stack([twin["local_x"], twin["local_y"], twin["remote_x"], twin["remote_y"]], axis=1)
+    assert np.abs(live - ref).max() < 3e-3

@@ -275,6 +275,38 @@ def _cmd_node(args) -> int:
     return EXIT_OK
 
 
+def _cmd_replay(args) -> int:
+    import numpy as np
+
+    from bilateral.live.replay import replay_node
+    from bilateral.results import atomic_folder
+
+    worst = 0.0
+    out = Path(args.out)
+    for folder, name in ((args.local, "local"), (args.remote, "remote")):
+        summary, cols, states = replay_node(Path(folder))
+        if summary["side"] != name:
+            print(f"bilateral replay: {folder} holds the {summary['side']} node, expected the {name} one",
+                  file=sys.stderr)
+            return EXIT_USAGE
+        n = states.shape[1] // 2
+        recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
+        diff = float(np.abs(states - recorded).max())
+        worst = max(worst, diff)
+        with atomic_folder(out / name) as tmp:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            names = [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)]
+            table = {"t": cols["t"]} | {c: states[:, i] for i, c in enumerate(names)}
+            pq.write_table(pa.table(table), tmp / "trajectory.parquet")
+            (tmp / "summary.json").write_text(json.dumps({"side": name, "replayed_from": str(folder),
+                                                          "max_joint_difference": diff}, indent=2) + "\n")
+        print(f"{name}: replayed {states.shape[0]} ticks; largest joint difference from the live record {diff:.3g}")
+    print(f"wrote {out}/local and {out}/remote")
+    return EXIT_OK
+
+
 def _cmd_init(args) -> int:
     from importlib import resources
 
@@ -558,6 +590,13 @@ def build_parser() -> argparse.ArgumentParser:
     nd.add_argument("--link-timeout", type=float, default=0.1,
                     help="seconds without a valid packet before the watchdog drops the coordination force")
     nd.set_defaults(func=_cmd_node)
+
+    rp2 = sub.add_parser("replay", help="re-run a live pair offline from its records (to round-off)",
+                         epilog=_examples("bilateral replay runs/live-l runs/live-r --out runs/replayed"))
+    rp2.add_argument("local", help="the local node's --out folder")
+    rp2.add_argument("remote", help="the remote node's --out folder")
+    rp2.add_argument("--out", required=True, help="folder for local/ and remote/ of the replay")
+    rp2.set_defaults(func=_cmd_replay)
 
     ne = sub.add_parser("netem", help="emulate the scenario's network between two live nodes (a UDP relay)",
                         epilog=_examples("bilateral netem paper-s1 --local 127.0.0.1:9001 --remote 127.0.0.1:9002",

@@ -13,8 +13,9 @@ socket is non-blocking and the record is written at the end. ``bye`` from the pe
 duration or SIGINT/SIGTERM stop the loop.
 
 The node writes ``trajectory.parquet`` (per tick: time, joint state, position and rate,
-commanded and applied torques, the force, the peer position used with its sequence number and
-age, whether the link was up, the tick's lateness) and ``summary.json`` (tick lateness p50 /
+commanded and applied torques, the force, the peer position the step used (NaN: none, the
+watchdog's safe mode) with its packet's sequence number and age, whether the link was up, the
+tick's lateness), ``scenario.toml`` and ``summary.json`` (tick lateness p50 /
 p99 / max, missed deadlines, packets sent and received by outcome, watchdog trips).
 """
 
@@ -156,7 +157,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
             rows, columns, trips, peer_gone = _loop(side, link, cfg, t_start, stop, peer_start, delay)
         finally:
             gc.enable()
-        summary = _write(cfg, columns, rows, link, trips, peer_gone, 1.0 / cfg.rate)
+        summary = _write(sc, cfg, columns, rows, link, trips, peer_gone, 1.0 / cfg.rate)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -207,8 +208,9 @@ def _loop(side: Side, link: _Link, cfg: NodeConfig, t_start: float, stop: dict, 
         row[5 + 2 * n:5 + 3 * n] = r.tau_cmd
         row[5 + 3 * n:5 + 4 * n] = r.tau
         row[5 + 4 * n:7 + 4 * n] = side.F
-        if newest is not None:
-            row[7 + 4 * n:9 + 4 * n] = newest.X
+        if peer is not None:
+            row[7 + 4 * n:9 + 4 * n] = peer  # the position the step uses (bilateral replay reads it)
+        if newest is not None and link_ok:
             row[9 + 4 * n] = newest.seq
             row[10 + 4 * n] = (now - t_start) - newest.send_time
         row[11 + 4 * n] = 1.0 if link_ok else 0.0
@@ -222,15 +224,17 @@ def _loop(side: Side, link: _Link, cfg: NodeConfig, t_start: float, stop: dict, 
     return rows[:k + 1], columns, trips, peer_gone
 
 
-def _write(cfg: NodeConfig, columns, rows, link: _Link, trips: int, peer_gone: bool, h: float) -> dict:
+def _write(sc, cfg: NodeConfig, columns, rows, link: _Link, trips: int, peer_gone: bool, h: float) -> dict:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from bilateral.results import atomic_folder
+    from bilateral.writers import write_scenario
 
     late = rows[:, columns.index("lateness")]
     summary = {
-        "side": cfg.which, "rate": cfg.rate, "ticks": int(rows.shape[0]), "t_final": float(rows[-1, 0]),
+        "side": cfg.which, "scenario": sc.name, "rate": cfg.rate, "ticks": int(rows.shape[0]),
+        "t_final": float(rows[-1, 0]),
         "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
                      "max": float(late.max())},
         "missed_deadlines": int(np.sum(late > h)),
@@ -241,4 +245,5 @@ def _write(cfg: NodeConfig, columns, rows, link: _Link, trips: int, peer_gone: b
     with atomic_folder(cfg.out) as folder:
         pq.write_table(pa.table({c: rows[:, i] for i, c in enumerate(columns)}), folder / "trajectory.parquet")
         (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        write_scenario(sc, folder / "scenario.toml")
     return summary
