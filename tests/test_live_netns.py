@@ -1,0 +1,92 @@
+"""Live nodes on two hosts: two network namespaces joined by a veth pair (192.0.2.1 and
+192.0.2.2, TEST-NET-1), the local node and the emulator on one, the remote node on the other,
+so every packet to and from the remote node crosses a (virtual) link. Needs root and
+iproute2; skipped with the reason otherwise."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from bilateral.live.packets import keygen
+from bilateral.scenario import load_scenario
+from bilateral.sim.run import simulate
+
+CLI = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def _ip(*args):
+    return subprocess.run(["ip", *args], capture_output=True, text=True, check=False)
+
+
+@pytest.fixture
+def hosts():
+    if os.geteuid() != 0:
+        pytest.skip("network namespaces need root")
+    if shutil.which("ip") is None:
+        pytest.skip("iproute2's ip is not installed")
+    tag = f"blt{os.getpid() % 100000}"
+    a, b = f"{tag}a", f"{tag}b"
+    made = _ip("netns", "add", a)
+    if made.returncode != 0:
+        pytest.skip(f"cannot create a network namespace here: {made.stderr.strip()}")
+    try:
+        _ip("netns", "add", b)
+        steps = [("link", "add", f"{tag}x", "type", "veth", "peer", "name", f"{tag}y"),
+                 ("link", "set", f"{tag}x", "netns", a), ("link", "set", f"{tag}y", "netns", b),
+                 ("-n", a, "addr", "add", "192.0.2.1/24", "dev", f"{tag}x"),
+                 ("-n", b, "addr", "add", "192.0.2.2/24", "dev", f"{tag}y"),
+                 ("-n", a, "link", "set", f"{tag}x", "up"), ("-n", b, "link", "set", f"{tag}y", "up"),
+                 ("-n", a, "link", "set", "lo", "up"), ("-n", b, "link", "set", "lo", "up")]
+        for step in steps:
+            r = _ip(*step)
+            if r.returncode != 0:
+                pytest.skip(f"ip {' '.join(step)}: {r.stderr.strip()}")
+        yield a, b
+    finally:
+        _ip("netns", "del", a)
+        _ip("netns", "del", b)
+
+
+def _in(ns, *args):
+    return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-c", CLI, *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def test_two_hosts_over_a_veth_link_follow_the_offline_twin(hosts, tmp_path):
+    a, b = hosts
+    key = keygen(tmp_path / "link.key")
+    relay = _in(a, "netem", "paper-s1", "--local", "192.0.2.1:9001", "--remote", "192.0.2.2:9002", "--bind-local",
+                "192.0.2.1:9101", "--bind-remote", "192.0.2.1:9102", "--duration", "60")
+    try:
+        remote = _in(b, "node", "remote", "paper-s1", "--bind", "192.0.2.2:9002", "--peer", "192.0.2.1:9102",
+                     "--key", str(key), "--out", str(tmp_path / "remote"), "--duration", "3")
+        local = _in(a, "node", "local", "paper-s1", "--bind", "192.0.2.1:9001", "--peer", "192.0.2.1:9101",
+                    "--key", str(key), "--out", str(tmp_path / "local"), "--duration", "3")
+        for p in (local, remote):
+            _, err = p.communicate(timeout=120)
+            assert p.returncode == 0, err
+    finally:
+        relay.terminate()
+        relay.communicate()
+    tables = {}
+    for side in ("local", "remote"):
+        s = json.loads((tmp_path / side / "summary.json").read_text())
+        assert s["ticks"] == 3001 and s["watchdog_trips"] == 0 and s["packets"]["received"]["accepted"] > 2500
+        t = pq.read_table(tmp_path / side / "trajectory.parquet")
+        tables[side] = {c: t.column(c).to_numpy() for c in t.column_names}
+    net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
+    twin = simulate(load_scenario("paper-s1").with_changes({"duration": 3.0, "channel.forward": net,
+                                                             "channel.backward": net}), progress=False).trajectory
+    rows = np.arange(len(twin.t)) * 10
+    lt, rt = tables["local"], tables["remote"]
+    live = np.stack([lt["x"][rows], lt["y"][rows], rt["x"][rows], rt["y"][rows]], axis=1)
+    ref = np.stack([twin["local_x"], twin["local_y"], twin["remote_x"], twin["remote_y"]], axis=1)
+    assert np.abs(live - ref).max() < 2e-3
