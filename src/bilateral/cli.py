@@ -275,6 +275,24 @@ def _cmd_node(args) -> int:
     return EXIT_OK
 
 
+def _cmd_live_report(args) -> int:
+    from bilateral.live.replay import read_node
+    from bilateral.plots.live import draw_live_report
+    from bilateral.results import atomic_folder
+
+    (ls, lc), (rs, rc) = read_node(Path(args.local)), read_node(Path(args.remote))
+    if (ls["side"], rs["side"]) != ("local", "remote"):
+        print(f"bilateral report: expected the local then the remote node's folder, got {ls['side']} and "
+              f"{rs['side']}", file=sys.stderr)
+        return EXIT_USAGE
+    out = Path(args.out)
+    with atomic_folder(out) as tmp:
+        paths = draw_live_report(lc, rc, {"scenario": ls.get("scenario", "")}, tmp)
+        (tmp / "summary.json").write_text(json.dumps({"local": ls, "remote": rs}, indent=2) + "\n")
+    print(f"wrote {out}/: " + ", ".join(p.name for p in paths) + ", summary.json")
+    return EXIT_OK
+
+
 def _cmd_replay(args) -> int:
     import numpy as np
 
@@ -590,6 +608,13 @@ def build_parser() -> argparse.ArgumentParser:
     nd.add_argument("--link-timeout", type=float, default=0.1,
                     help="seconds without a valid packet before the watchdog drops the coordination force")
     nd.set_defaults(func=_cmd_node)
+
+    lr = sub.add_parser("report", help="figures of a live pair: positions, error, packet ages, tick lateness",
+                        epilog=_examples("bilateral report runs/live-l runs/live-r --out runs/live-report"))
+    lr.add_argument("local", help="the local node's --out folder")
+    lr.add_argument("remote", help="the remote node's --out folder")
+    lr.add_argument("--out", required=True, help="folder for the figures and the merged summary")
+    lr.set_defaults(func=_cmd_live_report)
 
     rp2 = sub.add_parser("replay", help="re-run a live pair offline from its records (to round-off)",
                          epilog=_examples("bilateral replay runs/live-l runs/live-r --out runs/replayed"))
