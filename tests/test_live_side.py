@@ -1,6 +1,7 @@
 """The steppable side (:mod:`bilateral.live.side`) against the offline closed loop: the same
 law (torques to round-off at a common state) and, two sides coupled through a delay line of
-held packets, the offline trajectory to within what holding the packet over a tick explains."""
+held packets, the offline trajectory to within what holding the packet and the torque over a
+tick explains; the hardware boundary (the driver interface) with a driver of its own."""
 
 from __future__ import annotations
 
@@ -45,8 +46,9 @@ def test_two_sides_through_held_packets_follow_the_offline_run():
     live = np.array(xs)[::10]  # the offline rows every 10 ms
     offline = simulate(sc.with_step(1e-3), progress=False).trajectory
     ref = np.stack([offline["local_x"], offline["local_y"], offline["remote_x"], offline["remote_y"]], axis=1)
-    # a packet held over its tick (1 ms) against the exact delayed position: |Xdot| h ~ 1e-4 m
-    assert np.abs(live - ref).max() < 3e-4
+    # the packet and the torque held over each 1 ms tick (a digital controller's zero-order
+    # hold) against the offline loop's continuous law and delay line: measured 6.5e-4 m
+    assert np.abs(live - ref).max() < 1e-3
     assert abs(local.t - 10.0) < 1e-9
 
 
@@ -63,3 +65,34 @@ def test_uncoupled_side_keeps_damping_and_gravity_compensation_only():
 def test_urdf_robots_are_refused_with_the_reason():
     with pytest.raises(ScenarioError, match="planar robots only"):
         Side(load_scenario("panda-wall"), "local")
+
+
+def test_a_driver_of_its_own_sees_the_laws_torques_once_per_tick():
+    # the hardware boundary: a recording driver wrapped around the simulated robot gets the
+    # saturated law torque each tick and is read back; the side runs as with the default
+    from bilateral.live.side import SimulatedRobot
+
+    sc = load_scenario("paper-s1")
+
+    class Recording:
+        def __init__(self):
+            self.inner = SimulatedRobot(sc, "local")
+            self.period = self.inner.period
+            self.written = []
+
+        def read(self):
+            return self.inner.read()
+
+        def write(self, tau):
+            self.written.append(np.array(tau))
+            self.inner.write(tau)
+
+    driver = Recording()
+    side, plain = Side(sc, "local", driver=driver), Side(sc, "local")
+    peer = np.array([0.8, 0.7])
+    for _ in range(50):
+        side.step(peer)
+        plain.step(peer)
+    assert len(driver.written) == 50
+    assert np.array_equal(side.y, plain.y)
+    assert np.all(np.abs(np.array(driver.written)) <= np.array(sc.local.torque_limit) + 1e-12)

@@ -10,8 +10,11 @@ the offline kernel's: the same compiled functions (:func:`bilateral.robots.plana
 :func:`bilateral.subtask.null_space_velocity`, :func:`bilateral.controllers.npd.npd_torque`,
 :func:`bilateral.actuators.saturate_into`, :func:`bilateral.forces.force_value` /
 :func:`bilateral.forces.wall_force`, :func:`bilateral.sim.kernel.spd_solve`), composed for one
-robot instead of two. Classical RK4 per tick (the peer's position constant over the tick);
-planar robots only so far.
+robot instead of two. The robot sits behind a small driver interface (:class:`RobotDriver`:
+read the joints, write the torques, once per tick); the shipped one is the scenario's
+simulated robot, integrated by classical RK4 over each tick with the torque held (a digital
+controller's zero-order hold) and the peer's position constant over the tick. Planar robots
+only so far.
 
 Without a valid packet for the link timeout the node calls :meth:`Side.step` with
 ``coupled=False``: the coordination force is dropped (``e = 0``) and the side keeps only its
@@ -19,6 +22,8 @@ damping and gravity compensation.
 """
 
 from __future__ import annotations
+
+from typing import Protocol
 
 import numpy as np
 
@@ -31,7 +36,7 @@ from bilateral.sim.kernel import spd_solve
 from bilateral.sim.layout import kernel_index, scratch_size, scratch_views
 from bilateral.subtask import cost_gradient_hessian_into, null_space_velocity
 
-__all__ = ["SIDES", "Side", "side_rhs", "side_step"]
+__all__ = ["SIDES", "RobotDriver", "Side", "SimulatedRobot", "plant_rhs", "plant_step", "side_rhs"]
 
 SIDES = ("local", "remote")
 
@@ -45,17 +50,9 @@ def side_rhs(t, y, dy, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, sh
     ``Xdot``, ``tau_cmd``, ``tau``, ``coordination``, ``zeta``, ``ste``), ``F`` the operator or
     wall force [N] written here, ``zero`` an n-vector of zeros."""
     n = robot.M.shape[0]
-    z = robot.X.shape[0]
     q, qd = robot.q, robot.qd
-    for i in range(n):
-        q[i] = y[i]
-        qd[i] = y[n + i]
-    planar_terms(geom, grav, q, qd, robot.terms_work, robot.M, robot.C, robot.G, robot.X, robot.J, robot.Jdot)
-    for j in range(z):
-        a = 0.0
-        for i in range(n):
-            a += robot.J[j, i] * qd[i]
-        robot.Xdot[j] = a
+    robot_terms_into(y, geom, grav, robot)
+    for j in range(robot.X.shape[0]):
         robot.e[j] = robot.X[j] - peer_X[j] if coupled else 0.0  # eq. (4), with the received position
     zeta, zetad = zero, zero
     if is_remote:
@@ -73,6 +70,30 @@ def side_rhs(t, y, dy, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, sh
     npd_torque(robot.M, robot.C, robot.G, robot.J, zeta, zetad, qd, robot.e, phi, shaping_code, b, sigma,
                robot.tau_cmd, robot.coordination)  # eq. (7)
     saturate_into(robot.tau_cmd, B, robot.tau)  # eq. (2)
+    side_force(t, is_remote, ops, env_code, env_params, robot, F)
+    plant_acceleration(robot, robot.tau, F, dy)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def robot_terms_into(y, geom, grav, robot):
+    """The planar chain's terms (eqs. 1, 3) at ``y = [q, qd]`` into ``robot``, with ``Xdot = J qd``."""
+    n = robot.M.shape[0]
+    q, qd = robot.q, robot.qd
+    for i in range(n):
+        q[i] = y[i]
+        qd[i] = y[n + i]
+    planar_terms(geom, grav, q, qd, robot.terms_work, robot.M, robot.C, robot.G, robot.X, robot.J, robot.Jdot)
+    for j in range(robot.X.shape[0]):
+        a = 0.0
+        for i in range(n):
+            a += robot.J[j, i] * qd[i]
+        robot.Xdot[j] = a
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def side_force(t, is_remote, ops, env_code, env_params, robot, F):
+    """The side's external force [N] into ``F``: the operator's (local) or the wall's (remote)."""
+    z = robot.X.shape[0]
     if not is_remote:
         for j in range(z):
             F[j] = force_value(ops[j], t)
@@ -81,10 +102,17 @@ def side_rhs(t, y, dy, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, sh
     else:
         for j in range(z):
             F[j] = 0.0
-    # eq. (1): M qdd = S(tau) + J^T F - C qd - G
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def plant_acceleration(robot, tau, F, dy):
+    """Eq. (1) from the terms in ``robot``: ``M qdd = tau + J^T F - C qd - G``; ``dy = [qd, qdd]``."""
+    n = robot.M.shape[0]
+    z = robot.X.shape[0]
+    qd = robot.qd
     rhs = robot.dynamics_rhs
     for i in range(n):
-        a = robot.tau[i] - robot.G[i]
+        a = tau[i] - robot.G[i]
         for j in range(z):
             a += robot.J[j, i] * F[j]
         for k in range(n):
@@ -97,33 +125,89 @@ def side_rhs(t, y, dy, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, sh
 
 
 @njit(cache=True, error_model="numpy")
-def side_step(t, h, y, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, shaping_code, b, sub_code, Q, cvec,
-              sub_gain, ops, env_code, env_params, robot, F, zero, k1, k2, k3, k4, ys):
-    """One classical RK4 step of ``h`` [s] from ``(t, y)`` with ``peer_X`` held; ``y`` is updated
-    (the scratch then holds the last stage's values: :func:`side_rhs` at the new state gives
-    its outputs)."""
+def plant_rhs(t, y, dy, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F):
+    """The simulated robot alone (eq. 1) under the applied torque ``tau`` [N m] held, with its
+    operator force or wall: what :class:`SimulatedRobot` integrates between two commands."""
+    robot_terms_into(y, geom, grav, robot)
+    side_force(t, is_remote, ops, env_code, env_params, robot, F)
+    plant_acceleration(robot, tau, F, dy)
+
+
+@njit(cache=True, error_model="numpy")
+def plant_step(t, h, y, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F, k1, k2, k3, k4, ys):
+    """One classical RK4 step of ``h`` [s] of :func:`plant_rhs` with ``tau`` held; ``y`` is updated."""
     m = y.shape[0]
-    side_rhs(t, y, k1, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, shaping_code, b, sub_code, Q, cvec,
-             sub_gain, ops, env_code, env_params, robot, F, zero)
+    plant_rhs(t, y, k1, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F)
     for a in range(m):
         ys[a] = y[a] + 0.5 * h * k1[a]
-    side_rhs(t + 0.5 * h, ys, k2, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, shaping_code, b, sub_code,
-             Q, cvec, sub_gain, ops, env_code, env_params, robot, F, zero)
+    plant_rhs(t + 0.5 * h, ys, k2, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F)
     for a in range(m):
         ys[a] = y[a] + 0.5 * h * k2[a]
-    side_rhs(t + 0.5 * h, ys, k3, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, shaping_code, b, sub_code,
-             Q, cvec, sub_gain, ops, env_code, env_params, robot, F, zero)
+    plant_rhs(t + 0.5 * h, ys, k3, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F)
     for a in range(m):
         ys[a] = y[a] + h * k3[a]
-    side_rhs(t + h, ys, k4, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, shaping_code, b, sub_code, Q,
-             cvec, sub_gain, ops, env_code, env_params, robot, F, zero)
+    plant_rhs(t + h, ys, k4, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F)
     for a in range(m):
         y[a] = y[a] + h / 6.0 * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
 
 
+class RobotDriver(Protocol):
+    """The hardware boundary of a node: what it needs from its robot once per ``period`` [s].
+
+    A driver for a real arm or haptic device reads the joint encoders (angles [rad] and rates
+    [rad/s], in the scenario's joint order and sign convention) and writes the joint torques
+    [N m] the amplifiers hold until the next write; the node's loop owns the period (it calls
+    ``read``, computes eq. (7), calls ``write``, sleeps). Gravity compensation is in the law,
+    so a device with its own compensation needs it switched off. :class:`SimulatedRobot` is the
+    one shipped."""
+
+    period: float
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def write(self, tau: np.ndarray) -> None: ...
+
+
+class SimulatedRobot:
+    """The scenario's planar robot behind the :class:`RobotDriver` interface: each
+    :meth:`write` integrates it (eq. 1, classical RK4) over one ``period`` with the torque held,
+    as a digital controller's zero-order hold applies it; the operator force (local) or the
+    wall (remote) acts on it."""
+
+    def __init__(self, sc, which: str, rate: float = 1000.0) -> None:
+        from bilateral import forces as fo
+        from bilateral.sim.plan import compile_plan
+
+        plan = compile_plan(sc.with_changes({"solver.method": "auto"}))  # the models only
+        self.period, self.t = 1.0 / rate, 0.0
+        self.is_remote = which == "remote"
+        spec = sc.remote if self.is_remote else sc.local
+        self.n = n = spec.dof
+        self.y = np.concatenate([np.asarray(spec.q0, float), np.asarray(spec.qd0, float)])
+        self._work = np.zeros(scratch_size(1, n, 2))
+        self._robot = scratch_views(self._work, kernel_index(1, n, 2))[1]
+        ops = [fo.encode_axis(sc.operator_force(a)) for a in sc.task_axes]
+        geom, grav = (plan.rgeom, plan.rgrav) if self.is_remote else (plan.lgeom, plan.lgrav)
+        self._args = (geom, grav, (ops[0], ops[1], ops[1]), plan.env_code, plan.env_params)
+        self._F = np.zeros(2)
+        self._bufs = tuple(np.zeros(2 * n) for _ in range(5))
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles [rad] and rates [rad/s] now."""
+        return self.y[:self.n].copy(), self.y[self.n:].copy()
+
+    def write(self, tau: np.ndarray) -> None:
+        """Apply ``tau`` [N m] for one period (the simulated time advances by it)."""
+        plant_step(self.t, self.period, self.y, np.ascontiguousarray(tau, dtype=float), self.is_remote,
+                   *self._args, self._robot, self._F, *self._bufs)
+        self.t += self.period
+
+
 class Side:
-    """One robot and its half of the closed loop, for a live node: :meth:`step` advances it by
-    one tick of ``1 / rate`` [s] against the peer position it is given.
+    """One robot's half of the closed loop for a live node: each :meth:`step` reads the robot
+    (through its :class:`RobotDriver`, by default the :class:`SimulatedRobot`), evaluates
+    eq. (7) against the peer position it is given, writes the saturated torque for one tick
+    of ``1 / rate`` [s], and evaluates the outgoing signal at the new state.
 
     Parameters
     ----------
@@ -132,9 +216,11 @@ class Side:
     which : "local" or "remote"
     rate : float
         Ticks per second [Hz]; the step is ``1 / rate``.
+    driver : RobotDriver, optional
+        The robot; default the scenario's, simulated.
     """
 
-    def __init__(self, sc, which: str, rate: float = 1000.0) -> None:
+    def __init__(self, sc, which: str, rate: float = 1000.0, driver: RobotDriver | None = None) -> None:
         from bilateral import forces as fo
         from bilateral.scenario import ScenarioError
         from bilateral.sim.plan import compile_plan
@@ -151,7 +237,9 @@ class Side:
         spec = sc.remote if self.is_remote else sc.local
         n = spec.dof
         self.n = n
-        self.y = np.concatenate([np.asarray(spec.q0, float), np.asarray(spec.qd0, float)])
+        self.driver: RobotDriver = driver if driver is not None else SimulatedRobot(sc, which, rate)
+        q, qd = self.driver.read()
+        self.y = np.concatenate([q, qd])
         # the RemoteScratch of a kernel index sized for this robot (it has every field either side needs)
         self._work = np.zeros(scratch_size(1, n, 2))
         self._robot = scratch_views(self._work, kernel_index(1, n, 2))[1]
@@ -164,13 +252,13 @@ class Side:
                       (ops[0], ops[1], ops[1]), plan.env_code, plan.env_params)
         self.F = np.zeros(2)
         self._zero = np.zeros(n)
-        self._bufs = tuple(np.zeros(2 * n) for _ in range(5))
         self._dy = np.zeros(2 * n)
         self._peer = np.zeros(2)
-        # load both compiled functions now, not in the first tick of a real-time loop
-        y0 = self.y.copy()
-        self.step(None)
-        self.y[:], self.t = y0, 0.0
+        if isinstance(self.driver, SimulatedRobot):
+            # load the compiled plant now, not in the first tick of a real-time loop
+            y0, t0 = self.driver.y.copy(), self.driver.t
+            self.driver.write(np.zeros(n))
+            self.driver.y[:], self.driver.t = y0, t0
         self.outputs()  # the outputs at t = 0, uncoupled
 
     @property
@@ -180,7 +268,8 @@ class Side:
         return self._robot
 
     def outputs(self, peer_X=None) -> None:
-        """Evaluate the right-hand side at the current state (fills :attr:`robot` and :attr:`F`)."""
+        """Evaluate eq. (7) at the current state against ``peer_X`` [m] (None: uncoupled),
+        filling :attr:`robot` (the torques, ``X``, ``Xdot``) and :attr:`F`."""
         coupled = peer_X is not None
         if coupled:
             self._peer[:] = peer_X
@@ -188,13 +277,12 @@ class Side:
                  self._zero)
 
     def step(self, peer_X=None) -> None:
-        """Advance one tick with the peer position ``peer_X`` [m] held (None: uncoupled, the
-        watchdog's safe mode), then evaluate the outputs at the new state."""
-        coupled = peer_X is not None
-        if coupled:
-            self._peer[:] = peer_X
-        side_step(self.t, self.h, self.y, self.is_remote, self._peer, coupled, *self._args, self._robot, self.F,
-                  self._zero, *self._bufs)
+        """One tick: the law at the current state against ``peer_X`` [m] (None: uncoupled, the
+        watchdog's safe mode), its saturated torque written to the robot for the tick, then the
+        new state read and the outputs evaluated there."""
+        self.outputs(peer_X)
+        self.driver.write(self._robot.tau.copy())
+        q, qd = self.driver.read()
+        self.y[:self.n], self.y[self.n:] = q, qd
         self.t += self.h
-        side_rhs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, *self._args, self._robot, self.F,
-                 self._zero)
+        self.outputs(peer_X)
