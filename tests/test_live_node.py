@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -26,6 +27,21 @@ def _node(side, bind, peer, key, out, duration, *extra):
     return subprocess.Popen([sys.executable, "-c", code, "node", side, "paper-s1", "--bind", f"127.0.0.1:{bind}",
                              "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out), "--duration",
                              str(duration), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_until_bound(port, timeout=120.0):
+    """Wait until a process has bound the UDP ``port`` on loopback."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError:
+            return
+        finally:
+            probe.close()
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing bound 127.0.0.1:{port}")
 
 
 def _table(folder):
@@ -152,3 +168,34 @@ def test_loss_and_jitter_live_match_their_offline_twin(tmp_path):
     live = np.stack([lt["x"][rows], lt["y"][rows], rt["x"][rows], rt["y"][rows]], axis=1)
     ref = np.stack([twin["local_x"], twin["local_y"], twin["remote_x"], twin["remote_y"]], axis=1)
     assert np.abs(live - ref).max() < 3e-3
+
+
+def test_hostile_datagrams_during_a_run_are_rejected_and_counted(link, tmp_path):
+    import secrets as _secrets
+
+    from bilateral.live import packets as pk
+
+    local_port, remote_port, relay_l, relay_r, key, _ = link
+    remote = _node("remote", remote_port, relay_r, key, tmp_path / "remote", 3.0)
+    local = _node("local", local_port, relay_l, key, tmp_path / "local", 3.0)
+    _wait_until_bound(local_port)
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    right_key = pk.read_key(key)
+    hostile = [_secrets.token_bytes(120) for _ in range(20)]  # forged
+    hostile += [_secrets.token_bytes(n) for n in (0, 1, 119, 121, 500)]  # malformed
+    hostile += [pk.encode(pk.Packet(10**6, 1.0, pk.REMOTE, b"x" * 16, (0.0, 0.0), (0.0, 0.0)), bytes(32))]  # wrong key
+    hostile += [pk.encode(pk.Packet(7, 1.0, pk.LOCAL, b"x" * 16, (0.0, 0.0), (0.0, 0.0)), right_key)]  # reflected
+    hostile += [pk.encode(pk.Packet(10**6, 1.0, pk.REMOTE, b"x" * 16, (9.0, 9.0), (0.0, 0.0)), right_key)]  # other run
+    for data in hostile:
+        attacker.sendto(data, ("127.0.0.1", local_port))
+    attacker.close()
+    for p in (local, remote):
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err
+    s = json.loads((tmp_path / "local" / "summary.json").read_text())
+    received = s["packets"]["received"]
+    assert received["forged"] == 21 and received["malformed"] == 5
+    assert received["reflected"] == 1 and received["wrong_run"] == 1
+    assert s["watchdog_trips"] == 0
+    lt = _table(tmp_path / "local")
+    assert np.nanmax(np.abs(lt["peer_x"])) < 2.0  # the forged (9, 9) was never used

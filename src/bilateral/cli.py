@@ -261,7 +261,8 @@ def _cmd_node(args) -> int:
         if not (math.isfinite(value) and value > 0):
             print(f"bilateral node: {name} {value!r}: expected a finite number > 0", file=sys.stderr)
             return EXIT_USAGE
-    cfg = NodeConfig(args.side, bind, peer, key, Path(args.out), args.rate, args.duration, args.link_timeout)
+    cfg = NodeConfig(args.side, bind, peer, key, Path(args.out), args.rate, args.duration, args.link_timeout,
+                     realtime=not args.no_realtime)
     try:
         summary = run_node(sc, cfg)
     except TimeoutError as exc:
@@ -607,6 +608,8 @@ def build_parser() -> argparse.ArgumentParser:
     nd.add_argument("--duration", type=float, default=10.0, help="seconds to run (default 10)")
     nd.add_argument("--link-timeout", type=float, default=0.1,
                     help="seconds without a valid packet before the watchdog drops the coordination force")
+    nd.add_argument("--no-realtime", action="store_true",
+                    help="do not ask for SCHED_FIFO scheduling of the loop (asked by default; granted to root)")
     nd.set_defaults(func=_cmd_node)
 
     lr = sub.add_parser("report", help="figures of a live pair: positions, error, packet ages, tick lateness",

@@ -10,7 +10,9 @@ data packet, step the side against its position (none for ``link_timeout``: the 
 the coordination force, the side keeps damping and gravity compensation, and resumes when
 packets return), send the new position, sleep to the next tick. Nothing in the loop blocks: the
 socket is non-blocking and the record is written at the end. ``bye`` from the peer, the
-duration or SIGINT/SIGTERM stop the loop.
+duration or SIGINT/SIGTERM stop the loop. Where the kernel grants it (root or
+``CAP_SYS_NICE``) the loop runs under ``SCHED_FIFO`` (priority 20), so that other processes do
+not delay a tick; the summary records the scheduling it got.
 
 The node writes ``trajectory.parquet`` (per tick: time, joint state, position and rate,
 commanded and applied torques, the force, the peer position the step used (NaN: none, the
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import gc
 import json
+import os
 import secrets
 import signal
 import socket
@@ -45,7 +48,8 @@ SPIN = 2e-4  # s before a tick spent spinning instead of sleeping (the sleep's g
 @dataclass(frozen=True)
 class NodeConfig:
     """One node's settings: its side, addresses, key, output folder, tick rate [Hz],
-    duration [s], link timeout [s] and the longest wait for the peer at the start [s]."""
+    duration [s], link timeout [s], the longest wait for the peer at the start [s], and whether
+    to ask the kernel for real-time scheduling (``SCHED_FIFO``) during the loop."""
 
     which: str
     bind: tuple[str, int]
@@ -56,6 +60,7 @@ class NodeConfig:
     duration: float = 10.0
     link_timeout: float = 0.1
     handshake_timeout: float = 30.0
+    realtime: bool = True  # ask for SCHED_FIFO during the loop (granted to root / CAP_SYS_NICE)
 
 
 class _Link:
@@ -153,16 +158,41 @@ def run_node(sc, cfg: NodeConfig) -> dict:
         # modules stalls a tick by tens of ms); the loop allocates little and it runs after
         gc.freeze()
         gc.disable()
+        scheduling = _realtime(cfg.realtime)
         try:
             rows, columns, trips, peer_gone = _loop(side, link, cfg, t_start, stop, peer_start, delay)
         finally:
             gc.enable()
+            _realtime_off(scheduling)
         summary = _write(sc, cfg, columns, rows, link, trips, peer_gone, 1.0 / cfg.rate)
+        summary["scheduling"] = scheduling[0]
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
         link.sock.close()
     return summary
+
+
+REALTIME_PRIORITY = 20  # SCHED_FIFO priority of the loop (1..99; the kernel's own threads run at 50)
+
+
+def _realtime(wanted: bool) -> tuple[str, tuple[int, os.sched_param] | None]:
+    """Ask for ``SCHED_FIFO`` for this process: ``(description, previous policy and parameters)``.
+    Without the permission the loop runs at the normal policy and the summary says so."""
+    if not wanted or not hasattr(os, "sched_setscheduler"):
+        return "SCHED_OTHER (real-time scheduling not asked)", None
+    previous = (os.sched_getscheduler(0), os.sched_getparam(0))
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+    except OSError as exc:
+        return f"SCHED_OTHER (SCHED_FIFO refused: {exc.strerror})", None
+    return f"SCHED_FIFO {REALTIME_PRIORITY}", previous
+
+
+def _realtime_off(scheduling: tuple[str, tuple[int, os.sched_param] | None]) -> None:
+    if scheduling[1] is not None:
+        policy, param = scheduling[1]
+        os.sched_setscheduler(0, policy, param)
 
 
 def _loop(side: Side, link: _Link, cfg: NodeConfig, t_start: float, stop: dict, peer_start: np.ndarray,
