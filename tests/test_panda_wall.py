@@ -15,7 +15,7 @@ from bilateral.paper import check_claims
 from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
 from bilateral.sim.trajectory import position_error
-from bilateral.stability import certify
+from bilateral.stability import certify, tune
 from bilateral.summary import summarize
 
 
@@ -67,22 +67,35 @@ def test_contact_error_is_bounded_and_the_table_force_balances_the_operator():
     assert err[-1] < 0.2 * err[contact].max()
 
 
-def test_panda_wall_gets_a_theorem_1_verdict_with_numeric_bounds():
+def test_panda_wall_certificate_uses_proven_bounds_and_the_per_joint_form_of_38():
     cert = certify(load_scenario("panda-wall"))
-    # every joint's limit exceeds its own gravity load (Property 4 per joint), but (38) needs
-    # B_min > Omega_max across joints: the wrist's 12 N m against joint 2's ~57 N m leaves no gain
+    # every joint's limit exceeds its own (proven) gravity load (Property 4 per joint)
     assert all(c.holds for c in cert.conditions if c.name.startswith("gravity"))
-    c38 = next(c for c in cert.conditions if c.name == "(38)")
-    assert c38.bound < 0 and not c38.holds
-    assert cert.verdict == f"no gains satisfy Theorem 1: condition (38) bound is {c38.bound:.4g} <= 0"
     _local, remote = cert.robots
     assert remote.dof == 7 and remote.task_dim == 3
-    assert "numeric estimate over the URDF joint limits" in remote.method
-    # Panda joint 2 carries the largest gravity load; its 87 N m limit exceeds it
-    assert int(np.argmax(remote.omega)) == 1 and 40.0 < remote.omega_max < 87.0
-    # the wrist's 12 N m is below that load, so (38)'s B_min - Omega_max is negative
-    assert remote.torque_limit_min - remote.omega_max < 0
-    assert not cert.holds
+    assert remote.bounds_kind == "proven" and "proven by interval branch-and-bound" in remote.method
+    # Panda joint 2 carries the largest gravity load, proven below its 87 N m limit, and the
+    # attained value is within the 1 % gap of the proven one
+    assert int(np.argmax(remote.omega)) == 1 and 50.0 < remote.omega_max < 87.0
+    assert remote.omega_attained[1] <= remote.omega[1] <= 1.01 * remote.omega_attained[1] + 1e-12
+    # the paper's (38) needs B_min > Omega_max across joints: the wrist's 12 N m against joint 2's
+    # ~57 N m leaves no gain; the per-joint form keeps each joint's own limit and leaves a positive bound
+    c38 = next(c for c in cert.conditions if c.name == "(38)")
+    c38j = next(c for c in cert.conditions if c.name == "(38) per joint")
+    assert c38.bound < 0 and not c38.required
+    assert c38j.required and 0 < c38j.bound < 1.0
+    # the scenario's gains (phi = 20) are far above it: not certified, and the verdict says why
+    assert not cert.holds and cert.verdict.startswith("Theorem 1 is not certified")
+    assert "(38) per joint" in cert.verdict
+
+
+def test_tune_finds_gains_for_panda_wall_with_the_per_joint_form():
+    tuned, cert = tune(load_scenario("panda-wall"))
+    assert cert.holds and cert.proof
+    assert cert.verdict.startswith("Theorem 1 holds with (38) per joint")
+    phi = tuned.controller.phi[0]
+    assert phi == pytest.approx(cert.quantities["bound38_per_joint"] / 1.05, rel=1e-12)
+    assert cert.quantities["bound38"] < 0  # the paper's form certifies no phi at all
 
 
 def test_panda_wall_claims_report_a_run_too_short_to_judge(free_run):

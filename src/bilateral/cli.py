@@ -129,7 +129,13 @@ def _certificate_table(cert) -> str:
                     f"(Omega_max = {r.omega_max:.4g}), J_max = {r.jacobian_max:.4g} m, "
                     f"J2_max = {r.jacobian2_max:.4g} m^2, "
                     f"B_min = {r.torque_limit_min:.4g} N m, omega = sigma_min/sigma_max = {r.sigma_ratio:.4g}")
-        rows.append(f"          bounds: {r.method}")
+        rows.append(f"          J_i,max = [{', '.join(f'{x:.4g}' for x in r.column_max)}] m, "
+                    f"B = [{', '.join(f'{x:.4g}' for x in r.torque_limit)}] N m")
+        rows.append(f"          bounds ({r.bounds_kind}): {r.method}")
+        if r.bounds_kind == "proven":
+            rows.append(f"          attained: Omega = [{', '.join(f'{x:.4g}' for x in r.omega_attained)}] N m, "
+                        f"J_i,max = [{', '.join(f'{x:.4g}' for x in r.column_attained)}] m, "
+                        f"J2_max = {r.jacobian2_attained:.4g} m^2 (largest gap {r.bounds_gap:.2%})")
     q = cert.quantities
     rows.append(f"  (31) needs sigma_l >= {q['sigma_over_phi_local']:.4g} phi_max, "
                 f"sigma_r >= {q['sigma_over_phi_remote']:.4g} phi_max")
@@ -150,7 +156,7 @@ def _certificate_table(cert) -> str:
 def _cmd_stability(args) -> int:
     from bilateral.stability import certify
 
-    cert = certify(_load(args.scenario, args.duration))
+    cert = certify(_load(args.scenario, args.duration), bounds=args.bounds)
     if args.json:
         from bilateral.writers import _clean
 
@@ -179,7 +185,7 @@ def _cmd_tune(args) -> int:
 
     sc = _load(args.scenario)
     try:
-        tuned, cert = tune(sc, args.margin)
+        tuned, cert = tune(sc, args.margin, bounds=args.bounds)
     except ValueError as exc:
         print(f"bilateral tune: {exc}", file=sys.stderr)
         return EXIT_NOT_CERTIFIED
@@ -536,6 +542,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scenario", help=scenario_help)
     s.add_argument("--json", action="store_true", help="machine-readable output")
     s.add_argument("--duration", type=float, help="override the duration [s] (delay bounds are taken over the run)")
+    s.add_argument("--bounds", choices=("proven", "sampled"), default="proven",
+                   help="a URDF robot's model bounds: proven over its joint limits (default; seconds) or "
+                        "sampled (faster, and the verdict says it is not a proof)")
     s.set_defaults(func=_cmd_stability)
 
     t = sub.add_parser("tune", help="gains meeting Theorem 1 with a margin",
@@ -546,6 +555,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="relative margin on both conditions, in [0, 1) (default 0.05)")
     t.add_argument("--write", metavar="FILE", help="write the scenario with the tuned gains to this TOML file "
                    "(the file as written, only the gains changed)")
+    t.add_argument("--bounds", choices=("proven", "sampled"), default="proven",
+                   help="a URDF robot's model bounds: proven (default) or sampled (not a proof)")
     t.set_defaults(func=_cmd_tune)
 
     sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask, resumable",

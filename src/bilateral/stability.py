@@ -15,6 +15,15 @@ Condition (31): ``sigma_k,min >= 2 T beta_k phi_max J2_k,max``.
 Condition (38): ``phi_max <= min_k omega_k (B_k,min - Omega_k,max - diss_k) /
 (z J_k,max N_max (omega_k + 2 T))``; Remark 5 splits it as
 ``phi_max < min_k (phi_k,fixed - phi_k,diss)``.
+Condition (38) per joint (``docs/per-joint-saturation.md``, the paper's Case 2 with each joint's own
+limit, gravity bound and Jacobian column): ``phi_max <= min_k min_i omega_k (B_k,i - Omega_k,i -
+diss_k) / (z J_k,i,max N_max (omega_k + 2 T))`` with ``J_k,i,max = max_j sup |J_k,ji|``. It is
+implied by the paper's (38) and equal to it when every joint has the same limit, gravity bound and
+column bound; the certificate requires it (the paper's (38) is reported beside it).
+
+The model bounds are closed forms (planar chains) or proven over the joint limits (URDF robots,
+:func:`bilateral.robots.model_bounds.model_bounds`); ``bounds="sampled"`` trades the proof for
+speed and says so in the verdict.
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from bilateral.robots.model_bounds import BOUND_KINDS, model_bounds
 from bilateral.scenario import ControllerSpec, Scenario
 from bilateral.shaping import shaping_bound
 
@@ -45,6 +55,13 @@ class RobotBounds:
     sigma_max: float
     method: str
     task_dim: int = 2
+    torque_limit: tuple[float, ...] = ()  # B_i per joint [N m]
+    column_max: tuple[float, ...] = ()  # J_i,max = max_j sup |J_ji| per joint [m]
+    bounds_kind: str = "closed form"  # "closed form", "proven" or "sampled"
+    omega_attained: tuple[float, ...] = ()  # the largest |g_i| found at some configuration [N m]
+    column_attained: tuple[float, ...] = ()
+    jacobian2_attained: float = float("nan")
+    bounds_gap: float = 0.0  # largest (bound - attained) / attained
 
     @property
     def sigma_ratio(self) -> float:
@@ -63,6 +80,7 @@ class Condition:
     bound: float
     holds: bool
     detail: str = ""
+    required: bool = True  # False: reported beside a required condition that it implies
 
     @property
     def margin(self) -> float:
@@ -85,6 +103,7 @@ class Certificate:
     robots: tuple[RobotBounds, ...]
     conditions: tuple[Condition, ...]
     quantities: dict = field(default_factory=dict)
+    proof: bool = True  # False when a robot's model bounds were sampled rather than proven
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -108,35 +127,34 @@ def _certified_delay(profile, horizon: float):
                    method=f"packet network: {how}; this seed's largest {bounds.maximum:g} s")
 
 
-def robot_bounds(name: str, spec, sigma) -> RobotBounds:
-    """Model bounds ``Omega_i``, ``J_max``, ``J2_max`` of one robot: the closed form of a planar
-    chain (see :class:`PlanarChain`), numeric estimates over the joint limits for a URDF robot
-    (:func:`bilateral.robots.suprema.numeric_suprema`; the method is stated in ``method``).
+def robot_bounds(name: str, spec, sigma, bounds: str = "proven") -> RobotBounds:
+    """Model bounds ``Omega_i``, ``J_i,max``, ``J2_max`` of one robot: the closed forms of a planar
+    chain, proven upper bounds over the joint limits for a URDF robot, or (``bounds="sampled"``)
+    sampled estimates (:func:`bilateral.robots.model_bounds.model_bounds`; how they were obtained
+    is stated in ``method`` and ``bounds_kind``).
 
-    A planar chain's bounds are cached on the arguments (the robot spec and the damping gains:
-    a sweep point that varies neither reuses them; the bounds are frozen). A URDF robot's are
-    not: its file may change between calls (its chain caches its own suprema per file version)."""
+    Cached on the arguments (the robot spec, the damping gains and the kind: a sweep point that
+    varies none of them reuses them; the bounds are frozen). A URDF robot's chain caches its own
+    bounds per file version."""
+    if bounds not in BOUND_KINDS:
+        raise ValueError(f"bounds = {bounds!r}: expected one of {', '.join(map(repr, BOUND_KINDS))}")
     if spec.model != "urdf":
         try:
-            return _robot_bounds(name, spec, tuple(float(s) for s in sigma))
+            return _robot_bounds(name, spec, tuple(float(s) for s in sigma), bounds)
         except TypeError:  # an unhashable spec (hand-built with list fields): computed uncached
             pass
-    return _robot_bounds.__wrapped__(name, spec, sigma)
+    return _robot_bounds.__wrapped__(name, spec, sigma, bounds)
 
 
 @functools.lru_cache(maxsize=256)
-def _robot_bounds(name: str, spec, sigma) -> RobotBounds:
+def _robot_bounds(name: str, spec, sigma, bounds: str = "proven") -> RobotBounds:
     chain = spec.chain()
-    omega = chain.gravity_bounds()
-    jmax, j2max = chain.jacobian_bounds()
+    mb = model_bounds(chain, bounds)
     sigma = np.asarray(sigma, dtype=float)
-    if spec.model == "urdf":
-        method = "numeric estimate over the URDF joint limits: " + chain.bounds_method
-    else:
-        method = "closed form (planar chain: suprema attained with the chain stretched horizontally)"
-    return RobotBounds(name, chain.dof, tuple(float(x) for x in omega), float(omega.max()), jmax, j2max,
-                       float(min(spec.torque_limit)), float(sigma.min()), float(sigma.max()), method,
-                       chain.task_dim)
+    return RobotBounds(name, chain.dof, mb.omega, float(max(mb.omega)), mb.jacobian_max, mb.jacobian2,
+                       float(min(spec.torque_limit)), float(sigma.min()), float(sigma.max()), mb.method,
+                       chain.task_dim, tuple(float(b) for b in spec.torque_limit), mb.column, mb.kind,
+                       mb.omega_attained, mb.column_attained, mb.jacobian2_attained, mb.gap)
 
 
 def _fixed_bound(r: RobotBounds, T: float, n_max: float, diss: float = 0.0) -> float:
@@ -145,7 +163,21 @@ def _fixed_bound(r: RobotBounds, T: float, n_max: float, diss: float = 0.0) -> f
     return w * (r.torque_limit_min - r.omega_max - diss) / (r.task_dim * r.jacobian_max * n_max * (w + 2 * T))
 
 
-def certify(sc: Scenario, dissipation: dict[str, float] | None = None) -> Certificate:
+def _joint_bounds(r: RobotBounds, T: float, n_max: float, diss: float = 0.0) -> list[float]:
+    """Per joint ``omega (B_i - Omega_i - diss) / (z J_i,max N_max (omega + 2T))``: the per-joint
+    form of (38) (``docs/per-joint-saturation.md``, eq. (38')); a joint that does not move the end
+    effector (``J_i,max = 0``) bounds nothing if its actuator holds its gravity load (+inf), and
+    fails otherwise (-inf)."""
+    w = r.sigma_ratio
+    out = []
+    for b, om, col in zip(r.torque_limit, r.omega, r.column_max):
+        slack = w * (b - om - diss)
+        den = r.task_dim * col * n_max * (w + 2 * T)
+        out.append(slack / den if den > 0 else (np.inf if slack >= 0 else -np.inf))
+    return out
+
+
+def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: str = "proven") -> Certificate:
     """Theorem 1 certificate of a scenario.
 
     Parameters
@@ -155,6 +187,9 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None) -> Certif
         ``{"local": ..., "remote": ...}``: the observed ``max_t max_i |(M zetadot + C zeta)_i|``
         [N m] from a run; adds ``phi_diss`` (Remark 5) to condition (38). Without it the
         certificate uses ``phi_fixed`` alone (``phi_diss = 0``, the value it converges to).
+    bounds : {"proven", "sampled"}
+        How a URDF robot's model bounds are obtained: proven over its joint limits (default) or
+        sampled (faster; the verdict then says it is not a proof).
     """
     c = sc.controller
     dl = _certified_delay(sc.forward, sc.duration)
@@ -163,7 +198,8 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None) -> Certif
     n_max = shaping_bound(c.shaping, c.b)
     n_unit = shaping_bound(c.shaping, 1.0)
     phi_max = max(c.phi)
-    robots = (robot_bounds("local", sc.local, c.sigma_local), robot_bounds("remote", sc.remote, c.sigma_remote))
+    robots = (robot_bounds("local", sc.local, c.sigma_local, bounds),
+              robot_bounds("remote", sc.remote, c.sigma_remote, bounds))
     diss = dissipation or {}
     conditions: list[Condition] = []
     gravity_fail = []
@@ -183,44 +219,64 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None) -> Certif
             f"sigma_{r.name} >= {coef:.4g} phi_max "
             f"(T = {T:.4g} s, beta = {r.dof}, J2_max = {r.jacobian2_max:.4g} m^2)"))
         fixed[r.name] = _fixed_bound(r, T, n_max)
+    sampled = [r.name for r in robots if r.bounds_kind == "sampled"]
+    caveat = (f" (model bounds of {' and '.join(sampled)} sampled, not proven: not a proof)" if sampled else "")
     if c.kind == "pd":
-        return _certify_pd(sc, T, dl, dr, phi_max, robots, conditions, gravity_fail)
+        pd = _certify_pd(sc, T, dl, dr, phi_max, robots, conditions, gravity_fail)
+        return replace(pd, verdict=pd.verdict + caveat, proof=not sampled)
     phi_fixed = min(fixed.values())
     phi_diss = {}
     for r in robots:
         d = diss.get(r.name, 0.0)
         phi_diss[r.name] = fixed[r.name] - _fixed_bound(r, T, n_max, d)
     bound38 = min(fixed[k] - phi_diss[k] for k in fixed)
+    joint = {r.name: _joint_bounds(r, T, n_max, diss.get(r.name, 0.0)) for r in robots}
+    weakest = min(((b, k, i) for k, bs in joint.items() for i, b in enumerate(bs)), default=(np.inf, "", 0))
+    bound38j = float(weakest[0])
     conditions.append(Condition(
         "(38)", "phi_max <= min_k (phi_k,fixed - phi_k,diss)", phi_max, "<=", bound38,
         phi_max <= bound38 and bound38 > 0,
-        "phi_fixed: local {:.4g}, remote {:.4g}; phi_diss: local {:.3g}, remote {:.3g}{}".format(
+        "phi_fixed: local {:.4g}, remote {:.4g}; phi_diss: local {:.3g}, remote {:.3g}{}; the per-joint form "
+        "below is required instead (this one implies it)".format(
             fixed["local"], fixed["remote"], phi_diss["local"], phi_diss["remote"],
-            "" if dissipation else " (no run given: phi_diss = 0)")))
+            "" if dissipation else " (no run given: phi_diss = 0)"), required=False))
+    conditions.append(Condition(
+        "(38) per joint", "phi_max <= min_k min_i omega_k (B_k,i - Omega_k,i - diss_k) / "
+        "(z J_k,i,max N_max (omega_k + 2T))", phi_max, "<=", bound38j, phi_max <= bound38j and bound38j > 0,
+        f"weakest: {weakest[1]} joint {weakest[2] + 1}; per joint: local "
+        + ", ".join(f"{b:.4g}" for b in joint["local"]) + "; remote " + ", ".join(f"{b:.4g}" for b in joint["remote"])
+        + " (docs/per-joint-saturation.md)"))
     # Remark 2: with Phi = I the bound on phi becomes a bound on the shaping amplitude b
-    b_bounds = [_fixed_bound(r, T, n_unit, diss.get(r.name, 0.0)) for r in robots]
+    b_bounds = [min(_joint_bounds(r, T, n_unit, diss.get(r.name, 0.0))) for r in robots]
     b_max = min(min(b_bounds), 1.0)
-    holds = all(cd.holds for cd in conditions)
+    holds = all(cd.holds for cd in conditions if cd.required)
     if gravity_fail:
         verdict = "no gains satisfy Theorem 1: " + "; ".join(gravity_fail)
-    elif bound38 <= 0:
-        verdict = f"no gains satisfy Theorem 1: condition (38) bound is {bound38:.4g} <= 0"
-    elif holds:
+    elif bound38j <= 0:
+        verdict = (f"no gains satisfy Theorem 1: condition (38) per joint bound is {bound38j:.4g} <= 0 "
+                   f"({weakest[1]} joint {weakest[2] + 1}; the paper's (38) bound is {bound38:.4g})")
+    elif holds and phi_max <= bound38 and bound38 > 0:
         verdict = "Theorem 1 holds: e_k, e_k^0 and Xdot_k are bounded for these delays"
+    elif holds:
+        verdict = ("Theorem 1 holds with (38) per joint: e_k, e_k^0 and Xdot_k are bounded for these delays "
+                   f"(the paper's (38), with B_min and Omega_max, would not certify phi_max = {phi_max:.4g}: "
+                   f"its bound is {bound38:.4g})")
     else:
-        failed = [cd.name for cd in conditions if not cd.holds]
+        failed = [cd.name for cd in conditions if cd.required and not cd.holds]
         verdict = "Theorem 1 is not certified: " + ", ".join(failed) + " fail(s)"
+    verdict += caveat
     quantities = {
         "T": T, "N_max": n_max, "phi_max": phi_max,
         "phi_fixed": fixed, "min_phi_fixed": phi_fixed, "phi_diss": phi_diss,
         "sigma_over_phi_local": 2 * T * robots[0].dof * robots[0].jacobian2_max,
         "sigma_over_phi_remote": 2 * T * robots[1].dof * robots[1].jacobian2_max,
         "remark2_b_max": b_max,
+        "phi_joint": joint, "bound38_per_joint": bound38j, "bound38": bound38,
         "delay_method": {"forward": dl.method, "backward": dr.method},
         "delay_rate_max": {"forward": dl.max_rate, "backward": dr.max_rate},
     }
     return Certificate(sc.name, holds and not gravity_fail, verdict, T, dl.maximum, dr.maximum, n_max, phi_max,
-                       robots, tuple(conditions), quantities)
+                       robots, tuple(conditions), quantities, proof=not sampled)
 
 
 def _certify_pd(sc, T, dl, dr, kp_max, robots, conditions, gravity_fail) -> Certificate:
@@ -253,10 +309,11 @@ def _certify_pd(sc, T, dl, dr, kp_max, robots, conditions, gravity_fail) -> Cert
                        kp_max, robots, tuple(conditions), quantities)
 
 
-def tune(sc: Scenario, margin: float = 0.05) -> tuple[Scenario, Certificate]:
-    """Gains ``Phi = phi I``, ``Sigma_k = sigma_k I`` meeting (31) and (38) with a relative
-    ``margin``: ``phi = bound38 / (1 + margin)`` (phi near its bound, Remark 1) and
-    ``sigma_k = (1 + margin) 2 T beta_k phi J2_k,max``.
+def tune(sc: Scenario, margin: float = 0.05, bounds: str = "proven") -> tuple[Scenario, Certificate]:
+    """Gains ``Phi = phi I``, ``Sigma_k = sigma_k I`` meeting (31) and (38) per joint with a
+    relative ``margin``: ``phi = bound / (1 + margin)`` (phi near its bound, Remark 1) with the
+    per-joint form of (38) (implied by the paper's (38), so never a smaller ``phi``) and
+    ``sigma_k = (1 + margin) 2 T beta_k phi J2_k,max``. ``bounds`` as in :func:`certify`.
 
     Raises
     ------
@@ -267,17 +324,17 @@ def tune(sc: Scenario, margin: float = 0.05) -> tuple[Scenario, Certificate]:
         raise ValueError(f"margin = {margin!r}: expected a number >= 0")
     if sc.controller.kind != "npd":
         raise ValueError(f"controller.kind = {sc.controller.kind!r}: tune designs the nP+D law ('npd') only")
-    base = certify(sc)
+    base = certify(sc, bounds=bounds)
     if base.verdict.startswith("no gains"):
         raise ValueError(base.verdict)
     # with uniform Sigma, omega_k = 1 and (38) no longer depends on sigma
     uniform = replace(sc, controller=replace(sc.controller, sigma_local=(1.0,) * sc.local.dof,
                                              sigma_remote=(1.0,) * sc.remote.dof))
-    cert = certify(uniform)
-    phi = min(cert.quantities["phi_fixed"].values()) / (1 + margin)
+    cert = certify(uniform, bounds=bounds)
+    phi = cert.quantities["bound38_per_joint"] / (1 + margin)  # (38) per joint, implied by the paper's
     sig_l = (1 + margin) * cert.quantities["sigma_over_phi_local"] * phi
     sig_r = (1 + margin) * cert.quantities["sigma_over_phi_remote"] * phi
     ctrl: ControllerSpec = replace(sc.controller, phi=(phi,) * len(sc.controller.phi),
                                    sigma_local=(sig_l,) * sc.local.dof, sigma_remote=(sig_r,) * sc.remote.dof)
     tuned = replace(sc, controller=ctrl)
-    return tuned, certify(tuned)
+    return tuned, certify(tuned, bounds=bounds)

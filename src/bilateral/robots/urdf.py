@@ -484,25 +484,39 @@ class UrdfChain:
                 Jd6[rows].copy())
 
     # -- model bounds ----------------------------------------------------------------
+    def kinematic_tree(self):
+        """This robot as a :class:`bilateral.robots.kinematic_tree.KinematicTree` (constants of
+        its joints, bodies and end-effector frame over its joint limits), for proven bounds."""
+        from bilateral.robots.kinematic_tree import KinematicTree
+
+        return KinematicTree.from_pinocchio(self._model, self._frame, self._rows, self.urdf)
+
     def suprema(self):
-        """Numeric suprema of ``Omega_i``, ``J_max`` and ``J2_max`` over the URDF joint limits
-        (:func:`bilateral.robots.suprema.numeric_suprema`), computed once per model description
-        (a module-level cache keyed by the chain: file path and bytes, frame, axes, gravity)."""
+        """Sampled estimates (from below) of ``Omega_i``, ``J_max`` and ``J2_max`` over the URDF
+        joint limits (:func:`bilateral.robots.suprema.numeric_suprema`), computed once per model
+        description: an independent cross-check of :meth:`gravity_bounds` and
+        :meth:`jacobian_bounds`, which are proven."""
         return _chain_suprema(self)
 
     def gravity_bounds(self) -> np.ndarray:
-        """``Omega_i = sup_q |g_i(q)|`` over the joint limits [N m] (Property 4), a numeric
-        estimate (see :meth:`suprema`)."""
-        return np.array(self.suprema().omega, dtype=float)
+        """``Omega_i >= sup_q |g_i(q)|`` over the joint limits [N m] (Property 4): upper bounds
+        proven by interval branch-and-bound (:func:`bilateral.robots.model_bounds.model_bounds`)."""
+        from bilateral.robots.model_bounds import model_bounds
+
+        return np.array(model_bounds(self).omega, dtype=float)
 
     def jacobian_bounds(self) -> tuple[float, float]:
-        """``(J_max, J2_max)`` over the joint limits [m], [m^2], numeric estimates."""
-        s = self.suprema()
-        return float(s.jacobian_max), float(s.jacobian2_max)
+        """Proven ``(J_max, J2_max)`` over the joint limits [m], [m^2]."""
+        from bilateral.robots.model_bounds import model_bounds
+
+        b = model_bounds(self)
+        return float(b.jacobian_max), float(b.jacobian2)
 
     @property
     def bounds_method(self) -> str:
-        return self.suprema().method
+        from bilateral.robots.model_bounds import model_bounds
+
+        return model_bounds(self).method
 
 
 @functools.lru_cache(maxsize=32)
