@@ -578,11 +578,13 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--color", default="status", metavar="COLUMN",
                     choices=("status", "final_position_error", "time_to_converge_1mm", "peak_position_error",
                              "saturated_fraction_local", "saturated_fraction_remote", "lyapunov_largest_increase",
-                             "margin_31_local", "margin_31_remote", "margin_38", "point_seconds"),
+                             "margin_31_local", "margin_31_remote", "margin_38", "margin_38_per_joint",
+                             "point_seconds"),
                     help="what the heatmap's cells show: status (default: the outcome, or the fraction converged), "
                          "or a results column on a colour bar: final_position_error, time_to_converge_1mm, "
                          "peak_position_error, saturated_fraction_local, saturated_fraction_remote, "
-                         "lyapunov_largest_increase, margin_31_local, margin_31_remote, margin_38, point_seconds")
+                         "lyapunov_largest_increase, margin_31_local, margin_31_remote, margin_38, "
+                         "margin_38_per_joint, point_seconds")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
 

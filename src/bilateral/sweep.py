@@ -80,7 +80,8 @@ STATUSES = ("converged", "bounded", "diverged", "failed")
 METRIC_COLUMNS = (
     "status", "message", "final_position_error", "time_to_converge_1mm", "peak_position_error",
     "saturated_fraction_local", "saturated_fraction_remote", "lyapunov_largest_increase",
-    "theorem1_holds", "theorem1_verdict", "margin_31_local", "margin_31_remote", "margin_38", "point_seconds",
+    "theorem1_holds", "theorem1_verdict", "margin_31_local", "margin_31_remote", "margin_38", "margin_38_per_joint",
+    "point_seconds",
 )
 
 
@@ -334,6 +335,7 @@ def evaluate_point(raw: dict) -> dict:
         row.update(theorem1_holds=bool(m.certificate.holds), theorem1_verdict=m.certificate.verdict,
                    margin_31_local=by["(31) local"].margin, margin_31_remote=by["(31) remote"].margin,
                    margin_38=by["(38)"].margin if "(38)" in by else float("nan"),
+                   margin_38_per_joint=by["(38) per joint"].margin if "(38) per joint" in by else float("nan"),
                    final_position_error=_nan(m.final_position_error), peak_position_error=_nan(m.peak_position_error),
                    time_to_converge_1mm=_nan(m.time_to_converge_1mm),
                    saturated_fraction_local=_nan(m.saturated_any_local),

@@ -56,7 +56,7 @@ STATUSES = ("converged", "bounded", "diverged", "failed")
 COLOR_CHOICES = (
     "status", "final_position_error", "time_to_converge_1mm", "peak_position_error",
     "saturated_fraction_local", "saturated_fraction_remote", "lyapunov_largest_increase",
-    "margin_31_local", "margin_31_remote", "margin_38", "point_seconds",
+    "margin_31_local", "margin_31_remote", "margin_38", "margin_38_per_joint", "point_seconds",
 )
 #: At most this many tick labels per heatmap axis.
 MAX_TICKS = 12
@@ -89,6 +89,7 @@ METRIC_LABELS = {
     "margin_31_local": "margin of condition (31), local",
     "margin_31_remote": "margin of condition (31), remote",
     "margin_38": "margin of condition (38)",
+    "margin_38_per_joint": "margin of condition (38) per joint",
     "point_seconds": "seconds per point [s]",
 }
 _FILES = {"heatmap": "sweep_heatmap.png", "line": "sweep_line.png",
