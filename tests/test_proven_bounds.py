@@ -254,3 +254,27 @@ def test_invalid_tolerance_is_refused():
     for bad in (0, -0.1, float("nan"), "1%"):
         with pytest.raises(ValueError, match="rtol"):
             proven_bounds(tree, rtol=bad)
+
+
+def test_the_disk_cache_returns_the_same_bounds_and_ignores_a_malformed_file(tmp_path, monkeypatch, peaked_chain):
+    from bilateral.robots import bounds_cache
+
+    monkeypatch.setattr(bounds_cache, "_folder", lambda: tmp_path)
+    tree = peaked_chain.kinematic_tree()
+    args = {"rtol": 0.01, "max_boxes": 10_000, "samples": 256, "seed": 0}
+    key = bounds_cache.cache_key(tree, **args)
+    assert bounds_cache.load(key) is None
+    computed = proven_bounds(tree, **args)
+    bounds_cache.store(key, computed)
+    back = bounds_cache.load(key)
+    assert back is not None and back.cached and "cached" in back.describe()
+    for a, b in zip((*back.omega, *back.column, back.jacobian2), (*computed.omega, *computed.column,
+                                                                computed.jacobian2)):
+        assert a == b
+    # another tolerance, or other constants, are other keys
+    assert bounds_cache.cache_key(tree, **(args | {"rtol": 0.02})) != key
+    heavier = KinematicTree(**{**tree.__dict__, "masses": tree.masses * 1.001})
+    assert bounds_cache.cache_key(heavier, **args) != key
+    # a damaged file is ignored, never trusted
+    (tmp_path / f"{key}.json").write_text('{"omega": [1, 2], "__import__": "os"}')
+    assert bounds_cache.load(key) is None

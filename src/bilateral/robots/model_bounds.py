@@ -66,7 +66,8 @@ def _planar(chain) -> ModelBounds:
 
 @functools.lru_cache(maxsize=32)
 def _urdf(chain, kind: str, rtol: float) -> ModelBounds:
-    from bilateral.robots.proven_bounds import proven_bounds
+    from bilateral.robots import bounds_cache
+    from bilateral.robots.proven_bounds import MAX_BOXES, SAMPLES, proven_bounds
 
     tree = chain.kinematic_tree()
     if kind == "sampled":
@@ -75,7 +76,12 @@ def _urdf(chain, kind: str, rtol: float) -> ModelBounds:
         method = ("sampled estimate over the URDF joint limits (Sobol' sample and local ascents; values attained, "
                   "a bound missed by the sample is underestimated): not a proof")
     else:
-        pb = proven_bounds(tree, rtol=rtol)
+        arguments: dict = {"rtol": rtol, "max_boxes": MAX_BOXES, "samples": SAMPLES, "seed": 0}
+        key = bounds_cache.cache_key(tree, **arguments)
+        cached = bounds_cache.load(key)
+        pb = cached if cached is not None else proven_bounds(tree, **arguments)
+        if cached is None:
+            bounds_cache.store(key, pb)
         pick = "proven"
         method = pb.describe()
     return ModelBounds(

@@ -48,6 +48,9 @@ __all__ = ["BoundPair", "ProvenBounds", "proven_bounds"]
 
 #: boxes enclosed per vectorised batch
 BATCH = 1024
+#: default budget of enclosed boxes, and of Sobol' points that start the attained values
+MAX_BOXES = 2_000_000
+SAMPLES = 4096
 #: local ascents per quantity from its best samples, and their iterations
 ASCENTS = 4
 ASCENT_STEPS = 80
@@ -107,6 +110,7 @@ class ProvenBounds:
     complete: bool
     lower: tuple[float, ...]
     upper: tuple[float, ...]
+    cached: bool = False  # read back from the disk cache (bilateral.robots.bounds_cache)
 
     @property
     def jacobian_max(self) -> BoundPair:
@@ -121,8 +125,8 @@ class ProvenBounds:
     def describe(self) -> str:
         state = (f"gaps <= {self.rtol:.3g}" if self.complete
                  else f"box budget exhausted: largest gap {self.worst_gap:.3g} > {self.rtol:.3g}")
-        return (f"proven by interval branch-and-bound over the joint-limit box ({state}; {self.boxes} boxes, "
-                f"{self.seconds:.2f} s)")
+        took = f"{self.seconds:.2f} s" + (", cached" if self.cached else "")
+        return f"proven by interval branch-and-bound over the joint-limit box ({state}; {self.boxes} boxes, {took})"
 
 
 def _quantity_elements(n: int, z: int) -> tuple[list[str], list[np.ndarray], list[np.ndarray], list[str], int]:
@@ -193,7 +197,7 @@ def _ascend(tree: KinematicTree, Q: np.ndarray, elem: np.ndarray, sign: np.ndarr
     return q, low
 
 
-def proven_bounds(tree: KinematicTree, *, rtol: float = 0.01, max_boxes: int = 2_000_000, samples: int = 4096,
+def proven_bounds(tree: KinematicTree, *, rtol: float = 0.01, max_boxes: int = MAX_BOXES, samples: int = SAMPLES,
                   seed: int = 0) -> ProvenBounds:
     """Proven upper bounds of ``Omega_i``, ``J_i,max`` and ``J2_max`` over ``tree``'s box.
 
