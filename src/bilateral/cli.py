@@ -282,6 +282,45 @@ def _cmd_node(args) -> int:
     return EXIT_OK
 
 
+def _cmd_console(args) -> int:
+    try:
+        from bilateral.console.server import build_console, is_loopback, serve
+    except ImportError as exc:  # pragma: no cover - the console extra
+        print(f"bilateral console: {exc}: pip install 'bilateral[console]'", file=sys.stderr)
+        return EXIT_USAGE
+    from bilateral.live.netem import parse_address
+    from bilateral.scenario import ScenarioError
+
+    try:
+        host, port = parse_address(args.bind)
+    except ValueError as exc:
+        print(f"bilateral console: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if not is_loopback(host):
+        if not args.allow_remote:
+            print(f"bilateral console: --bind {args.bind} is not a loopback address: anyone who can reach it and "
+                  "has the URL's token drives the robot; pass --allow-remote to mean it", file=sys.stderr)
+            return EXIT_USAGE
+        print(f"bilateral console: WARNING: serving on {host}:{port}, reachable from other machines "
+              "(the token in the URL is the only guard; prefer an SSH tunnel to loopback)", file=sys.stderr)
+    if not (math.isfinite(args.rate) and 50 <= args.rate <= 10_000):
+        print(f"bilateral console: --rate {args.rate!r}: expected ticks per second in [50, 10000]", file=sys.stderr)
+        return EXIT_USAGE
+    sc = _load(args.scenario)
+    try:
+        app = build_console(sc, args.rate, Path(args.record_dir))
+    except ScenarioError as exc:
+        print(f"bilateral console: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+    def ready(server):
+        print(f"bilateral console: {sc.name} at {args.rate:g} Hz; open\n  http://{host}:{port}/?token={app.token}\n"
+              f"  (recordings go to {args.record_dir}/; Ctrl-C stops)", flush=True)
+
+    serve(app, host, port, ready)
+    return EXIT_OK
+
+
 def _cmd_live_report(args) -> int:
     from bilateral.live.replay import read_node
     from bilateral.plots.live import draw_live_report
@@ -624,6 +663,20 @@ def build_parser() -> argparse.ArgumentParser:
     nd.add_argument("--no-realtime", action="store_true",
                     help="do not ask for SCHED_FIFO scheduling of the loop (asked by default; granted to root)")
     nd.set_defaults(func=_cmd_node)
+
+    co = sub.add_parser("console", help="a person drives the local robot from a web page, live (server + page)",
+                        epilog=_examples("bilateral console paper-s1",
+                                         "bilateral console my-setup.toml --bind 127.0.0.1:8800 "
+                                         "--record-dir runs/console"))
+    co.add_argument("scenario", help="the scenario (planar robots)")
+    co.add_argument("--bind", default="127.0.0.1:8765", metavar="ADDR:PORT",
+                    help="where to serve the page (default 127.0.0.1:8765, loopback)")
+    co.add_argument("--allow-remote", action="store_true",
+                    help="allow a non-loopback --bind (prints a warning: the URL's token is then the only guard)")
+    co.add_argument("--rate", type=float, default=1000.0, help="ticks per second of the loop [Hz] (default 1000)")
+    co.add_argument("--record-dir", default="console-runs",
+                    help="where recorded runs are written (default console-runs/)")
+    co.set_defaults(func=_cmd_console)
 
     lr = sub.add_parser("report", help="figures of a live pair: positions, error, packet ages, tick lateness",
                         epilog=_examples("bilateral report runs/live-l runs/live-r --out runs/live-report"))

@@ -39,8 +39,11 @@ def replay_node(folder: Path) -> tuple[dict, dict[str, np.ndarray], np.ndarray]:
     states = np.empty((ticks, 2 * side.n))
     states[0] = side.y
     peers = np.stack([cols["peer_x"], cols["peer_y"]], axis=1)
+    operator = np.stack([cols["op_fx"], cols["op_fy"]], axis=1) if "op_fx" in cols else None  # a console's
     for k in range(ticks - 1):
         peer = peers[k]
+        if operator is not None:
+            side.set_operator_force(operator[k])
         side.step(None if np.isnan(peer[0]) else peer)
         states[k + 1] = side.y
     return summary, cols, states

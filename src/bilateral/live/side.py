@@ -189,6 +189,7 @@ class SimulatedRobot:
         ops = [fo.encode_axis(sc.operator_force(a)) for a in sc.task_axes]
         geom, grav = (plan.rgeom, plan.rgrav) if self.is_remote else (plan.lgeom, plan.lgrav)
         self._args = (geom, grav, (ops[0], ops[1], ops[1]), plan.env_code, plan.env_params)
+        self.operator_encodings = (ops[0], ops[1])  # what set_operator_force writes
         self._F = np.zeros(2)
         self._bufs = tuple(np.zeros(2 * n) for _ in range(5))
 
@@ -250,6 +251,8 @@ class Side:
             args = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma)
         self._args = (*args, plan.phi, plan.shaping_code, plan.b, plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
                       (ops[0], ops[1], ops[1]), plan.env_code, plan.env_params)
+        self._operator = (ops[0], ops[1])
+        self._phi, self._sigma = plan.phi, args[3]
         self.F = np.zeros(2)
         self._zero = np.zeros(n)
         self._dy = np.zeros(2 * n)
@@ -266,6 +269,30 @@ class Side:
         """The side's scratch: ``X``, ``Xdot``, ``tau_cmd``, ``tau``, ``coordination``, ``zeta``,
         ``ste`` at the last :meth:`outputs` or :meth:`step`."""
         return self._robot
+
+    def set_operator_force(self, F) -> None:
+        """Set the operator force [N] (x, y) acting on the local robot from now on, held until the
+        next call (the console's input). The scenario's operator profiles must be constants (a
+        console builds its scenario so); the simulated robot's are set alike."""
+        encodings = [self._operator]
+        if isinstance(self.driver, SimulatedRobot):
+            encodings.append(self.driver.operator_encodings)
+        for pair in encodings:
+            for axis, enc in zip("xy", pair):
+                if enc.shape != (4,) or enc[0] != 1.0 or enc[1] != 0.0:
+                    raise ValueError(f"operator.{axis}: the operator force must be a constant profile to be set "
+                                     "from outside (a console replaces the scenario's profiles by constants)")
+        for pair in encodings:
+            for j, enc in enumerate(pair):
+                enc[3] = float(F[j])
+
+    def set_gains(self, phi=None, sigma=None) -> None:
+        """Change the law's gains from the next evaluation on: ``phi`` (one per task axis, [N/m]) and
+        this robot's damping ``sigma`` (one per joint, [N m s/rad]); arrays or scalars."""
+        if phi is not None:
+            self._phi[:] = phi
+        if sigma is not None:
+            self._sigma[:] = sigma
 
     def outputs(self, peer_X=None) -> None:
         """Evaluate eq. (7) at the current state against ``peer_X`` [m] (None: uncoupled),

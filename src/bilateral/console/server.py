@@ -1,0 +1,289 @@
+"""The console's web server: an ASGI app (Starlette, served by uvicorn) with one WebSocket.
+
+Why Starlette + uvicorn: a small, typed ASGI toolkit whose WebSocket handling, routing and test
+client are all the console needs; the simulation itself never runs in the server's event loop
+but on the real-time thread of :mod:`bilateral.console.realtime`, so the server only moves
+messages and frames.
+
+Security: the app answers only requests that carry the per-launch token (``?token=...``, 32
+random bytes from :mod:`secrets`, compared in constant time); the WebSocket also checks that its
+``Origin`` is the page's own (same scheme, host and port as the request); every message from a
+page goes through :func:`bilateral.console.messages.parse_message`, and a message that fails
+closes *that* connection (code 1008) and nothing else. The first page connected is the operator;
+the others are viewers, whose drags and commands are ignored (they are told so) until the
+operator leaves. ``bilateral console`` binds loopback unless told otherwise.
+
+Routes: ``/`` (the page), ``/console.js``, ``/state`` (the newest frame as JSON: for tests and
+scripts), ``/download/NAME`` (a recorded run as a zip), ``/ws``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hmac
+import io
+import json
+import secrets
+import time
+import zipfile
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import numpy as np
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, Response
+from starlette.routing import Route, WebSocketRoute
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from bilateral.console.loop import ConsoleLoop, ConsoleSettings
+from bilateral.console.messages import MessageError, parse_message
+from bilateral.console.realtime import RealTimeConsole
+
+__all__ = ["ConsoleApp", "make_app"]
+
+#: frames per second sent to each page at most
+SEND_RATE = 60.0
+
+
+def _verdict(sc) -> dict:
+    from bilateral.stability import certify
+
+    cert = certify(sc)
+    failing = [c.name for c in cert.conditions if c.required and not c.holds]
+    return {"holds": bool(cert.holds), "text": cert.verdict, "failing": failing}
+
+
+@dataclass
+class ConsoleApp:
+    """The state behind the app: the real-time console, the token, the scenarios a page may
+    choose, where recordings go, and who is the operator."""
+
+    console: RealTimeConsole
+    scenarios: dict  # name -> Scenario
+    record_dir: Path
+    token: str = field(default_factory=lambda: secrets.token_urlsafe(32))
+    operator: int | None = None  # id of the operator's connection
+    recordings: dict = field(default_factory=dict)  # name -> folder
+    _next_id: int = 0
+
+    def check_token(self, given: str | None) -> bool:
+        return given is not None and hmac.compare_digest(given.encode(), self.token.encode())
+
+    def new_connection(self) -> tuple[int, str]:
+        self._next_id += 1
+        role = "operator" if self.operator is None else "viewer"
+        if role == "operator":
+            self.operator = self._next_id
+        return self._next_id, role
+
+    def drop_connection(self, cid: int) -> None:
+        if self.operator == cid:
+            self.operator = None
+            self.console.set_input(None, -1)  # the operator left: no force
+
+    def refresh_verdict(self) -> None:
+        self.console.extra["verdict"] = _verdict(self.console.loop.sc)
+        self.console.extra["settings"] = asdict(self.console.loop.settings)
+        self.console.extra["scenario"] = self.console.loop.original.name
+
+
+def _same_origin(websocket: WebSocket) -> bool:
+    origin = websocket.headers.get("origin")
+    host = websocket.headers.get("host")
+    if origin is None or host is None:
+        return False
+    parts = urlsplit(origin)
+    return parts.scheme in ("http", "https") and parts.netloc == host
+
+
+async def _run_command(app: ConsoleApp, message) -> dict | None:
+    """Carry out a validated command on the loop thread; returns a reply for the page, if any."""
+    console = app.console
+    kind, f = message.type, message.fields
+    if kind == "pause":
+        console.paused = True
+    elif kind == "resume":
+        console.paused = False
+    elif kind == "reset":
+        await asyncio.wrap_future(console.submit(lambda loop: loop.reset()))
+    elif kind == "settings":
+        def apply(loop: ConsoleLoop):
+            if loop.recording:
+                raise ValueError("settings are fixed while recording (a replay must reproduce the run): stop first")
+            return loop.apply(ConsoleSettings(f["delay_offset"], f["delay_amplitude"], loop.settings.delay_frequency,
+                                              f["phi"], f["sigma_local"], f["sigma_remote"]))
+        try:
+            await asyncio.wrap_future(console.submit(apply))
+        except ValueError as exc:
+            return {"type": "error", "text": str(exc)}
+        app.refresh_verdict()
+    elif kind == "scenario":
+        sc = app.scenarios[f["name"]]
+
+        def switch(loop: ConsoleLoop):
+            if loop.recording:
+                raise ValueError("stop recording before choosing another scenario")
+            fresh = ConsoleLoop(sc, loop.rate, loop.coupling)
+            fresh.frame()
+            console.loop = fresh
+        try:
+            await asyncio.wrap_future(console.submit(switch))
+        except ValueError as exc:
+            return {"type": "error", "text": str(exc)}
+        app.refresh_verdict()
+    elif kind == "record":
+        if f["action"] == "start":
+            def start(loop: ConsoleLoop):
+                console.lateness = []
+                loop.start_recording()
+            await asyncio.wrap_future(console.submit(start))
+        else:
+            rows = await asyncio.wrap_future(console.submit(lambda loop: loop.stop_recording()))
+            if rows is None:
+                return {"type": "error", "text": "nothing recorded"}
+            name = time.strftime("console-%Y%m%d-%H%M%S") + f"-{len(app.recordings) + 1}"
+            folder = app.record_dir / name
+            loop, lateness = console.loop, np.array(console.lateness)
+            await asyncio.to_thread(loop.record_to, rows, folder, lateness)  # off the event loop and the loop thread
+            app.recordings[name] = folder
+            return {"type": "recorded", "name": name, "ticks": int(rows.shape[0]), "folder": str(folder)}
+    return None
+
+
+async def _sender(websocket: WebSocket, app: ConsoleApp, cid: int) -> None:
+    """Send the newest frame to one page at most ``SEND_RATE`` times a second; a slow page gets
+    fewer frames (the newest each time), and the loop never waits for it."""
+    last = -1
+    period = 1.0 / SEND_RATE
+    try:
+        while True:
+            seq, frame = app.console.latest_frame()
+            if frame is not None and seq != last:
+                last = seq
+                role = "operator" if app.operator == cid else "viewer"
+                await websocket.send_text(json.dumps(frame | {"type": "frame", "role": role}))
+            await asyncio.sleep(period)
+    except (WebSocketDisconnect, RuntimeError, OSError):
+        return
+
+
+def make_app(app: ConsoleApp) -> Starlette:
+    """The Starlette application serving ``app``."""
+    page = resources.files("bilateral.console").joinpath("static/console.html").read_text(encoding="utf-8")
+    script = resources.files("bilateral.console").joinpath("static/console.js").read_text(encoding="utf-8")
+    names = tuple(app.scenarios)
+
+    async def index(request: Request) -> Response:
+        if not app.check_token(request.query_params.get("token")):
+            return PlainTextResponse("a valid ?token= is required (printed by bilateral console)", status_code=403)
+        policy = "default-src 'self'; connect-src 'self' ws: wss:; style-src 'self' 'unsafe-inline'"
+        return HTMLResponse(page, headers={"Cache-Control": "no-store", "X-Frame-Options": "DENY",
+                                           "Content-Security-Policy": policy})
+
+    async def js(request: Request) -> Response:
+        return Response(script, media_type="application/javascript", headers={"Cache-Control": "no-store"})
+
+    async def state(request: Request) -> Response:
+        if not app.check_token(request.query_params.get("token")):
+            return PlainTextResponse("forbidden", status_code=403)
+        _, frame = app.console.latest_frame()
+        return JSONResponse({"frame": frame, "scenarios": list(names), "recordings": sorted(app.recordings),
+                             "operator_connected": app.operator is not None})
+
+    async def download(request: Request) -> Response:
+        if not app.check_token(request.query_params.get("token")):
+            return PlainTextResponse("forbidden", status_code=403)
+        name = request.path_params["name"]
+        folder = app.recordings.get(name)  # a name the console made, never a path from the request
+        if folder is None:
+            return PlainTextResponse(f"no recording {name!r}", status_code=404)
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
+            for path in sorted(Path(folder).rglob("*")):
+                if path.is_file():
+                    z.write(path, Path(name) / path.relative_to(folder))
+        return Response(buffer.getvalue(), media_type="application/zip",
+                        headers={"Content-Disposition": f'attachment; filename="{name}.zip"'})
+
+    async def ws(websocket: WebSocket) -> None:
+        if not app.check_token(websocket.query_params.get("token")) or not _same_origin(websocket):
+            await websocket.close(code=1008)
+            return
+        await websocket.accept()
+        cid, role = app.new_connection()
+        await websocket.send_text(json.dumps({"type": "hello", "role": role, "scenarios": list(names)}))
+        sender = asyncio.create_task(_sender(websocket, app, cid))
+        try:
+            while True:
+                text = await websocket.receive_text()
+                try:
+                    message = parse_message(text, names)
+                except MessageError as exc:
+                    await websocket.close(code=1008, reason=str(exc)[:120])
+                    return
+                if app.operator != cid:
+                    await websocket.send_text(json.dumps({"type": "error", "text": "you are a viewer: another page "
+                                                                                   "is the operator"}))
+                    continue
+                if message.type == "drag":
+                    app.console.set_input(message.fields["target"], message.fields["id"], message.fields.get("sent"))
+                    continue
+                reply = await _run_command(app, message)
+                if reply is not None:
+                    await websocket.send_text(json.dumps(reply))
+        except (WebSocketDisconnect, RuntimeError):
+            pass
+        except KeyError:  # a message that is not text (bytes frame)
+            await websocket.close(code=1008)
+        finally:
+            sender.cancel()
+            app.drop_connection(cid)
+
+    routes = [Route("/", index), Route("/console.js", js), Route("/state", state),
+              Route("/download/{name}", download), WebSocketRoute("/ws", ws)]
+    return Starlette(routes=routes)
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or address) is a loopback address."""
+    import ipaddress
+    import socket
+
+    try:
+        return all(ipaddress.ip_address(info[4][0]).is_loopback
+                   for info in socket.getaddrinfo(host, None, proto=socket.IPPROTO_TCP))
+    except (OSError, ValueError):
+        return False
+
+
+def build_console(sc, rate: float = 1000.0, record_dir: Path | str = "console-runs") -> ConsoleApp:
+    """The console state for scenario ``sc`` (and the shipped planar scenarios as choices)."""
+    from bilateral.scenario import load_scenario
+
+    scenarios = {sc.name: sc}
+    for name in ("paper-s1", "paper-s2", "paper-s3"):
+        scenarios.setdefault(name, load_scenario(name))
+    console = RealTimeConsole(ConsoleLoop(sc, rate))
+    app = ConsoleApp(console, scenarios, Path(record_dir))
+    app.refresh_verdict()
+    return app
+
+
+def serve(app: ConsoleApp, host: str, port: int, ready=None) -> None:
+    """Run the real-time loop and the web server until interrupted (or ``ready``'s server stops);
+    ``ready(server)``, if given, is called with the ``uvicorn.Server`` once it is built."""
+    import uvicorn
+
+    config = uvicorn.Config(make_app(app), host=host, port=port, log_level="warning", ws_max_size=65536,
+                            ws_ping_interval=None, lifespan="off")
+    server = uvicorn.Server(config)
+    if ready is not None:
+        ready(server)
+    app.console.start()
+    try:
+        server.run()
+    finally:
+        app.console.stop()

@@ -1,0 +1,303 @@
+"""The operator's console: the loop against its offline replay and the offline kernel, message
+validation, and the server's security and robustness (Starlette's test client)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bilateral.console.loop import ConsoleLoop, ConsoleSettings, VirtualCoupling, console_scenario
+from bilateral.console.messages import MAX_MESSAGE_BYTES, MessageError, parse_message
+from bilateral.live.replay import replay_node
+from bilateral.scenario import ScenarioError, load_scenario
+
+
+def _drive(loop: ConsoleLoop, ticks: int, push=(0.12, 0.05), start=100, stop=900):
+    for k in range(ticks):
+        target = None if not start <= k < stop else loop.local.robot.X + np.array(push)
+        loop.tick(target)
+
+
+# ----------------------------------------------------------------------------- the loop
+def test_virtual_coupling_is_a_capped_spring_damper():
+    c = VirtualCoupling(stiffness=40.0, damping=4.0, max_force=10.0)
+    F = c.force([0.1, 0.0], np.zeros(2), np.array([0.0, 0.5]))
+    assert np.allclose(F, [4.0, -2.0])
+    big = c.force([5.0, 0.0], np.zeros(2), np.zeros(2))
+    assert np.linalg.norm(big) == pytest.approx(10.0) and big[0] > 0
+
+
+def test_a_recorded_console_run_replays_to_round_off(tmp_path):
+    loop = ConsoleLoop(load_scenario("paper-s1"))
+    loop.start_recording()
+    _drive(loop, 1500)
+    rows = loop.stop_recording()
+    out = loop.record_to(rows, tmp_path / "rec")
+    for side in ("local", "remote"):
+        _, cols, states = replay_node(out / side)
+        n = sum(1 for c in cols if c.startswith("qd"))
+        recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
+        assert np.max(np.abs(states - recorded)) <= 1e-12
+    summary = json.loads((out / "local" / "summary.json").read_text())
+    assert summary["operator"] == "console" and summary["ticks"] == 1500
+
+
+def _console_vs_kernel(rate: float) -> tuple[float, float]:
+    """Max |x| difference [m] between a console run at ``rate`` and the offline kernel fed the
+    console's recorded operator force (held over each tick) and the same delays; and the stroke."""
+    from bilateral.sim.run import simulate
+
+    loop = ConsoleLoop(load_scenario("paper-s1"), rate)
+    loop.start_recording()
+    ticks = round(3.0 * rate)
+    _drive(loop, ticks, start=round(0.1 * rate), stop=round(0.9 * rate))
+    rows = loop.stop_recording()
+    t = rows[:, 0]
+    n_l, n_r = loop.local.n, loop.remote.n
+    op = rows[:, -4:-2]
+    pts: dict[int, list] = {0: [], 1: []}  # held over each tick: a jump at every change
+    for k in range(t.size):
+        for a in range(2):
+            pts[a] += [[float(t[k]), float(op[k, a])], [float(t[k] + loop.h * (1 - 1e-9)), float(op[k, a])]]
+    sc = console_scenario(load_scenario("paper-s1")).with_changes({
+        "duration": float(t[-1]), "solver.record_every": 0.01,
+        "operator.x": {"kind": "piecewise-linear", "points": pts[0]},
+        "operator.y": {"kind": "piecewise-linear", "points": pts[1]}})
+    tr = simulate(sc, progress=False).trajectory
+    xl = np.interp(tr.t, t, rows[:, 1 + 2 * n_l])
+    xr = np.interp(tr.t, t, rows[:, 1 + 4 * n_l + 8 + 2 * n_r])
+    err = max(np.max(np.abs(tr["local_x"] - xl)), np.max(np.abs(tr["remote_x"] - xr)))
+    return float(err), float(np.ptp(xl))
+
+
+def test_the_console_loop_follows_the_offline_kernel_with_the_same_operator_input():
+    """The offline kernel (adaptive, continuous delay line) fed the console's force record and
+    delays, against the console's sides (torque held over each tick, delays read from the tick
+    history): the difference is the zero-order hold's, first order in the tick (halves with it)."""
+    err_1k, stroke = _console_vs_kernel(1000.0)
+    err_2k, _ = _console_vs_kernel(2000.0)
+    assert stroke > 0.3  # the push moved the arm a long way
+    assert err_1k < 1.5e-3  # 0.9 mm over a ~0.8 m stroke at 1 kHz
+    assert err_2k < 0.6 * err_1k
+
+
+def test_settings_change_gains_and_delays_live_and_are_validated():
+    loop = ConsoleLoop(load_scenario("paper-s1"))
+    new = ConsoleSettings(0.3, 0.1, loop.settings.delay_frequency, 3.0, 2.0, 7.0)
+    sc = loop.apply(new)
+    assert sc.controller.phi == (3.0, 3.0) and sc.controller.sigma_remote == (7.0, 7.0, 7.0)
+    assert loop.delay(0.0) == pytest.approx(0.3)
+    assert np.all(loop.local._phi == 3.0) and np.all(loop.remote._sigma == 7.0)
+    with pytest.raises(ValueError, match="amplitude"):
+        loop.apply(ConsoleSettings(0.1, 0.2, 1.0, 2.0, 2.0, 2.0))
+
+
+def test_the_console_refuses_urdf_robots():
+    pytest.importorskip("pinocchio")
+    with pytest.raises(ScenarioError, match="planar robots only"):
+        ConsoleLoop(load_scenario("panda-wall"))
+
+
+# ----------------------------------------------------------------------------- messages
+def test_valid_messages_parse():
+    m = parse_message('{"type": "drag", "id": 3, "target": [0.1, -0.2], "sent": 12.5}')
+    assert m.type == "drag" and m.fields == {"id": 3, "target": (0.1, -0.2), "sent": 12.5}
+    assert parse_message('{"type": "drag", "id": 4, "target": null}').fields["target"] is None
+    s = parse_message(json.dumps({"type": "settings", "delay_offset": 0.2, "delay_amplitude": 0.1, "phi": 2,
+                                  "sigma_local": 1.5, "sigma_remote": 6}))
+    assert s.fields["phi"] == 2.0
+    chosen = parse_message('{"type": "scenario", "name": "paper-s2"}', ("paper-s1", "paper-s2"))
+    assert chosen.fields["name"] == "paper-s2"
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[1, 2]", "expected a JSON object"),
+    ("{", "not JSON"),
+    ('{"type": "drag", "id": 1, "target": [NaN, 0]}', "NaN"),
+    ('{"type": "drag", "id": 1, "target": [1e400, 0]}', "finite"),
+    ('{"type": "drag", "id": true, "target": null}', "id"),
+    ('{"type": "drag", "id": 1, "target": [0, 0], "evil": 1}', "unknown field"),
+    ('{"type": "drag", "id": 1, "target": [99, 0]}', "target"),
+    ('{"type": "launch"}', "type"),
+    ('{"type": "settings", "delay_offset": 0.1, "delay_amplitude": 0.2, "phi": 1, "sigma_local": 1, '
+     '"sigma_remote": 1}', "at most delay_offset"),
+    ('{"type": "settings", "delay_offset": 0.1, "delay_amplitude": 0.0, "phi": "2", "sigma_local": 1, '
+     '"sigma_remote": 1}', "phi"),
+    ('{"type": "scenario", "name": "../../etc/passwd"}', "name"),
+    ('{"type": "record", "action": "erase"}', "action"),
+])
+def test_bad_messages_are_refused_naming_the_field(text, match):
+    with pytest.raises(MessageError, match=match):
+        parse_message(text, ("paper-s1",))
+
+
+def test_oversized_messages_are_refused():
+    with pytest.raises(MessageError, match="longer than"):
+        parse_message('{"type": "pause", "x": "' + "a" * MAX_MESSAGE_BYTES + '"}')
+
+
+json_values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+                           lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner,
+                                                                                         max_size=5), max_leaves=12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(value=json_values, kind=st.sampled_from(["drag", "settings", "scenario", "record", "pause", "x"]))
+def test_any_message_either_parses_or_raises_message_error(value, kind):
+    data = value if not isinstance(value, dict) else {"type": kind, **value}
+    try:
+        text = json.dumps(data, allow_nan=True)
+    except (TypeError, ValueError):
+        return
+    try:
+        m = parse_message(text, ("paper-s1",))
+    except MessageError:
+        return
+    assert m.type in ("drag", "settings", "scenario", "record", "pause", "resume", "reset")
+
+
+@settings(max_examples=200, deadline=None)
+@given(raw=st.binary(max_size=64))
+def test_arbitrary_bytes_never_crash_the_parser(raw):
+    with contextlib.suppress(MessageError):
+        parse_message(raw)
+
+
+# ----------------------------------------------------------------------------- the server
+pytest.importorskip("starlette")
+pytest.importorskip("httpx2")
+from starlette.testclient import TestClient  # noqa: E402
+from starlette.websockets import WebSocketDisconnect  # noqa: E402
+
+from bilateral.console.server import build_console, is_loopback, make_app  # noqa: E402
+
+
+@pytest.fixture()
+def served(tmp_path):
+    app = build_console(load_scenario("paper-s1"), 500.0, tmp_path / "records")
+    app.console.start()
+    try:
+        with TestClient(make_app(app)) as client:
+            yield app, client
+    finally:
+        app.console.stop()
+
+
+def _wait_frame(ws, timeout=5.0, predicate=lambda m: True):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        m = json.loads(ws.receive_text())
+        if m["type"] == "frame" and predicate(m):
+            return m
+    raise AssertionError("no matching frame")
+
+
+ORIGIN = {"origin": "http://testserver"}
+
+
+def test_the_page_and_the_state_need_the_token(served):
+    app, client = served
+    assert client.get("/").status_code == 403
+    assert client.get("/?token=wrong").status_code == 403
+    page = client.get(f"/?token={app.token}")
+    assert page.status_code == 200 and "bilateral console" in page.text
+    assert "connect-src" in page.headers["content-security-policy"]
+    assert client.get("/state").status_code == 403
+    assert client.get(f"/state?token={app.token}").json()["scenarios"][0] == "paper-s1"
+
+
+def test_the_websocket_checks_token_and_origin(served):
+    app, client = served
+    for url, headers in ((f"/ws?token={app.token}", {"origin": "http://evil.example"}), ("/ws?token=no", ORIGIN),
+                         (f"/ws?token={app.token}", {})):
+        with pytest.raises(WebSocketDisconnect) as exc, client.websocket_connect(url, headers=headers) as ws:
+            ws.receive_text()
+        assert exc.value.code == 1008
+
+
+def test_operator_drags_the_robot_and_a_second_page_is_a_viewer(served):
+    app, client = served
+    with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as op:
+        assert json.loads(op.receive_text()) == {"type": "hello", "role": "operator",
+                                                 "scenarios": ["paper-s1", "paper-s2", "paper-s3"]}
+        first = _wait_frame(op)
+        x0 = np.array(first["local"]["X"])
+        with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as viewer:
+            assert json.loads(viewer.receive_text())["role"] == "viewer"
+            viewer.send_text(json.dumps({"type": "pause"}))
+            assert json.loads(viewer.receive_text())["type"] in ("error", "frame")
+        for i in range(40):
+            op.send_text(json.dumps({"type": "drag", "id": i, "target": [float(x0[0]) + 0.15, float(x0[1])]}))
+            time.sleep(0.01)
+        moved = _wait_frame(op, predicate=lambda m: m["local"]["X"][0] > x0[0] + 0.01)
+        assert moved["operator_force"][0] > 0 and moved["role"] == "operator"
+        op.send_text(json.dumps({"type": "drag", "id": 99, "target": None}))
+        released = _wait_frame(op, predicate=lambda m: m["input_id"] == 99)
+        assert released["operator_force"] == [0.0, 0.0]
+
+
+def test_a_hostile_message_closes_that_connection_not_the_server(served):
+    app, client = served
+    with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as ws:
+        ws.receive_text()
+        ws.send_text('{"type": "drag", "id": 1, "target": ["__import__(\'os\')", 0]}')
+        with pytest.raises(WebSocketDisconnect) as exc:
+            for _ in range(200):
+                ws.receive_text()
+        assert exc.value.code == 1008
+    # the server lives on, and the operator's seat is free again
+    with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as ws:
+        assert json.loads(ws.receive_text())["role"] == "operator"
+        assert _wait_frame(ws)["t"] > 0
+
+
+def test_settings_update_the_verdict_and_recording_downloads(served):
+    app, client = served
+    with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as ws:
+        ws.receive_text()
+        assert _wait_frame(ws)["verdict"]["holds"]
+        ws.send_text(json.dumps({"type": "settings", "delay_offset": 0.2, "delay_amplitude": 0.1, "phi": 15.0,
+                                 "sigma_local": 1.0, "sigma_remote": 1.0}))
+        bad = _wait_frame(ws, predicate=lambda m: m["settings"]["phi"] == 15.0)
+        assert not bad["verdict"]["holds"] and "(31) local" in bad["verdict"]["failing"]
+        ws.send_text(json.dumps({"type": "record", "action": "start"}))
+        _wait_frame(ws, predicate=lambda m: m["recording"])
+        time.sleep(0.3)
+        ws.send_text(json.dumps({"type": "record", "action": "stop"}))
+        reply = None
+        for _ in range(200):
+            m = json.loads(ws.receive_text())
+            if m["type"] == "recorded":
+                reply = m
+                break
+        assert reply is not None and reply["ticks"] > 50
+    zipped = client.get(f"/download/{reply['name']}?token={app.token}")
+    assert zipped.status_code == 200 and zipped.headers["content-type"] == "application/zip"
+    assert client.get(f"/download/..%2F..%2Fetc?token={app.token}").status_code == 404
+    import io
+    import zipfile
+    names = zipfile.ZipFile(io.BytesIO(zipped.content)).namelist()
+    assert f"{reply['name']}/local/trajectory.parquet" in names and f"{reply['name']}/remote/summary.json" in names
+
+
+def test_with_no_client_the_loop_keeps_time_and_the_force_is_zero(served):
+    app, _ = served
+    end = time.monotonic() + 2.0
+    while app.console.latest_frame()[1] is None and time.monotonic() < end:
+        time.sleep(0.01)
+    t0 = app.console.latest_frame()[1]["t"]
+    time.sleep(0.5)
+    frame = app.console.latest_frame()[1]
+    assert frame["t"] - t0 == pytest.approx(0.5, abs=0.15)  # real time, no client needed
+    assert frame["operator_force"] == [0.0, 0.0]
+
+
+def test_loopback_detection():
+    assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
+    assert not is_loopback("192.0.2.1") and not is_loopback("0.0.0.0")
