@@ -40,8 +40,11 @@ SPIN = 2e-4
 class RealTimeConsole:
     """Runs ``loop`` in real time on a thread (see the module docstring)."""
 
-    def __init__(self, loop: ConsoleLoop, frame_rate: float = 60.0, input_timeout: float = 0.5) -> None:
+    def __init__(self, loop: ConsoleLoop, frame_rate: float = 60.0, input_timeout: float = 0.5,
+                 realtime: bool = True) -> None:
         self.loop = loop
+        self.realtime = realtime
+        self.scheduling: tuple = ("not started", None)
         self.frame_every = max(1, round(loop.rate / frame_rate))
         self.input_timeout = input_timeout
         self.paused = False
@@ -106,6 +109,15 @@ class RealTimeConsole:
             self._frame = frame
 
     def _run(self) -> None:
+        from bilateral.live.node import release_realtime, request_realtime
+
+        self.scheduling = request_realtime(self.realtime)  # this thread only (Linux): the server's stay normal
+        try:
+            self._ticks()
+        finally:
+            release_realtime(self.scheduling)
+
+    def _ticks(self) -> None:
         h = self.loop.h
         deadline = time.monotonic()
         ticks = 0

@@ -24,6 +24,7 @@ import hmac
 import io
 import json
 import secrets
+import sys
 import time
 import zipfile
 from dataclasses import asdict, dataclass, field
@@ -46,6 +47,11 @@ __all__ = ["ConsoleApp", "make_app"]
 
 #: frames per second sent to each page at most
 SEND_RATE = 60.0
+#: how often a page's sender looks for a new frame [s]
+POLL = 0.002
+#: the interpreter's thread switch interval while serving [s] (default 5 ms: the loop thread would
+#: wait that long for the interpreter behind the server's JSON work)
+SWITCH_INTERVAL = 2e-4
 
 
 def _verdict(sc) -> dict:
@@ -155,17 +161,20 @@ async def _run_command(app: ConsoleApp, message) -> dict | None:
 
 async def _sender(websocket: WebSocket, app: ConsoleApp, cid: int) -> None:
     """Send the newest frame to one page at most ``SEND_RATE`` times a second; a slow page gets
-    fewer frames (the newest each time), and the loop never waits for it."""
+    fewer frames (the newest each time), and the loop never waits for it. The newest frame is
+    looked for every :data:`POLL` seconds, so a frame leaves within ~2 ms of its publication."""
     last = -1
     period = 1.0 / SEND_RATE
+    sent_at = -1.0
     try:
         while True:
             seq, frame = app.console.latest_frame()
-            if frame is not None and seq != last:
+            if frame is not None and seq != last and time.monotonic() - sent_at >= 0.9 * period:
                 last = seq
+                sent_at = time.monotonic()
                 role = "operator" if app.operator == cid else "viewer"
                 await websocket.send_text(json.dumps(frame | {"type": "frame", "role": role}))
-            await asyncio.sleep(period)
+            await asyncio.sleep(POLL)
     except (WebSocketDisconnect, RuntimeError, OSError):
         return
 
@@ -282,8 +291,11 @@ def serve(app: ConsoleApp, host: str, port: int, ready=None) -> None:
     server = uvicorn.Server(config)
     if ready is not None:
         ready(server)
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL)
     app.console.start()
     try:
         server.run()
     finally:
         app.console.stop()
+        sys.setswitchinterval(previous)

@@ -158,12 +158,12 @@ def run_node(sc, cfg: NodeConfig) -> dict:
         # modules stalls a tick by tens of ms); the loop allocates little and it runs after
         gc.freeze()
         gc.disable()
-        scheduling = _realtime(cfg.realtime)
+        scheduling = request_realtime(cfg.realtime)
         try:
             rows, columns, trips, peer_gone = _loop(side, link, cfg, t_start, stop, peer_start, delay)
         finally:
             gc.enable()
-            _realtime_off(scheduling)
+            release_realtime(scheduling)
         summary = _write(sc, cfg, columns, rows, link, trips, peer_gone, 1.0 / cfg.rate)
         summary["scheduling"] = scheduling[0]
     finally:
@@ -176,8 +176,9 @@ def run_node(sc, cfg: NodeConfig) -> dict:
 REALTIME_PRIORITY = 20  # SCHED_FIFO priority of the loop (1..99; the kernel's own threads run at 50)
 
 
-def _realtime(wanted: bool) -> tuple[str, tuple[int, os.sched_param] | None]:
-    """Ask for ``SCHED_FIFO`` for this process: ``(description, previous policy and parameters)``.
+def request_realtime(wanted: bool) -> tuple[str, tuple[int, os.sched_param] | None]:
+    """Ask for ``SCHED_FIFO`` for the calling thread (on Linux; the whole process when it has one
+    thread): ``(description, previous policy and parameters)``.
     Without the permission the loop runs at the normal policy and the summary says so."""
     if not wanted or not hasattr(os, "sched_setscheduler"):
         return "SCHED_OTHER (real-time scheduling not asked)", None
@@ -189,7 +190,7 @@ def _realtime(wanted: bool) -> tuple[str, tuple[int, os.sched_param] | None]:
     return f"SCHED_FIFO {REALTIME_PRIORITY}", previous
 
 
-def _realtime_off(scheduling: tuple[str, tuple[int, os.sched_param] | None]) -> None:
+def release_realtime(scheduling: tuple[str, tuple[int, os.sched_param] | None]) -> None:
     if scheduling[1] is not None:
         policy, param = scheduling[1]
         os.sched_setscheduler(0, policy, param)

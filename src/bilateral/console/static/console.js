@@ -10,6 +10,9 @@
   const WINDOW = 10.0; // s of strip chart
   let frame = null, ws = null, role = "", dragging = false, target = null, inputId = 0, lastSent = 0;
   const history = [];
+  // round trips page input -> server -> page frame [ms], by the page's clock (for benchmarks)
+  const stats = { rtts: [], frameGaps: [], lastEcho: -1, lastFrameAt: null };
+  window.consoleStats = stats;
   let view = { cx: 280, cy: 300, scale: 200 }; // px per m, origin in px
 
   function worldToPx(p) { return [view.cx + p[0] * view.scale, view.cy - p[1] * view.scale]; }
@@ -43,6 +46,12 @@
       } else if (m.type === "frame") {
         if (!frame || m.t < frame.t) { history.length = 0; fitView(m); }
         frame = m; role = m.role; body.dataset.role = role;
+        const now = performance.now();
+        if (m.input_id !== stats.lastEcho && m.input_sent !== null && m.input_id > 0) {
+          stats.lastEcho = m.input_id; stats.rtts.push(now - m.input_sent); if (stats.rtts.length > 2000) stats.rtts.shift();
+        }
+        if (stats.lastFrameAt !== null) { stats.frameGaps.push(now - stats.lastFrameAt); if (stats.frameGaps.length > 2000) stats.frameGaps.shift(); }
+        stats.lastFrameAt = now;
         history.push({ t: m.t, error: m.error, dl: m.delays[0], dr: m.delays[1], V: m.V, wall: m.wall_force,
                        tl: m.local.tau.map((x, i) => x / m.local.limit[i]), tr: m.remote.tau.map((x, i) => x / m.remote.limit[i]),
                        cl: m.local.tau_cmd.map((x, i) => x / m.local.limit[i]), cr: m.remote.tau_cmd.map((x, i) => x / m.remote.limit[i]) });
@@ -66,6 +75,8 @@
     body.dataset.localX = m.local.X[0]; body.dataset.localY = m.local.X[1];
     body.dataset.remoteX = m.remote.X[0]; body.dataset.remoteY = m.remote.X[1];
     body.dataset.error = m.error; body.dataset.v = m.V;
+    body.dataset.delayForward = m.delays[0]; body.dataset.delayBackward = m.delays[1];
+    body.dataset.forceX = m.operator_force[0]; body.dataset.forceY = m.operator_force[1];
     body.dataset.paused = m.paused; body.dataset.recording = m.recording;
     const ee = worldToPx(m.local.X);
     scene.dataset.eePx = ee[0].toFixed(1); scene.dataset.eePy = ee[1].toFixed(1);
@@ -79,6 +90,11 @@
     if (m.settings && !document.activeElement.matches("input[type=range]")) {
       for (const k of ["delay_offset", "delay_amplitude", "phi", "sigma_local", "sigma_remote"]) {
         const el = document.getElementById(k);
+        // a slider moved by the person keeps its value until the server's settings confirm it
+        // (or 3 s pass: a refused change); then the server's value is shown again
+        if (el.dataset.pending && (Math.abs(m.settings[k] - el.value) < 1e-9 || performance.now() - el.dataset.pending > 3000)) {
+          delete el.dataset.pending;
+        }
         if (document.activeElement !== el && !el.dataset.pending) el.value = m.settings[k];
         el.nextElementSibling.textContent = (+el.value).toFixed(3);
       }
@@ -191,7 +207,7 @@
   for (const k of ["delay_offset", "delay_amplitude", "phi", "sigma_local", "sigma_remote"]) {
     const el = document.getElementById(k);
     el.addEventListener("input", () => {
-      el.dataset.pending = "1"; el.nextElementSibling.textContent = (+el.value).toFixed(3);
+      el.dataset.pending = String(performance.now()); el.nextElementSibling.textContent = (+el.value).toFixed(3);
       clearTimeout(settingsTimer);
       settingsTimer = setTimeout(sendSettings, 120);
     });
@@ -201,7 +217,6 @@
     const off = v("delay_offset"), amp = Math.min(v("delay_amplitude"), off);
     send({ type: "settings", delay_offset: off, delay_amplitude: amp, phi: v("phi"), sigma_local: v("sigma_local"),
            sigma_remote: v("sigma_remote") });
-    setTimeout(() => { for (const el of document.querySelectorAll("input[type=range]")) delete el.dataset.pending; }, 400);
   }
 
   connect();
