@@ -47,3 +47,19 @@ def capture_figures(mp: pytest.MonkeyPatch) -> dict:
 def captured(monkeypatch):
     """Figures saved as PNG, keyed by file name."""
     return capture_figures(monkeypatch)
+
+
+@pytest.fixture
+def link(tmp_path):
+    """Ports, a key and the emulator with paper-s1's delays (0.1 + 0.1 sin t both ways), on
+    loopback: ``(local_port, remote_port, relay_local_port, relay_remote_port, key_path, relay)``."""
+    from bilateral.live.netem import LinkModel, UdpRelay, free_udp_ports
+    from bilateral.live.packets import keygen
+
+    local_port, remote_port, relay_l, relay_r = free_udp_ports(4)
+    key = keygen(tmp_path / "link.key")
+    sc = load_scenario("paper-s1")
+    relay = UdpRelay(("127.0.0.1", local_port), ("127.0.0.1", remote_port), ("127.0.0.1", relay_l),
+                     ("127.0.0.1", relay_r), LinkModel(sc.forward), LinkModel(sc.backward)).start()
+    yield local_port, remote_port, relay_l, relay_r, key, relay
+    relay.stop()

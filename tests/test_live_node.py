@@ -14,7 +14,6 @@ import time
 
 import numpy as np
 import pyarrow.parquet as pq
-import pytest
 
 from bilateral.live.netem import LinkEmulator, LinkModel, UdpRelay, free_udp_ports
 from bilateral.live.packets import keygen
@@ -48,17 +47,6 @@ def _table(folder):
     t = pq.read_table(folder / "trajectory.parquet")
     return {c: t.column(c).to_numpy() for c in t.column_names}
 
-
-@pytest.fixture
-def link(tmp_path):
-    """Ports, a key and the emulator with paper-s1's delays (0.1 + 0.1 sin t both ways)."""
-    local_port, remote_port, relay_l, relay_r = free_udp_ports(4)
-    key = keygen(tmp_path / "link.key")
-    sc = load_scenario("paper-s1")
-    relay = UdpRelay(("127.0.0.1", local_port), ("127.0.0.1", remote_port), ("127.0.0.1", relay_l),
-                     ("127.0.0.1", relay_r), LinkModel(sc.forward), LinkModel(sc.backward)).start()
-    yield local_port, remote_port, relay_l, relay_r, key, relay
-    relay.stop()
 
 
 def test_two_nodes_over_the_emulated_network_follow_the_offline_run(link, tmp_path):

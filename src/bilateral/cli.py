@@ -307,11 +307,31 @@ def _cmd_console(args) -> int:
         print(f"bilateral console: --rate {args.rate!r}: expected ticks per second in [50, 10000]", file=sys.stderr)
         return EXIT_USAGE
     sc = _load(args.scenario)
+    network = None
+    given = [args.peer, args.key, args.udp_bind]
+    if any(given):
+        if not all(given):
+            print("bilateral console: --peer, --key and --udp-bind go together (the console as the local node of a "
+                  "live pair)", file=sys.stderr)
+            return EXIT_USAGE
+        from bilateral.live.node import NodeConfig
+        from bilateral.live.packets import read_key
+
+        try:
+            network = NodeConfig("local", parse_address(args.udp_bind), parse_address(args.peer), read_key(args.key),
+                                 Path(args.record_dir), args.rate, link_timeout=args.link_timeout)
+        except (ValueError, OSError) as exc:
+            print(f"bilateral console: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        print(f"bilateral console: waiting for the remote node at {args.peer} ...", flush=True)
     try:
-        app = build_console(sc, args.rate, Path(args.record_dir))
+        app = build_console(sc, args.rate, Path(args.record_dir), network)
     except ScenarioError as exc:
         print(f"bilateral console: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except TimeoutError as exc:
+        print(f"bilateral console: {exc}", file=sys.stderr)
+        return EXIT_DIVERGED
 
     def ready(server):
         print(f"bilateral console: {sc.name} at {args.rate:g} Hz; open\n  http://{host}:{port}/?token={app.token}\n"
@@ -676,6 +696,12 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--rate", type=float, default=1000.0, help="ticks per second of the loop [Hz] (default 1000)")
     co.add_argument("--record-dir", default="console-runs",
                     help="where recorded runs are written (default console-runs/)")
+    co.add_argument("--peer", metavar="ADDR:PORT",
+                    help="drive a remote robot in another process: the remote node's (or bilateral netem's) address")
+    co.add_argument("--key", help="with --peer: the pair's key file (bilateral keygen)")
+    co.add_argument("--udp-bind", metavar="ADDR:PORT", help="with --peer: this end's UDP address")
+    co.add_argument("--link-timeout", type=float, default=0.1,
+                    help="with --peer: seconds without a valid packet before the watchdog drops the coordination force")
     co.set_defaults(func=_cmd_console)
 
     lr = sub.add_parser("report", help="figures of a live pair: positions, error, packet ages, tick lateness",

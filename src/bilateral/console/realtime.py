@@ -41,8 +41,9 @@ class RealTimeConsole:
     """Runs ``loop`` in real time on a thread (see the module docstring)."""
 
     def __init__(self, loop: ConsoleLoop, frame_rate: float = 60.0, input_timeout: float = 0.5,
-                 realtime: bool = True) -> None:
+                 realtime: bool = True, start_at: float | None = None) -> None:
         self.loop = loop
+        self.start_at = start_at  # the first tick's time on the monotonic clock (a live pair's common start)
         self.realtime = realtime
         self.scheduling: tuple = ("not started", None)
         self.frame_every = max(1, round(loop.rate / frame_rate))
@@ -119,7 +120,7 @@ class RealTimeConsole:
 
     def _ticks(self) -> None:
         h = self.loop.h
-        deadline = time.monotonic()
+        deadline = time.monotonic() if self.start_at is None else self.start_at
         ticks = 0
         while not self._stop.is_set():
             self._run_commands()

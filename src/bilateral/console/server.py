@@ -42,6 +42,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 from bilateral.console.loop import ConsoleLoop, ConsoleSettings
 from bilateral.console.messages import MessageError, parse_message
 from bilateral.console.realtime import RealTimeConsole
+from bilateral.writers import _clean
 
 __all__ = ["ConsoleApp", "make_app"]
 
@@ -114,7 +115,10 @@ async def _run_command(app: ConsoleApp, message) -> dict | None:
     elif kind == "resume":
         console.paused = False
     elif kind == "reset":
-        await asyncio.wrap_future(console.submit(lambda loop: loop.reset()))
+        try:
+            await asyncio.wrap_future(console.submit(lambda loop: loop.reset()))
+        except ValueError as exc:
+            return {"type": "error", "text": str(exc)}
     elif kind == "settings":
         def apply(loop: ConsoleLoop):
             if loop.recording:
@@ -173,7 +177,8 @@ async def _sender(websocket: WebSocket, app: ConsoleApp, cid: int) -> None:
                 last = seq
                 sent_at = time.monotonic()
                 role = "operator" if app.operator == cid else "viewer"
-                await websocket.send_text(json.dumps(frame | {"type": "frame", "role": role}))
+                # non-finite numbers become null: the page's JSON.parse takes no NaN
+                await websocket.send_text(json.dumps(_clean(frame | {"type": "frame", "role": role}), allow_nan=False))
             await asyncio.sleep(POLL)
     except (WebSocketDisconnect, RuntimeError, OSError):
         return
@@ -199,7 +204,7 @@ def make_app(app: ConsoleApp) -> Starlette:
         if not app.check_token(request.query_params.get("token")):
             return PlainTextResponse("forbidden", status_code=403)
         _, frame = app.console.latest_frame()
-        return JSONResponse({"frame": frame, "scenarios": list(names), "recordings": sorted(app.recordings),
+        return JSONResponse({"frame": _clean(frame), "scenarios": list(names), "recordings": sorted(app.recordings),
                              "operator_connected": app.operator is not None})
 
     async def download(request: Request) -> Response:
@@ -268,11 +273,23 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def build_console(sc, rate: float = 1000.0, record_dir: Path | str = "console-runs") -> ConsoleApp:
-    """The console state for scenario ``sc`` (and the shipped planar scenarios as choices)."""
+def build_console(sc, rate: float = 1000.0, record_dir: Path | str = "console-runs", network=None) -> ConsoleApp:
+    """The console state for scenario ``sc`` (and the shipped planar scenarios as choices); with
+    ``network`` (a :class:`bilateral.live.node.NodeConfig` of the local side) the console is the
+    local node of a live pair: it performs the handshake with the remote node here (blocking until
+    it answers) and the loop starts at the pair's common start."""
     from bilateral.scenario import load_scenario
 
     scenarios = {sc.name: sc}
+    if network is not None:
+        from bilateral.console.network import NetworkedConsoleLoop
+
+        loop = NetworkedConsoleLoop(sc, network)
+        start = loop.connect()
+        console = RealTimeConsole(loop, start_at=start)
+        app = ConsoleApp(console, scenarios, Path(record_dir))
+        app.refresh_verdict()
+        return app
     for name in ("paper-s1", "paper-s2", "paper-s3"):
         scenarios.setdefault(name, load_scenario(name))
     console = RealTimeConsole(ConsoleLoop(sc, rate))
@@ -299,3 +316,6 @@ def serve(app: ConsoleApp, host: str, port: int, ready=None) -> None:
     finally:
         app.console.stop()
         sys.setswitchinterval(previous)
+        close = getattr(app.console.loop, "close", None)
+        if close is not None:
+            close()

@@ -38,7 +38,7 @@ import numpy as np
 from bilateral.live import packets as pk
 from bilateral.live.side import Side
 
-__all__ = ["NodeConfig", "run_node"]
+__all__ = ["NodeConfig", "NodeLink", "handshake", "release_realtime", "request_realtime", "run_node"]
 
 START_LEAD = 0.5  # s between the start packet and the common start
 HANDSHAKE_PERIOD = 0.05  # s between handshake packets
@@ -63,8 +63,8 @@ class NodeConfig:
     realtime: bool = True  # ask for SCHED_FIFO during the loop (granted to root / CAP_SYS_NICE)
 
 
-class _Link:
-    """The node's socket, sender and receiver."""
+class NodeLink:
+    """A node's socket, sender and receiver (also the console's, attached to a remote node)."""
 
     def __init__(self, cfg: NodeConfig, run_id: bytes | None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -104,7 +104,7 @@ class _Link:
                 out.append(p)
 
 
-def _handshake(link: _Link, cfg: NodeConfig) -> float:
+def handshake(link: NodeLink, cfg: NodeConfig) -> float:
     """The common start time on the monotonic clock [s]; raises TimeoutError if the peer
     does not answer within ``cfg.handshake_timeout``."""
     deadline = time.monotonic() + cfg.handshake_timeout
@@ -145,7 +145,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
     # signal holds its initial value before t = 0); the watchdog waits for the longest delay
     peer_start = Side(sc, "remote" if cfg.which == "local" else "local", cfg.rate).robot.X.copy()
     delay = (sc.forward if cfg.which == "remote" else sc.backward).bounds(sc.duration).maximum
-    link = _Link(cfg, secrets.token_bytes(16) if cfg.which == "local" else None)
+    link = NodeLink(cfg, secrets.token_bytes(16) if cfg.which == "local" else None)
     stop = {"now": False}
 
     def _stop(signum, frame):
@@ -153,7 +153,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
 
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        t_start = _handshake(link, cfg)
+        t_start = handshake(link, cfg)
         # no garbage collection inside the real-time loop (a full collection of the loaded
         # modules stalls a tick by tens of ms); the loop allocates little and it runs after
         gc.freeze()
@@ -196,7 +196,7 @@ def release_realtime(scheduling: tuple[str, tuple[int, os.sched_param] | None]) 
         os.sched_setscheduler(0, policy, param)
 
 
-def _loop(side: Side, link: _Link, cfg: NodeConfig, t_start: float, stop: dict, peer_start: np.ndarray,
+def _loop(side: Side, link: NodeLink, cfg: NodeConfig, t_start: float, stop: dict, peer_start: np.ndarray,
           delay: float) -> tuple:
     h = 1.0 / cfg.rate
     ticks = round(cfg.duration * cfg.rate)
@@ -255,7 +255,7 @@ def _loop(side: Side, link: _Link, cfg: NodeConfig, t_start: float, stop: dict, 
     return rows[:k + 1], columns, trips, peer_gone
 
 
-def _write(sc, cfg: NodeConfig, columns, rows, link: _Link, trips: int, peer_gone: bool, h: float) -> dict:
+def _write(sc, cfg: NodeConfig, columns, rows, link: NodeLink, trips: int, peer_gone: bool, h: float) -> dict:
     import pyarrow as pa
     import pyarrow.parquet as pq
 

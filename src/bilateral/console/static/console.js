@@ -52,7 +52,7 @@
         }
         if (stats.lastFrameAt !== null) { stats.frameGaps.push(now - stats.lastFrameAt); if (stats.frameGaps.length > 2000) stats.frameGaps.shift(); }
         stats.lastFrameAt = now;
-        history.push({ t: m.t, error: m.error, dl: m.delays[0], dr: m.delays[1], V: m.V, wall: m.wall_force,
+        history.push({ t: m.t, error: m.error, dl: m.delays[0] ?? NaN, dr: m.delays[1] ?? NaN, V: m.V ?? NaN, wall: m.wall_force,
                        tl: m.local.tau.map((x, i) => x / m.local.limit[i]), tr: m.remote.tau.map((x, i) => x / m.remote.limit[i]),
                        cl: m.local.tau_cmd.map((x, i) => x / m.local.limit[i]), cr: m.remote.tau_cmd.map((x, i) => x / m.remote.limit[i]) });
         while (history.length && history[0].t < m.t - WINDOW) history.shift();
@@ -75,7 +75,8 @@
     body.dataset.localX = m.local.X[0]; body.dataset.localY = m.local.X[1];
     body.dataset.remoteX = m.remote.X[0]; body.dataset.remoteY = m.remote.X[1];
     body.dataset.error = m.error; body.dataset.v = m.V;
-    body.dataset.delayForward = m.delays[0]; body.dataset.delayBackward = m.delays[1];
+    body.dataset.delayForward = m.delays[0] ?? ""; body.dataset.delayBackward = m.delays[1] ?? "";
+    body.dataset.linkUp = m.network ? m.network.link_up : "";
     body.dataset.forceX = m.operator_force[0]; body.dataset.forceY = m.operator_force[1];
     body.dataset.paused = m.paused; body.dataset.recording = m.recording;
     const ee = worldToPx(m.local.X);
@@ -127,8 +128,15 @@
       const a = worldToPx([o[0] - 3 * t[0], o[1] - 3 * t[1]]), b = worldToPx([o[0] + 3 * t[0], o[1] + 3 * t[1]]);
       ctx.strokeStyle = "#6d4c41"; ctx.lineWidth = 4; ctx.beginPath(); ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0], b[1]); ctx.stroke();
     }
-    drawArm(frame.remote.seen_points, "#ef9a9a", 3, [6, 4]);
-    drawArm(frame.remote.points, "#c62828", 4);
+    if (frame.remote.points) {
+      drawArm(frame.remote.seen_points, "#ef9a9a", 3, [6, 4]);
+      drawArm(frame.remote.points, "#c62828", 4);
+    } else { // a live pair: the remote robot's position as its packets arrive
+      const q = worldToPx(frame.remote.X);
+      ctx.fillStyle = "#ef9a9a"; ctx.beginPath(); ctx.arc(q[0], q[1], 8, 0, 2 * Math.PI); ctx.fill();
+      ctx.fillStyle = "#333"; ctx.font = "12px system-ui";
+      ctx.fillText(frame.network.link_up ? "remote (received)" : "remote: link down", q[0] + 10, q[1] - 10);
+    }
     drawArm(frame.local.points, "#1565c0", 4);
     const ee = worldToPx(frame.local.X);
     ctx.strokeStyle = dragging ? "#2e7d32" : "#90a4ae"; ctx.lineWidth = 2;
@@ -160,7 +168,9 @@
     if (opts && opts.lines) for (const v of opts.lines) { g.strokeStyle = "#999"; g.setLineDash([4, 3]); g.beginPath(); g.moveTo(40, Y(v)); g.lineTo(c.width, Y(v)); g.stroke(); g.setLineDash([]); }
     for (const s of series) {
       g.strokeStyle = s.color; g.lineWidth = 1.5; g.beginPath();
-      history.forEach((h, i) => { const x = X(h.t), y = Y(s.get(h)); if (i === 0) g.moveTo(x, y); else g.lineTo(x, y); });
+      let pen = false;
+      history.forEach(h => { const v = s.get(h); if (!isFinite(v)) { pen = false; return; }
+        const x = X(h.t), y = Y(v); if (!pen) { g.moveTo(x, y); pen = true; } else g.lineTo(x, y); });
       g.stroke();
     }
   }

@@ -1,0 +1,195 @@
+"""The console attached to a live pair: the person drives the local side, the remote robot is a
+``bilateral node remote`` in another process, reached over UDP (through ``bilateral netem`` or
+directly).
+
+:class:`NetworkedConsoleLoop` is a :class:`~bilateral.console.loop.ConsoleLoop` whose remote half
+is the network: it plays the local node's part of the live protocol (:mod:`bilateral.live.node`:
+the ``hello``/``ready``/``start`` handshake, a common start on the monotonic clock, the newest
+valid packet per tick, the watchdog that drops the coordination force after ``link_timeout``
+without one, its own position sent every tick, ``bye`` at the end). The page then shows the
+remote robot as it arrives (its position, from the packets, with their age) -- its joints and
+torques live in the other process, which records them itself -- and the delay is the network's,
+so the delay sliders do nothing; ``phi`` and ``sigma_local`` still apply to this side.
+"""
+
+from __future__ import annotations
+
+import secrets
+import time
+
+import numpy as np
+
+from bilateral.console.loop import ConsoleLoop, ConsoleSettings, VirtualCoupling, console_scenario
+from bilateral.live import packets as pk
+from bilateral.live.node import NodeConfig, NodeLink, handshake
+from bilateral.live.side import Side
+from bilateral.scenario import Scenario
+
+__all__ = ["NetworkedConsoleLoop"]
+
+
+class NetworkedConsoleLoop(ConsoleLoop):
+    """The console as the local node of a live pair (see the module docstring).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The pair's scenario (planar robots), the same file the remote node runs.
+    cfg : NodeConfig
+        ``which = "local"``, this end's UDP ``bind``, the ``peer`` to send to, the shared ``key``,
+        ``link_timeout`` and ``handshake_timeout``; its ``rate`` is the loop's.
+    coupling : VirtualCoupling, optional
+    """
+
+    def __init__(self, sc: Scenario, cfg: NodeConfig, coupling: VirtualCoupling | None = None) -> None:
+        if cfg.which != "local":
+            raise ValueError(f"which = {cfg.which!r}: the console is the local side of a live pair")
+        self.cfg = cfg
+        self.link: NodeLink | None = None
+        self.t_start: float | None = None
+        super().__init__(sc, cfg.rate, coupling)
+
+    # -- state ----------------------------------------------------------------------
+    def reset(self) -> None:
+        if getattr(self, "link", None) is not None:
+            raise ValueError("the remote robot runs in its own process: a live pair cannot be reset from the console")
+        self.local = Side(self.sc, "local", self.rate)
+        self.remote = None  # type: ignore[assignment]
+        self.k = 0
+        self.operator_force = np.zeros(2)
+        self.target = None
+        # until the first packet the peer holds its initial position (as a node does)
+        self.peer_start = Side(self.sc, "remote", self.rate).robot.X.copy()
+        self.newest: pk.Packet | None = None
+        self.last_valid = 0.0
+        self.link_up = False
+        self.peer_gone = False
+        self.trips = 0
+        self.peer_age = float("nan")
+        self.delays = (float("nan"), float("nan"))
+        self.last_peers = (self.peer_start, self.local.robot.X.copy())
+        self._record = None
+
+    def connect(self) -> float:
+        """The handshake with the remote node; returns the common start time on the monotonic
+        clock [s] (TimeoutError if the node does not answer within ``handshake_timeout``)."""
+        self.link = NodeLink(self.cfg, secrets.token_bytes(16))
+        self.t_start = handshake(self.link, self.cfg)
+        # the watchdog waits for the longest delay before the first packet is due
+        self.last_valid = self.t_start + self.sc.backward.bounds(self.sc.duration).maximum
+        return self.t_start
+
+    def close(self) -> None:
+        """Say ``bye`` to the remote node and close the socket."""
+        if self.link is not None:
+            for _ in range(3):
+                self.link.send(pk.BYE, self.local.t)
+            self.link.sock.close()
+
+    def apply(self, settings: ConsoleSettings) -> Scenario:
+        """``phi`` and ``sigma_local`` for this side; the delays are the network's."""
+        old = self.settings
+        kept = ConsoleSettings(old.delay_offset, old.delay_amplitude, old.delay_frequency, settings.phi,
+                               settings.sigma_local, old.sigma_remote)
+
+        self.sc = console_scenario(self.original, kept)
+        self.settings = kept
+        self.local.set_gains(phi=kept.phi, sigma=kept.sigma_local)
+        return self.sc
+
+    # -- one tick ---------------------------------------------------------------------
+    def tick(self, target=None) -> None:
+        if self.link is None or self.t_start is None:
+            raise RuntimeError("connect() first: the handshake with the remote node")
+        now = time.monotonic()
+        for p in self.link.pending():
+            if p.kind == pk.DATA and (self.newest is None or p.seq > self.newest.seq):
+                self.newest = p
+                self.last_valid = now
+            elif p.kind == pk.BYE:
+                self.peer_gone = True
+        ok = now - self.last_valid <= self.cfg.link_timeout
+        if self.link_up and not ok:
+            self.trips += 1
+        self.link_up = ok
+        peer = None if not ok else (self.peer_start if self.newest is None else np.array(self.newest.X))
+        self.peer_age = (now - self.t_start) - self.newest.send_time if self.newest is not None else float("nan")
+        self.delays = (float("nan"), self.peer_age)
+        L = self.local.robot
+        self.target = None if target is None else np.asarray(target, dtype=float)
+        F = np.zeros(2) if self.target is None else self.coupling.force(self.target, L.X, L.Xdot)
+        self.operator_force = F
+        self.local.set_operator_force(F)
+        if self._record is not None:
+            self._record.append(np.array([self.local.t, *self.local.y, *L.X, *L.Xdot, *L.tau_cmd, *L.tau, *self.local.F,
+                                          *(peer if peer is not None else (np.nan, np.nan)), *F, self.peer_age,
+                                          1.0 if ok else 0.0]))
+        self.last_peers = (peer, L.X.copy())
+        self.local.step(peer)
+        self.link.send(pk.DATA, self.local.t, self.local.robot.X, self.local.robot.Xdot)
+        self.k += 1
+
+    # -- what the page shows ----------------------------------------------------------
+    def lyapunov(self) -> float:
+        return float("nan")  # the remote robot's state is in the other process
+
+    def frame(self) -> dict:
+        L = self.local.robot
+        received = None if self.newest is None else list(self.newest.X)
+        X_r = np.array(received) if received is not None else self.peer_start
+        return {
+            "t": self.t,
+            "local": {"points": self.sc.local.chain().joint_points(self.local.y[:self.local.n]).tolist(),
+                      "X": L.X.tolist(), "tau_cmd": L.tau_cmd.tolist(), "tau": L.tau.tolist(),
+                      "limit": list(self.sc.local.torque_limit)},
+            "remote": {"points": None, "X": X_r.tolist(), "seen_points": None, "seen_X": X_r.tolist(),
+                       "tau_cmd": [], "tau": [], "limit": []},
+            "operator_force": self.operator_force.tolist(),
+            "target": None if self.target is None else self.target.tolist(),
+            "error": float(np.linalg.norm(L.X - X_r)),
+            "delays": [None, None if not np.isfinite(self.peer_age) else self.peer_age],
+            "wall_force": 0.0, "wall": None, "V": None,
+            "network": {"link_up": self.link_up, "peer_gone": self.peer_gone, "watchdog_trips": self.trips,
+                        "packets": dict(self.link.rx.counts) if self.link is not None else {}},
+        }
+
+    def stop_recording(self) -> np.ndarray | None:
+        rows, self._record = self._record, None
+        return None if not rows else np.array(rows)
+
+    def record_to(self, rows: np.ndarray, out, lateness=None):
+        """The local side's record (the remote node writes its own)."""
+        import json
+        from pathlib import Path
+
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        from bilateral.results import atomic_folder
+        from bilateral.writers import write_scenario
+
+        n = self.local.n
+        names = (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["x", "y", "xd", "yd"]
+                 + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)] + ["fx", "fy"]
+                 + ["peer_x", "peer_y", "op_fx", "op_fy", "peer_age", "link_up"])
+        cols = {c: rows[:, i] for i, c in enumerate(names)}
+        ticks = rows.shape[0]
+        late = np.zeros(ticks) if lateness is None else np.asarray(lateness, dtype=float)[:ticks]
+        cols["lateness"] = late
+        cols["peer_seq"] = np.full(ticks, np.nan)
+        summary = {"side": "local", "scenario": self.original.name, "rate": self.rate, "ticks": int(ticks),
+                   "t_final": float(rows[-1, 0]), "operator": "console",
+                   "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
+                                "max": float(late.max())},
+                   "missed_deadlines": int(np.sum(late > self.h)), "watchdog_trips": self.trips,
+                   "link_up_fraction": float(np.mean(cols["link_up"])),
+                   "packets": {"sent": self.link.sent if self.link else 0,
+                               "received": dict(self.link.rx.counts) if self.link else {}},
+                   "peer_said_bye": self.peer_gone, "run_id": self.link.run_id.hex() if self.link and self.link.run_id
+                   else None}
+        out = Path(out)
+        with atomic_folder(out / "local") as folder:
+            pq.write_table(pa.table(cols), folder / "trajectory.parquet")
+            (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            write_scenario(self.sc, folder / "scenario.toml")
+        return out

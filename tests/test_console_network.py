@@ -1,0 +1,73 @@
+"""The console attached to a live pair: the console as the local node, a `bilateral node remote`
+in another process, the network emulator between them (paper-s1's delays), on loopback."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from bilateral.console.network import NetworkedConsoleLoop
+from bilateral.console.realtime import RealTimeConsole
+from bilateral.live.node import NodeConfig
+from bilateral.live.packets import read_key
+from bilateral.scenario import load_scenario
+
+
+def test_a_person_at_the_console_drives_a_remote_node_over_the_emulated_network(link, tmp_path):
+    local_port, remote_port, relay_l, relay_r, key, _ = link
+    sc = load_scenario("paper-s1")
+    code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
+    remote = subprocess.Popen([sys.executable, "-c", code, "node", "remote", "paper-s1", "--bind",
+                               f"127.0.0.1:{remote_port}", "--peer", f"127.0.0.1:{relay_r}", "--key", str(key),
+                               "--out", str(tmp_path / "remote"), "--duration", "5"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        cfg = NodeConfig("local", ("127.0.0.1", local_port), ("127.0.0.1", relay_l), read_key(key),
+                         tmp_path / "console", 1000.0, handshake_timeout=120.0)
+        loop = NetworkedConsoleLoop(sc, cfg)
+        start = loop.connect()
+        console = RealTimeConsole(loop, start_at=start)
+        console.start()
+        try:
+            time.sleep(max(0.0, start - time.monotonic()) + 1.0)
+            console.submit(lambda lp: lp.start_recording()).result(timeout=2)
+            x0 = loop.local.robot.X.copy()
+            frames = []
+            for i in range(150):  # drag +x for 1.5 s, as a page would (every 10 ms)
+                console.set_input(x0 + np.array([0.12, 0.0]), i)
+                time.sleep(0.01)
+                frames.append(console.latest_frame()[1])
+            console.set_input(None, 1000)
+            time.sleep(1.0)
+            rows = console.submit(lambda lp: lp.stop_recording()).result(timeout=2)
+            loop.record_to(rows, tmp_path / "console")
+        finally:
+            console.stop()
+            loop.close()
+        _, err = remote.communicate(timeout=60)
+        assert remote.returncode == 0, err
+    finally:
+        if remote.poll() is None:
+            remote.kill()
+    # the console saw the link up and packets aged by the emulated delay (0 .. 0.2 s, plus a tick or two)
+    assert all(f["network"]["link_up"] for f in frames[20:])
+    ages = np.array([f["delays"][1] for f in frames[20:]])
+    assert np.all((ages > 0.0) & (ages < 0.25))
+    assert max(f["operator_force"][0] for f in frames) > 0.5
+    # the remote robot, in the other process, moved with the local one
+    table = pq.read_table(tmp_path / "remote" / "trajectory.parquet")
+    rx, rt = table.column("x").to_numpy(), table.column("t").to_numpy()
+    lt = pq.read_table(tmp_path / "console" / "local" / "trajectory.parquet")
+    lx, lt_t = lt.column("x").to_numpy(), lt.column("t").to_numpy()
+    assert np.ptp(lx) > 0.02
+    during = (rt > lt_t[0]) & (rt < lt_t[-1])
+    assert np.ptp(rx[during]) > 0.01
+    summary = json.loads((tmp_path / "remote" / "summary.json").read_text())
+    assert summary["packets"]["received"]["accepted"] > 3000 and summary["peer_said_bye"]
+    local_summary = json.loads((tmp_path / "console" / "local" / "summary.json").read_text())
+    assert local_summary["operator"] == "console" and local_summary["link_up_fraction"] > 0.95
