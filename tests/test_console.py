@@ -301,3 +301,25 @@ def test_with_no_client_the_loop_keeps_time_and_the_force_is_zero(served):
 def test_loopback_detection():
     assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
     assert not is_loopback("192.0.2.1") and not is_loopback("0.0.0.0")
+
+
+def test_the_cli_refuses_a_non_loopback_bind_without_the_flag_and_half_a_network_setup(capsys):
+    from bilateral.cli import EXIT_USAGE, main
+
+    assert main(["console", "paper-s1", "--bind", "192.0.2.1:8765"]) == EXIT_USAGE
+    assert "--allow-remote" in capsys.readouterr().err
+    assert main(["console", "paper-s1", "--peer", "127.0.0.1:9101"]) == EXIT_USAGE
+    assert "go together" in capsys.readouterr().err
+    assert main(["console", "paper-s1", "--rate", "5"]) == EXIT_USAGE
+
+
+def test_bilateral_report_draws_a_console_recording(tmp_path):
+    from bilateral.cli import main
+
+    loop = ConsoleLoop(load_scenario("paper-s1"))
+    loop.start_recording()
+    _drive(loop, 600, start=50, stop=400)
+    out = loop.record_to(loop.stop_recording(), tmp_path / "rec")
+    assert main(["report", str(out / "local"), str(out / "remote"), "--out", str(tmp_path / "report")]) == 0
+    assert (tmp_path / "report" / "summary.json").exists()
+    assert len(list((tmp_path / "report").glob("*.png"))) >= 2
