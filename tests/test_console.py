@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from bilateral.console.loop import ConsoleLoop, ConsoleSettings, VirtualCoupling, console_scenario
 from bilateral.console.messages import MAX_MESSAGE_BYTES, MessageError, parse_message
 from bilateral.live.replay import replay_node
-from bilateral.scenario import ScenarioError, load_scenario
+from bilateral.scenario import load_scenario
 
 
 def _drive(loop: ConsoleLoop, ticks: int, push=(0.12, 0.05), start=100, stop=900):
@@ -98,10 +98,31 @@ def test_settings_change_gains_and_delays_live_and_are_validated():
         loop.apply(ConsoleSettings(0.1, 0.2, 1.0, 2.0, 2.0, 2.0))
 
 
-def test_the_console_refuses_urdf_robots():
+def test_a_urdf_console_run_in_3d_replays_to_round_off(tmp_path):
+    """panda-wall: the haptic arm and the Panda through Pinocchio, a 3-D drag, the table."""
     pytest.importorskip("pinocchio")
-    with pytest.raises(ScenarioError, match="planar robots only"):
-        ConsoleLoop(load_scenario("panda-wall"))
+    loop = ConsoleLoop(load_scenario("panda-wall"))
+    loop.start_recording()
+    for k in range(800):
+        loop.tick(None if not 50 <= k < 600 else loop.local.robot.X + np.array([0.04, 0.0, 0.02]))
+    frame = loop.frame()
+    assert frame["dim"] == 3 and len(frame["remote"]["points"]) == 8 and len(frame["remote"]["points"][0]) == 3
+    assert frame["wall"]["normal"] == [0.0, 0.0, 1.0] and np.isfinite(frame["V"])
+    out = loop.record_to(loop.stop_recording(), tmp_path / "rec")
+    for side in ("local", "remote"):
+        _, cols, states = replay_node(out / side)
+        assert "peer_z" in cols
+        n = sum(1 for c in cols if c.startswith("qd"))
+        recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
+        assert np.max(np.abs(states - recorded)) <= 1e-12
+    with pytest.raises(ValueError, match="3 coordinates"):
+        loop.tick([0.1, 0.2])
+    # the Panda's wrist damping is faster than a 1 kHz tick: the console says so, and a lower
+    # sigma set live clears it
+    assert loop.warnings and "remote: the fastest damping mode" in loop.warnings[0]
+    s = loop.settings
+    loop.apply(ConsoleSettings(s.delay_offset, s.delay_amplitude, s.delay_frequency, s.phi, s.sigma_local, 0.5))
+    assert loop.warnings == []
 
 
 # ----------------------------------------------------------------------------- messages
@@ -225,7 +246,7 @@ def test_operator_drags_the_robot_and_a_second_page_is_a_viewer(served):
     app, client = served
     with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as op:
         assert json.loads(op.receive_text()) == {"type": "hello", "role": "operator",
-                                                 "scenarios": ["paper-s1", "paper-s2", "paper-s3"]}
+                                                 "scenarios": ["paper-s1", "paper-s2", "paper-s3", "panda-wall"]}
         first = _wait_frame(op)
         x0 = np.array(first["local"]["X"])
         with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as viewer:

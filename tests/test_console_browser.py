@@ -171,3 +171,27 @@ def test_a_second_page_is_a_viewer(console, page):
     other.wait_for_function("document.body.dataset.role !== ''", timeout=10_000)
     assert other.evaluate("document.body.dataset.role") == "viewer"
     context.close()
+
+
+def test_a_urdf_scene_is_drawn_in_3d_and_the_panda_follows_a_drag(page):
+    pytest.importorskip("pinocchio")
+    page.select_option("#scenario", "panda-wall")
+    page.wait_for_function("document.body.dataset.dim === '3' && +document.body.dataset.t > 0.2", timeout=20_000)
+    page.wait_for_function("+document.body.dataset.t > 6.0", timeout=30_000)  # the pair has converged
+    box = page.locator("#scene").bounding_box()
+    ex = float(page.locator("#scene").get_attribute("data-ee-px"))
+    ey = float(page.locator("#scene").get_attribute("data-ee-py"))
+    start = page.evaluate("({lx: +document.body.dataset.localX, rx: +document.body.dataset.remoteX, "
+                          "t: +document.body.dataset.t})")
+    page.mouse.move(box["x"] + ex, box["y"] + ey)
+    page.mouse.down()
+    for i in range(1, 16):  # to the right on the screen: +x (and -y) in the world, in the view plane
+        page.mouse.move(box["x"] + ex + 4 * i, box["y"] + ey)
+        time.sleep(0.02)
+    time.sleep(2.0)
+    _shot(page, "04-panda-3d.png")
+    end = page.evaluate("({lx: +document.body.dataset.localX, rx: +document.body.dataset.remoteX, "
+                        "fx: +document.body.dataset.forceX})")
+    page.mouse.up()
+    assert end["fx"] > 0.1
+    assert end["lx"] - start["lx"] > 0.01 and end["rx"] - start["rx"] > 0.005

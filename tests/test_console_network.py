@@ -54,6 +54,7 @@ def test_a_person_at_the_console_drives_a_remote_node_over_the_emulated_network(
     finally:
         if remote.poll() is None:
             remote.kill()
+            remote.communicate()  # reaps it and closes its pipes
     # the console saw the link up and packets aged by the emulated delay (0 .. 0.2 s, plus a tick or two)
     assert all(f["network"]["link_up"] for f in frames[20:])
     ages = np.array([f["delays"][1] for f in frames[20:]])

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from bilateral.live.side import Side
-from bilateral.scenario import ScenarioError, load_scenario
+from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
 
 
@@ -28,22 +28,28 @@ def test_a_side_applies_the_offline_law(name):
     assert np.allclose(remote.robot.ste, row.block("ste", 3)[0], rtol=0, atol=1e-12)
 
 
-def test_two_sides_through_held_packets_follow_the_offline_run():
-    ticks = 100  # a constant 0.1 s delay, 1 kHz
-    sc = load_scenario("paper-s1").with_changes({
-        "duration": 10.0, "channel.forward": {"kind": "constant", "value": 0.1},
-        "channel.backward": {"kind": "constant", "value": 0.1}})
+def _pair_through_held_packets(sc, delay_ticks: int, steps: int):
+    """Two sides coupled through a constant delay of ``delay_ticks`` ticks; returns them and the
+    positions ``[X_l, X_r]`` per tick."""
     local, remote = Side(sc, "local"), Side(sc, "remote")
-    sent_l = deque([local.robot.X.copy()] * ticks)
-    sent_r = deque([remote.robot.X.copy()] * ticks)
+    sent_l = deque([local.robot.X.copy()] * delay_ticks)
+    sent_r = deque([remote.robot.X.copy()] * delay_ticks)
     xs = [np.concatenate([local.robot.X, remote.robot.X])]
-    for _ in range(10000):
+    for _ in range(steps):
         local.step(sent_r.popleft())
         remote.step(sent_l.popleft())
         sent_l.append(local.robot.X.copy())
         sent_r.append(remote.robot.X.copy())
         xs.append(np.concatenate([local.robot.X, remote.robot.X]))
-    live = np.array(xs)[::10]  # the offline rows every 10 ms
+    return local, remote, np.array(xs)
+
+
+def test_two_sides_through_held_packets_follow_the_offline_run():
+    sc = load_scenario("paper-s1").with_changes({  # a constant 0.1 s delay, 1 kHz
+        "duration": 10.0, "channel.forward": {"kind": "constant", "value": 0.1},
+        "channel.backward": {"kind": "constant", "value": 0.1}})
+    local, _, xs = _pair_through_held_packets(sc, 100, 10000)
+    live = xs[::10]  # the offline rows every 10 ms
     offline = simulate(sc.with_step(1e-3), progress=False).trajectory
     ref = np.stack([offline["local_x"], offline["local_y"], offline["remote_x"], offline["remote_y"]], axis=1)
     # the packet and the torque held over each 1 ms tick (a digital controller's zero-order
@@ -62,9 +68,33 @@ def test_uncoupled_side_keeps_damping_and_gravity_compensation_only():
     assert np.abs(remote.robot.X - x0).max() < 1e-9  # at rest and gravity-compensated: it stays
 
 
-def test_urdf_robots_are_refused_with_the_reason():
-    with pytest.raises(ScenarioError, match="planar robots only"):
-        Side(load_scenario("panda-wall"), "local")
+def test_a_urdf_side_applies_the_offline_law():
+    """panda-wall (haptic arm and Panda through Pinocchio, 3-D task space, manipulability-free
+    joint centering on the Panda): a side's torques at t = 0 equal the offline URDF path's."""
+    pytest.importorskip("pinocchio")
+    sc = load_scenario("panda-wall").with_changes({"duration": 0.3, "solver.method": "rk4"})
+    row = simulate(sc, progress=False).trajectory
+    local, remote = Side(sc, "local"), Side(sc, "remote")
+    local.outputs(remote.robot.X.copy())
+    remote.outputs(local.robot.X.copy())
+    assert local.robot.X.shape == (3,)
+    assert np.allclose(local.robot.tau_cmd, row.block("local_tau_cmd", 3)[0], rtol=0, atol=1e-12)
+    assert np.allclose(remote.robot.tau_cmd, row.block("remote_tau_cmd", 7)[0], rtol=0, atol=1e-12)
+    assert np.allclose(remote.robot.ste, row.block("ste", 7)[0], rtol=0, atol=1e-12)
+
+
+def test_two_urdf_sides_through_held_packets_follow_the_offline_run():
+    pytest.importorskip("pinocchio")
+    sc = load_scenario("panda-wall").with_changes({
+        "duration": 1.5, "channel.forward": {"kind": "constant", "value": 0.05},
+        "channel.backward": {"kind": "constant", "value": 0.05}})
+    _, _, live = _pair_through_held_packets(sc, 50, 1500)
+    offline = simulate(sc.with_changes({"solver.record_every": 1e-3}), progress=False).trajectory
+    cols = ("local_x", "local_y", "local_z", "remote_x", "remote_y", "remote_z")
+    ref = np.stack([offline[c] for c in cols], axis=1)
+    k = min(ref.shape[0], live.shape[0])
+    assert np.ptp(ref[:k, 0]) > 0.01  # the operator's push moves the arms
+    assert np.abs(live[:k] - ref[:k]).max() < 1e-3  # the zero-order hold over 1 ms ticks
 
 
 def test_a_driver_of_its_own_sees_the_laws_torques_once_per_tick():

@@ -336,6 +336,8 @@ def _cmd_console(args) -> int:
     def ready(server):
         print(f"bilateral console: {sc.name} at {args.rate:g} Hz; open\n  http://{host}:{port}/?token={app.token}\n"
               f"  (recordings go to {args.record_dir}/; Ctrl-C stops)", flush=True)
+        for warning in getattr(app.console.loop, "warnings", []):
+            print(f"bilateral console: warning: {warning}", file=sys.stderr)
 
     serve(app, host, port, ready)
     return EXIT_OK

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from bilateral.live.side import Side
-from bilateral.scenario import Scenario, ScenarioError
+from bilateral.scenario import Scenario
 from bilateral.shaping import ALL_SHAPING_CODES, shape, shape_integral
 
 __all__ = ["HISTORY", "ConsoleLoop", "ConsoleSettings", "VirtualCoupling", "console_scenario"]
@@ -92,11 +92,8 @@ def _sinusoid_of(profile, horizon: float) -> tuple[float, float, float]:
 def console_scenario(sc: Scenario, settings: ConsoleSettings | None = None) -> Scenario:
     """The scenario the console runs: its operator profiles replaced by constants (the console
     sets their value every tick), its delays by the console's sinusoids and, with ``settings``,
-    its gains by theirs. Planar robots only (the steppable side's limit)."""
-    if sc.uses_urdf:
-        raise ScenarioError("the console steps planar robots only so far (local.model/remote.model = 'urdf')")
-    changes: dict = {"operator.x": {"kind": "constant", "value": 0.0},
-                     "operator.y": {"kind": "constant", "value": 0.0}}
+    its gains by theirs. Planar or URDF robots (a 2-D or 3-D task space)."""
+    changes: dict = {f"operator.{a}": {"kind": "constant", "value": 0.0} for a in ("x", "y", "z")[:sc.task_dim]}
     if settings is None:
         fo, fa, ff = _sinusoid_of(sc.forward, sc.duration)
         bo, ba, _ = _sinusoid_of(sc.backward, sc.duration)
@@ -174,19 +171,40 @@ class ConsoleLoop:
         self.sc = console_scenario(sc)
         self.settings = settings_of(self.sc)
         self.reset()
+        self.warnings = self.damping_warnings()
+
+    def damping_warnings(self) -> list[str]:
+        """The digital controller's limit: the damping ``sigma (qdot - zeta)`` is held over a tick,
+        which rings (the commanded torque alternates sign from tick to tick) when ``h lambda > 1``
+        and is unstable when ``h lambda > 2``, ``lambda`` the largest eigenvalue of ``M^-1 Sigma``
+        [1/s] (at the initial configuration). One message per robot where that happens."""
+        out = []
+        pairs = ((self.local, self.sc.controller.sigma_local), (self.remote, self.sc.controller.sigma_remote))
+        for side, sigma in pairs:
+            if side is None:  # a live pair's remote side runs in another process
+                continue
+            M = side.robot.M
+            lam = float(np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(sigma))).real))
+            if self.h * lam > 1.0:
+                out.append(f"{side.which}: the fastest damping mode, {lam:.3g} 1/s, is faster than the "
+                           f"{self.rate:g} Hz tick (h lambda = {self.h * lam:.2f} > 1): the held damping torque rings "
+                           "from tick to tick" + (" and is unstable" if self.h * lam > 2 else "")
+                           + "; raise --rate or lower sigma")
+        return out
 
     # -- state ----------------------------------------------------------------------
     def reset(self) -> None:
         """Back to the scenario's initial state (settings kept)."""
         self.local, self.remote = Side(self.sc, "local", self.rate), Side(self.sc, "remote", self.rate)
         self.k = 0
-        self.operator_force = np.zeros(2)
+        self.z = z = self.sc.task_dim
+        self.operator_force = np.zeros(z)
         self.target: np.ndarray | None = None
         cap = math.ceil(HISTORY * self.rate) + 2
         n_r = self.remote.n
-        self._hist_l = _History(cap, 4, self.h, np.r_[self.local.robot.X, self.local.robot.Xdot])
-        self._hist_r = _History(cap, 4 + n_r, self.h, np.r_[self.remote.robot.X, self.remote.robot.Xdot,
-                                                               self.remote.y[:n_r]])
+        self._hist_l = _History(cap, 2 * z, self.h, np.r_[self.local.robot.X, self.local.robot.Xdot])
+        self._hist_r = _History(cap, 2 * z + n_r, self.h, np.r_[self.remote.robot.X, self.remote.robot.Xdot,
+                                                                   self.remote.y[:n_r]])
         self._power = _History(cap, 2, self.h, np.zeros(2))  # Xdot^T Phi P(Xdot) per side, for V4
         self.v2 = 0.0  # -int qdot^T tau_e dt (eq. 16 without its constant)
         self.last_peers = (self.remote.robot.X.copy(), self.local.robot.X.copy())
@@ -213,6 +231,7 @@ class ConsoleLoop:
         self.settings, self.sc = settings, sc
         for side, sigma in ((self.local, settings.sigma_local), (self.remote, settings.sigma_remote)):
             side.set_gains(phi=settings.phi, sigma=sigma)
+        self.warnings = self.damping_warnings()
         return sc
 
     # -- one tick ---------------------------------------------------------------------
@@ -224,10 +243,13 @@ class ConsoleLoop:
         self._hist_r.push(np.r_[R.X, R.Xdot, self.remote.y[:self.remote.n]])
         d = self.delay(t)  # the same profile both ways
         self.delays = (d, d)
-        peer_for_local = self._hist_r.at(t - d)[:2]
-        peer_for_remote = self._hist_l.at(t - d)[:2]
-        self.target = None if target is None else np.asarray(target, dtype=float)
-        F = np.zeros(2) if self.target is None else self.coupling.force(self.target, L.X, L.Xdot)
+        z = self.z
+        peer_for_local = self._hist_r.at(t - d)[:z]
+        peer_for_remote = self._hist_l.at(t - d)[:z]
+        self.target = None if target is None else np.asarray(target, dtype=float)[:z]
+        if self.target is not None and self.target.shape != (z,):
+            raise ValueError(f"target {self.target.tolist()}: expected {z} coordinates [m]")
+        F = np.zeros(z) if self.target is None else self.coupling.force(self.target, L.X, L.Xdot)
         self.operator_force = F
         self.local.set_operator_force(F)
         # V's integrals, by the rectangle rule over the tick (eqs. 16, 18)
@@ -269,17 +291,24 @@ class ConsoleLoop:
         """A snapshot for the page: SI units, lists of floats."""
         L, R = self.local.robot, self.remote.robot
         lchain, rchain = self.sc.local.chain(), self.sc.remote.chain()
+        z = self.z
+
+        def points(chain, q):  # joints, base to tip, then the end effector (2-D or 3-D) [m]
+            return (chain.link_points(q) if hasattr(chain, "link_points") else chain.joint_points(q)).tolist()
+
         d_r = self.delays[1]
         now = np.r_[R.X, R.Xdot, self.remote.y[:self.remote.n]]
         seen = self._hist_r.at(self.t - d_r) if self._hist_r.count else now
+        q_seen = seen[2 * z:]
         wall = self.sc.environment
         return {
             "t": self.t,
-            "local": {"points": lchain.joint_points(self.local.y[:self.local.n]).tolist(), "X": L.X.tolist(),
+            "dim": z,
+            "local": {"points": points(lchain, self.local.y[:self.local.n]), "X": L.X.tolist(),
                       "tau_cmd": L.tau_cmd.tolist(), "tau": L.tau.tolist(),
                       "limit": list(self.sc.local.torque_limit)},
-            "remote": {"points": rchain.joint_points(self.remote.y[:self.remote.n]).tolist(), "X": R.X.tolist(),
-                       "seen_points": rchain.joint_points(seen[4:]).tolist(), "seen_X": seen[:2].tolist(),
+            "remote": {"points": points(rchain, self.remote.y[:self.remote.n]), "X": R.X.tolist(),
+                       "seen_points": points(rchain, q_seen), "seen_X": seen[:z].tolist(),
                        "tau_cmd": R.tau_cmd.tolist(), "tau": R.tau.tolist(),
                        "limit": list(self.sc.remote.torque_limit)},
             "operator_force": self.operator_force.tolist(),
@@ -289,6 +318,7 @@ class ConsoleLoop:
             "wall_force": float(np.linalg.norm(self.remote.F)) if wall is not None else 0.0,
             "wall": None if wall is None else {"position": wall.position, "normal": list(wall.normal)},
             "V": self.lyapunov(),
+            "warnings": getattr(self, "warnings", []),
         }
 
     # -- recording --------------------------------------------------------------------
@@ -330,15 +360,16 @@ class ConsoleLoop:
         late = np.zeros(ticks) if lateness is None else np.asarray(lateness, dtype=float)[:ticks]
         pos = 1
         blocks = {}
+        axes = ("x", "y", "z")[:self.z]
         for side in (self.local, self.remote):
             n = side.n
-            names = ([f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["x", "y", "xd", "yd"]
-                     + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)] + ["fx", "fy"]
-                     + ["peer_x", "peer_y"])
+            names = ([f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + list(axes)
+                     + [f"{a}d" for a in axes] + [f"tau_cmd{i + 1}" for i in range(n)]
+                     + [f"tau{i + 1}" for i in range(n)] + [f"f{a}" for a in axes] + [f"peer_{a}" for a in axes])
             blocks[side.which] = {c: rows[:, pos + i] for i, c in enumerate(names)}
             pos += len(names)
-        op = rows[:, pos:pos + 2]
-        delay = rows[:, pos + 2:pos + 4]
+        op = rows[:, pos:pos + self.z]
+        delay = rows[:, pos + self.z:pos + self.z + 2]
         for side in (self.local, self.remote):
             cols = {"t": rows[:, 0], **blocks[side.which]}
             cols["peer_seq"] = np.arange(ticks, dtype=float)
@@ -346,7 +377,8 @@ class ConsoleLoop:
             cols["link_up"] = np.ones(ticks)
             cols["lateness"] = late
             if side.which == "local":
-                cols["op_fx"], cols["op_fy"] = op[:, 0], op[:, 1]
+                for j, a in enumerate(axes):
+                    cols[f"op_f{a}"] = op[:, j]
             summary = {"side": side.which, "scenario": self.original.name, "rate": self.rate, "ticks": int(ticks),
                        "t_final": float(rows[-1, 0]), "operator": "console",
                        "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),

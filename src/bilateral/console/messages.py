@@ -8,7 +8,7 @@ in a message is executed or used as a path: a scenario is chosen by a name from 
 
 Types (SI units):
 
-* ``{"type": "drag", "id": int, "target": [x, y] | null, "sent": number?}`` -- the point the
+* ``{"type": "drag", "id": int, "target": [x, y] | [x, y, z] | null, "sent": number?}`` -- the point the
   person drags the local end effector towards [m] (``null``: released); ``id`` increases, ``sent``
   is the page's clock [ms], echoed for latency measurements;
 * ``{"type": "pause"}``, ``{"type": "resume"}``, ``{"type": "reset"}``;
@@ -128,10 +128,9 @@ def parse_message(text, scenarios: tuple[str, ...] = ()) -> Message:
         fields["id"] = i
         target = data["target"]
         if target is not None:
-            if not isinstance(target, list) or len(target) != 2:
-                raise MessageError(f"target = {target!r}: expected [x, y] in metres, or null")
-            target = (_number("target[0]", target[0], -MAX_TARGET, MAX_TARGET),
-                      _number("target[1]", target[1], -MAX_TARGET, MAX_TARGET))
+            if not isinstance(target, list) or len(target) not in (2, 3):
+                raise MessageError(f"target = {target!r}: expected [x, y] or [x, y, z] in metres, or null")
+            target = tuple(_number(f"target[{i}]", v, -MAX_TARGET, MAX_TARGET) for i, v in enumerate(target))
         fields["target"] = target
         if "sent" in data:
             fields["sent"] = _number("sent", data["sent"], -1e15, 1e15)

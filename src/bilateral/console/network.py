@@ -44,6 +44,10 @@ class NetworkedConsoleLoop(ConsoleLoop):
     def __init__(self, sc: Scenario, cfg: NodeConfig, coupling: VirtualCoupling | None = None) -> None:
         if cfg.which != "local":
             raise ValueError(f"which = {cfg.which!r}: the console is the local side of a live pair")
+        if sc.task_dim != 2:
+            from bilateral.scenario import ScenarioError
+
+            raise ScenarioError(f"task_axes = {list(sc.task_axes)}: a live pair runs a planar task space (x, y)")
         self.cfg = cfg
         self.link: NodeLink | None = None
         self.t_start: float | None = None

@@ -290,8 +290,11 @@ def build_console(sc, rate: float = 1000.0, record_dir: Path | str = "console-ru
         app = ConsoleApp(console, scenarios, Path(record_dir))
         app.refresh_verdict()
         return app
-    for name in ("paper-s1", "paper-s2", "paper-s3"):
-        scenarios.setdefault(name, load_scenario(name))
+    for name in ("paper-s1", "paper-s2", "paper-s3", "panda-wall"):
+        try:
+            scenarios.setdefault(name, load_scenario(name))
+        except (ValueError, ImportError):  # panda-wall without Pinocchio installed
+            continue
     console = RealTimeConsole(ConsoleLoop(sc, rate))
     app = ConsoleApp(console, scenarios, Path(record_dir))
     app.refresh_verdict()

@@ -140,6 +140,11 @@ def run_node(sc, cfg: NodeConfig) -> dict:
     from bilateral.results import check_output_dir
 
     check_output_dir(Path(cfg.out))  # refused before the run, not after it
+    if sc.task_dim != 2:
+        from bilateral.scenario import ScenarioError
+
+        raise ScenarioError(f"task_axes = {list(sc.task_axes)}: a live node records a planar task space (x, y); "
+                            "3-D task spaces run in the console (bilateral console) and offline")
     side = Side(sc, cfg.which, cfg.rate)
     # until the first packet arrives the peer holds its initial position, as offline (every
     # signal holds its initial value before t = 0); the watchdog waits for the longest delay

@@ -38,8 +38,9 @@ def replay_node(folder: Path) -> tuple[dict, dict[str, np.ndarray], np.ndarray]:
     ticks = cols["t"].shape[0]
     states = np.empty((ticks, 2 * side.n))
     states[0] = side.y
-    peers = np.stack([cols["peer_x"], cols["peer_y"]], axis=1)
-    operator = np.stack([cols["op_fx"], cols["op_fy"]], axis=1) if "op_fx" in cols else None  # a console's
+    axes = [a for a in ("x", "y", "z") if f"peer_{a}" in cols]  # a 3-D task space has peer_z
+    peers = np.stack([cols[f"peer_{a}"] for a in axes], axis=1)
+    operator = np.stack([cols[f"op_f{a}"] for a in axes], axis=1) if "op_fx" in cols else None  # a console's
     for k in range(ticks - 1):
         peer = peers[k]
         if operator is not None:

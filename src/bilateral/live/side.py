@@ -13,8 +13,9 @@ the offline kernel's: the same compiled functions (:func:`bilateral.robots.plana
 robot instead of two. The robot sits behind a small driver interface (:class:`RobotDriver`:
 read the joints, write the torques, once per tick); the shipped one is the scenario's
 simulated robot, integrated by classical RK4 over each tick with the torque held (a digital
-controller's zero-order hold) and the peer's position constant over the tick. Planar robots
-only so far.
+controller's zero-order hold) and the peer's position constant over the tick. Planar robots use
+the compiled closed-form terms; URDF robots Pinocchio's (:meth:`bilateral.robots.urdf.UrdfChain.raw_terms`,
+a Data per side) at every evaluation, then the same compiled law (:func:`spatial_side_rhs`).
 
 Without a valid packet for the link timeout the node calls :meth:`Side.step` with
 ``coupled=False``: the coordination force is dropped (``e = 0``) and the side keeps only its
@@ -34,7 +35,13 @@ from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
 from bilateral.sim.kernel import spd_solve
 from bilateral.sim.layout import kernel_index, scratch_size, scratch_views
-from bilateral.subtask import cost_gradient_hessian_into, null_space_velocity
+from bilateral.sim.spatial import load_terms
+from bilateral.subtask import (
+    cost_gradient_hessian_into,
+    null_space_velocity,
+    spatial_manipulability_into,
+    spatial_manipulability_work_size,
+)
 
 __all__ = ["SIDES", "RobotDriver", "Side", "SimulatedRobot", "plant_rhs", "plant_step", "side_rhs"]
 
@@ -49,15 +56,57 @@ def side_rhs(t, y, dy, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, sh
     :class:`bilateral.sim.layout.RemoteScratch` of this robot's size (its outputs: ``X``,
     ``Xdot``, ``tau_cmd``, ``tau``, ``coordination``, ``zeta``, ``ste``), ``F`` the operator or
     wall force [N] written here, ``zero`` an n-vector of zeros."""
-    n = robot.M.shape[0]
-    q, qd = robot.q, robot.qd
     robot_terms_into(y, geom, grav, robot)
+    if is_remote:
+        cost_gradient_hessian_into(sub_code, Q, cvec, sub_gain, geom, robot.q, robot.J, robot.grad, robot.hess,
+                                   robot.cost_work)
+    law_and_plant(t, dy, is_remote, peer_X, coupled, B, sigma, phi, shaping_code, b, ops, env_code, env_params, robot,
+                  F, zero)
+
+
+@njit(cache=True, error_model="numpy")
+def spatial_side_rhs(t, y, dy, is_remote, peer_X, coupled, Mu, Cp, Gp, X3, J6, Jd6, rows, B, sigma, phi,
+                     shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, robot, F, zero, mwork):
+    """:func:`side_rhs` for a URDF robot: its terms from Pinocchio's buffers at ``y``
+    (:meth:`bilateral.robots.urdf.UrdfChain.raw_terms`; ``rows`` the task axes), the remote's
+    sub-task the manipulability (``sub_code = 1``, scratch ``mwork``) or the quadratic family,
+    as :func:`bilateral.sim.spatial.spatial_rhs` composes them."""
+    n = robot.M.shape[0]
+    load_terms(Mu, Cp, Gp, X3, J6, Jd6, rows, 0, n, n, y, robot)
+    xdot_into(robot)
+    if is_remote:
+        if sub_code == 1:
+            spatial_manipulability_into(sub_gain, J6, rows, robot.grad, robot.hess, mwork)
+        else:
+            cost_gradient_hessian_into(0, Q, cvec, sub_gain, robot.J, robot.q, robot.J, robot.grad, robot.hess,
+                                       robot.cost_work)
+    law_and_plant(t, dy, is_remote, peer_X, coupled, B, sigma, phi, shaping_code, b, ops, env_code, env_params, robot,
+                  F, zero)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def xdot_into(robot):
+    """``Xdot = J qd`` into ``robot``."""
+    for j in range(robot.X.shape[0]):
+        a = 0.0
+        for i in range(robot.M.shape[0]):
+            a += robot.J[j, i] * robot.qd[i]
+        robot.Xdot[j] = a
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def law_and_plant(t, dy, is_remote, peer_X, coupled, B, sigma, phi, shaping_code, b, ops, env_code, env_params, robot,
+                  F, zero):
+    """Eq. (7) from the robot terms in ``robot`` (and, for the remote, its sub-task's gradient and
+    Hessian in ``robot.grad``, ``robot.hess``): the error against ``peer_X``, the null-space
+    velocity (eqs. 5, 45), the nP+D torque, the saturation (eq. 2), the side's force and the
+    acceleration (eq. 1) into ``dy``."""
+    n = robot.M.shape[0]
+    qd = robot.qd
     for j in range(robot.X.shape[0]):
         robot.e[j] = robot.X[j] - peer_X[j] if coupled else 0.0  # eq. (4), with the received position
     zeta, zetad = zero, zero
     if is_remote:
-        cost_gradient_hessian_into(sub_code, Q, cvec, sub_gain, geom, q, robot.J, robot.grad, robot.hess,
-                                   robot.cost_work)
         for i in range(n):
             robot.psi[i] = -robot.grad[i]
             a = 0.0
@@ -83,11 +132,7 @@ def robot_terms_into(y, geom, grav, robot):
         q[i] = y[i]
         qd[i] = y[n + i]
     planar_terms(geom, grav, q, qd, robot.terms_work, robot.M, robot.C, robot.G, robot.X, robot.J, robot.Jdot)
-    for j in range(robot.X.shape[0]):
-        a = 0.0
-        for i in range(n):
-            a += robot.J[j, i] * qd[i]
-        robot.Xdot[j] = a
+    xdot_into(robot)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -134,6 +179,16 @@ def plant_rhs(t, y, dy, tau, is_remote, geom, grav, ops, env_code, env_params, r
 
 
 @njit(cache=True, error_model="numpy")
+def spatial_plant_rhs(y, dy, tau, t, is_remote, Mu, Cp, Gp, X3, J6, Jd6, rows, ops, env_code, env_params, robot, F):
+    """:func:`plant_rhs` for a URDF robot, its terms from Pinocchio's buffers at ``y``."""
+    n = robot.M.shape[0]
+    load_terms(Mu, Cp, Gp, X3, J6, Jd6, rows, 0, n, n, y, robot)
+    xdot_into(robot)
+    side_force(t, is_remote, ops, env_code, env_params, robot, F)
+    plant_acceleration(robot, tau, F, dy)
+
+
+@njit(cache=True, error_model="numpy")
 def plant_step(t, h, y, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F, k1, k2, k3, k4, ys):
     """One classical RK4 step of ``h`` [s] of :func:`plant_rhs` with ``tau`` held; ``y`` is updated."""
     m = y.shape[0]
@@ -149,6 +204,15 @@ def plant_step(t, h, y, tau, is_remote, geom, grav, ops, env_code, env_params, r
     plant_rhs(t + h, ys, k4, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F)
     for a in range(m):
         y[a] = y[a] + h / 6.0 * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
+
+
+def operator_encodings(sc) -> tuple:
+    """The operator force profile of each task axis, encoded for the compiled code, as the
+    triple the kernel reads (a planar scenario's third is its second)."""
+    from bilateral import forces as fo
+
+    ops = [fo.encode_axis(sc.operator_force(a)) for a in sc.task_axes]
+    return (ops[0], ops[1], ops[2] if len(ops) > 2 else ops[1])
 
 
 class RobotDriver(Protocol):
@@ -175,7 +239,6 @@ class SimulatedRobot:
     wall (remote) acts on it."""
 
     def __init__(self, sc, which: str, rate: float = 1000.0) -> None:
-        from bilateral import forces as fo
         from bilateral.sim.plan import compile_plan
 
         plan = compile_plan(sc.with_changes({"solver.method": "auto"}))  # the models only
@@ -183,15 +246,21 @@ class SimulatedRobot:
         self.is_remote = which == "remote"
         spec = sc.remote if self.is_remote else sc.local
         self.n = n = spec.dof
+        z = sc.task_dim
         self.y = np.concatenate([np.asarray(spec.q0, float), np.asarray(spec.qd0, float)])
-        self._work = np.zeros(scratch_size(1, n, 2))
-        self._robot = scratch_views(self._work, kernel_index(1, n, 2))[1]
-        ops = [fo.encode_axis(sc.operator_force(a)) for a in sc.task_axes]
+        self._work = np.zeros(scratch_size(1, n, z))
+        self._robot = scratch_views(self._work, kernel_index(1, n, z))[1]
+        ops = operator_encodings(sc)
         geom, grav = (plan.rgeom, plan.rgrav) if self.is_remote else (plan.lgeom, plan.lgrav)
-        self._args = (geom, grav, (ops[0], ops[1], ops[1]), plan.env_code, plan.env_params)
-        self.operator_encodings = (ops[0], ops[1])  # what set_operator_force writes
-        self._F = np.zeros(2)
+        self._args = (geom, grav, ops, plan.env_code, plan.env_params)
+        self.operator_encodings = ops[:z]  # what set_operator_force writes
+        self._F = np.zeros(z)
         self._bufs = tuple(np.zeros(2 * n) for _ in range(5))
+        # a URDF robot: Pinocchio's terms at every stage (a Data of this robot's own)
+        self._urdf = None
+        if spec.model == "urdf":
+            chain = spec.chain()
+            self._urdf = (chain, chain.create_data(), np.asarray(plan.task_rows, dtype=np.int64))
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles [rad] and rates [rad/s] now."""
@@ -199,9 +268,34 @@ class SimulatedRobot:
 
     def write(self, tau: np.ndarray) -> None:
         """Apply ``tau`` [N m] for one period (the simulated time advances by it)."""
-        plant_step(self.t, self.period, self.y, np.ascontiguousarray(tau, dtype=float), self.is_remote,
-                   *self._args, self._robot, self._F, *self._bufs)
+        tau = np.ascontiguousarray(tau, dtype=float)
+        if self._urdf is None:
+            plant_step(self.t, self.period, self.y, tau, self.is_remote, *self._args, self._robot, self._F,
+                       *self._bufs)
+        else:
+            self._spatial_step(tau)
         self.t += self.period
+
+    def _spatial_step(self, tau: np.ndarray) -> None:
+        """Classical RK4 over the period for a URDF robot: Pinocchio's terms at each stage."""
+        chain, data, rows = self._urdf  # type: ignore[misc]
+        n, h, t, y = self.n, self.period, self.t, self.y
+        k1, k2, k3, k4, ys = self._bufs
+        _, _, ops, env_code, env_params = self._args
+
+        def stage(state, k, at):
+            terms = chain.raw_terms(data, state[:n], state[n:])
+            spatial_plant_rhs(state, k, tau, at, self.is_remote, *terms, rows, ops, env_code, env_params, self._robot,
+                              self._F)
+
+        stage(y, k1, t)
+        np.add(y, 0.5 * h * k1, out=ys)
+        stage(ys, k2, t + 0.5 * h)
+        np.add(y, 0.5 * h * k2, out=ys)
+        stage(ys, k3, t + 0.5 * h)
+        np.add(y, h * k3, out=ys)
+        stage(ys, k4, t + h)
+        y += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 class Side:
@@ -222,16 +316,10 @@ class Side:
     """
 
     def __init__(self, sc, which: str, rate: float = 1000.0, driver: RobotDriver | None = None) -> None:
-        from bilateral import forces as fo
-        from bilateral.scenario import ScenarioError
         from bilateral.sim.plan import compile_plan
 
         if which not in SIDES:
             raise ValueError(f"side {which!r}: expected one of {SIDES}")
-        if sc.uses_urdf:
-            raise ScenarioError(f"{which}.model = 'urdf': a live side steps planar robots only so far")
-        if sc.task_dim != 2:
-            raise ScenarioError("a live side needs the planar task space (x, y)")
         plan = compile_plan(sc.with_changes({"solver.method": "auto"}))  # gains and models only
         self.which, self.h, self.t = which, 1.0 / rate, 0.0
         self.is_remote = which == "remote"
@@ -241,22 +329,28 @@ class Side:
         self.driver: RobotDriver = driver if driver is not None else SimulatedRobot(sc, which, rate)
         q, qd = self.driver.read()
         self.y = np.concatenate([q, qd])
+        z = self.task_dim = sc.task_dim
         # the RemoteScratch of a kernel index sized for this robot (it has every field either side needs)
-        self._work = np.zeros(scratch_size(1, n, 2))
-        self._robot = scratch_views(self._work, kernel_index(1, n, 2))[1]
-        ops = [fo.encode_axis(sc.operator_force(a)) for a in sc.task_axes]
+        self._work = np.zeros(scratch_size(1, n, z))
+        self._robot = scratch_views(self._work, kernel_index(1, n, z))[1]
+        ops = operator_encodings(sc)
         if self.is_remote:
             args = (plan.rgeom, plan.rgrav, plan.rB, plan.rsigma)
         else:
             args = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma)
         self._args = (*args, plan.phi, plan.shaping_code, plan.b, plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
-                      (ops[0], ops[1], ops[1]), plan.env_code, plan.env_params)
-        self._operator = (ops[0], ops[1])
+                      ops, plan.env_code, plan.env_params)
+        self._operator = ops[:z]
         self._phi, self._sigma = plan.phi, args[3]
-        self.F = np.zeros(2)
+        self.F = np.zeros(z)
         self._zero = np.zeros(n)
         self._dy = np.zeros(2 * n)
-        self._peer = np.zeros(2)
+        self._peer = np.zeros(z)
+        self._urdf = None
+        if spec.model == "urdf":  # Pinocchio's terms, a Data of this side's own; the manipulability scratch
+            chain = spec.chain()
+            self._urdf = (chain, chain.create_data(), np.asarray(plan.task_rows, dtype=np.int64),
+                          np.zeros(spatial_manipulability_work_size(n, z)))
         if isinstance(self.driver, SimulatedRobot):
             # load the compiled plant now, not in the first tick of a real-time loop
             y0, t0 = self.driver.y.copy(), self.driver.t
@@ -278,7 +372,7 @@ class Side:
         if isinstance(self.driver, SimulatedRobot):
             encodings.append(self.driver.operator_encodings)
         for pair in encodings:
-            for axis, enc in zip("xy", pair):
+            for axis, enc in zip("xyz", pair):
                 if enc.shape != (4,) or enc[0] != 1.0 or enc[1] != 0.0:
                     raise ValueError(f"operator.{axis}: the operator force must be a constant profile to be set "
                                      "from outside (a console replaces the scenario's profiles by constants)")
@@ -300,8 +394,17 @@ class Side:
         coupled = peer_X is not None
         if coupled:
             self._peer[:] = peer_X
-        side_rhs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, *self._args, self._robot, self.F,
-                 self._zero)
+        if self._urdf is None:
+            side_rhs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, *self._args, self._robot, self.F,
+                     self._zero)
+            return
+        chain, data, rows, mwork = self._urdf
+        n = self.n
+        terms = chain.raw_terms(data, self.y[:n], self.y[n:])
+        _, _, B, sigma, phi, shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params = self._args
+        spatial_side_rhs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, *terms, rows, B, sigma, phi,
+                         shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, self._robot, self.F,
+                         self._zero, mwork)
 
     def step(self, peer_X=None) -> None:
         """One tick: the law at the current state against ``peer_X`` [m] (None: uncoupled, the

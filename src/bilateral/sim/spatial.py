@@ -57,7 +57,7 @@ def workspace_views(work, n, m, z):
 
 
 @njit(cache=True, error_model="numpy")
-def _load_terms(Mu, Cp, Gp, X3, J6, Jd6, rows, q_off, qd_off, dof, y, ws):
+def load_terms(Mu, Cp, Gp, X3, J6, Jd6, rows, q_off, qd_off, dof, y, ws):
     """Copy one robot's Pinocchio buffers into its kernel scratch ``ws``: ``M`` from its upper
     triangle, the task rows of ``X``, ``J`` and ``Jdot``; ``q``, ``qd`` from ``y[q_off:]``
     and ``y[qd_off:]``."""
@@ -140,8 +140,8 @@ def spatial_rhs(t, y, dy, nstep, store, lMu, lCp, lGp, lX3, lJ6, lJd6, rMu, rCp,
     local, remote, shared = scratch_views(work, at)
     mwork = work[iconst[_I_SCRATCH]:]
     so = at.state
-    _load_terms(lMu, lCp, lGp, lX3, lJ6, lJd6, rows, so[StateSlot.local_q], so[StateSlot.local_qd], n, y, local)
-    _load_terms(rMu, rCp, rGp, rX3, rJ6, rJd6, rows, so[StateSlot.remote_q], so[StateSlot.remote_qd], m, y, remote)
+    load_terms(lMu, lCp, lGp, lX3, lJ6, lJd6, rows, so[StateSlot.local_q], so[StateSlot.local_qd], n, y, local)
+    load_terms(rMu, rCp, rGp, rX3, rJ6, rJd6, rows, so[StateSlot.remote_q], so[StateSlot.remote_qd], m, y, remote)
     if iconst[_I_SUB] == 1:
         spatial_manipulability_into(sub_gain, rJ6, rows, remote.grad, remote.hess, mwork)
     else:

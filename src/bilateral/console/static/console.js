@@ -13,16 +13,33 @@
   // round trips page input -> server -> page frame [ms], by the page's clock (for benchmarks)
   const stats = { rtts: [], frameGaps: [], lastEcho: -1, lastFrameAt: null };
   window.consoleStats = stats;
-  let view = { cx: 280, cy: 300, scale: 200 }; // px per m, origin in px
+  let view = { cx: 280, cy: 300, scale: 200, dim: 2 }; // px per m, origin in px
+  // 3-D task spaces: an orthographic camera, azimuth 235 deg, elevation 25 deg; screen right R, up U
+  const AZ = 235 * Math.PI / 180, EL = 25 * Math.PI / 180;
+  const R3 = [-Math.sin(AZ), Math.cos(AZ), 0];
+  const U3 = [-Math.sin(EL) * Math.cos(AZ), -Math.sin(EL) * Math.sin(AZ), Math.cos(EL)];
+  const dot3 = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+  let anchor = null; // the end effector's world point and pixel where a 3-D drag started
 
-  function worldToPx(p) { return [view.cx + p[0] * view.scale, view.cy - p[1] * view.scale]; }
-  function pxToWorld(x, y) { return [(x - view.cx) / view.scale, (view.cy - y) / view.scale]; }
+  function worldToPx(p) {
+    if (view.dim === 3) return [view.cx + dot3(p, R3) * view.scale, view.cy - dot3(p, U3) * view.scale];
+    return [view.cx + p[0] * view.scale, view.cy - p[1] * view.scale];
+  }
+  function pxToWorld(x, y) {
+    if (view.dim === 3) { // in the view plane through the end effector where the drag started
+      const a = anchor || { w: frame.local.X, px: worldToPx(frame.local.X) };
+      const dx = (x - a.px[0]) / view.scale, dy = -(y - a.px[1]) / view.scale;
+      return [0, 1, 2].map(i => a.w[i] + dx * R3[i] + dy * U3[i]);
+    }
+    return [(x - view.cx) / view.scale, (view.cy - y) / view.scale];
+  }
 
   function fitView(f) {
-    const reach = Math.max(...[f.local.points, f.remote.points].map(
-      pts => pts.reduce((a, p) => Math.max(a, Math.hypot(p[0], p[1])), 0.2)));
+    view.dim = f.dim || 2;
+    const reach = Math.max(...[f.local.points, f.remote.points || []].map(
+      pts => pts.reduce((a, p) => Math.max(a, Math.hypot(...p)), 0.2)));
     view.scale = Math.min(scene.width, scene.height) / (2.3 * reach);
-    view.cx = scene.width / 2; view.cy = scene.height * 0.55;
+    view.cx = scene.width / 2; view.cy = scene.height * (view.dim === 3 ? 0.75 : 0.55);
   }
 
   function send(obj) { if (ws && ws.readyState === 1) ws.send(JSON.stringify(obj)); }
@@ -44,7 +61,7 @@
         sel.innerHTML = "";
         for (const n of m.scenarios) { const o = document.createElement("option"); o.value = n; o.textContent = n; sel.appendChild(o); }
       } else if (m.type === "frame") {
-        if (!frame || m.t < frame.t) { history.length = 0; fitView(m); }
+        if (!frame || m.t < frame.t || (m.dim || 2) !== view.dim) { history.length = 0; fitView(m); }
         frame = m; role = m.role; body.dataset.role = role;
         const now = performance.now();
         if (m.input_id !== stats.lastEcho && m.input_sent !== null && m.input_id > 0) {
@@ -72,8 +89,9 @@
 
   function mirror(m) {
     body.dataset.t = m.t.toFixed(4);
-    body.dataset.localX = m.local.X[0]; body.dataset.localY = m.local.X[1];
-    body.dataset.remoteX = m.remote.X[0]; body.dataset.remoteY = m.remote.X[1];
+    body.dataset.localX = m.local.X[0]; body.dataset.localY = m.local.X[1]; body.dataset.localZ = m.local.X[2] ?? "";
+    body.dataset.remoteX = m.remote.X[0]; body.dataset.remoteY = m.remote.X[1]; body.dataset.remoteZ = m.remote.X[2] ?? "";
+    body.dataset.dim = m.dim || 2;
     body.dataset.error = m.error; body.dataset.v = m.V;
     body.dataset.delayForward = m.delays[0] ?? ""; body.dataset.delayBackward = m.delays[1] ?? "";
     body.dataset.linkUp = m.network ? m.network.link_up : "";
@@ -102,6 +120,8 @@
     }
     document.getElementById("clock").textContent = `t = ${m.t.toFixed(2)} s` + (m.paused ? " (paused)" : "")
       + (m.recording ? " recording" : "");
+    const warn = document.getElementById("warnings");
+    warn.textContent = (m.warnings || []).join(" | "); body.dataset.warnings = (m.warnings || []).length;
     document.getElementById("record").textContent = m.recording ? "stop recording" : "record";
   }
 
@@ -118,11 +138,22 @@
     ctx.clearRect(0, 0, scene.width, scene.height);
     if (!frame) return;
     ctx.strokeStyle = "#eee"; ctx.lineWidth = 1;
+    const floor = view.dim === 3 ? (a, b) => [a, b, 0] : (a, b) => [a, b];
     for (let g = -2; g <= 2; g += 0.25) {
-      const a = worldToPx([g, -2]), b = worldToPx([g, 2]), c = worldToPx([-2, g]), d = worldToPx([2, g]);
+      const a = worldToPx(floor(g, -2)), b = worldToPx(floor(g, 2)), c = worldToPx(floor(-2, g)), d = worldToPx(floor(2, g));
       ctx.beginPath(); ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0], b[1]); ctx.moveTo(c[0], c[1]); ctx.lineTo(d[0], d[1]); ctx.stroke();
     }
-    if (frame.wall) { // the plane n . X = position
+    if (frame.wall && view.dim === 3) { // the plane n . X = position, a square around the remote end effector
+      const n = frame.wall.normal, len = Math.hypot(...n), u = n.map(v => v / len), p = frame.wall.position;
+      const e1 = Math.abs(u[2]) < 0.9 ? [-u[1], u[0], 0] : [1, 0, 0];
+      const e1n = Math.hypot(...e1), a1 = e1.map(v => v / e1n);
+      const a2 = [u[1] * a1[2] - u[2] * a1[1], u[2] * a1[0] - u[0] * a1[2], u[0] * a1[1] - u[1] * a1[0]];
+      const X = frame.remote.X, d = dot3(X, u) - p, c = X.map((v, i) => v - d * u[i]);
+      const corner = (s, t) => worldToPx([0, 1, 2].map(i => c[i] + 0.35 * (s * a1[i] + t * a2[i])));
+      ctx.fillStyle = "rgba(109, 76, 65, 0.18)"; ctx.strokeStyle = "#6d4c41"; ctx.lineWidth = 2; ctx.beginPath();
+      [[-1, -1], [1, -1], [1, 1], [-1, 1]].forEach(([s, t], i) => { const q = corner(s, t); if (i === 0) ctx.moveTo(q[0], q[1]); else ctx.lineTo(q[0], q[1]); });
+      ctx.closePath(); ctx.fill(); ctx.stroke();
+    } else if (frame.wall) { // the plane n . X = position
       const n = frame.wall.normal, len = Math.hypot(n[0], n[1]), nx = n[0] / len, ny = n[1] / len, p = frame.wall.position;
       const o = [nx * p, ny * p], t = [-ny, nx];
       const a = worldToPx([o[0] - 3 * t[0], o[1] - 3 * t[1]]), b = worldToPx([o[0] + 3 * t[0], o[1] + 3 * t[1]]);
@@ -141,9 +172,10 @@
     const ee = worldToPx(frame.local.X);
     ctx.strokeStyle = dragging ? "#2e7d32" : "#90a4ae"; ctx.lineWidth = 2;
     ctx.beginPath(); ctx.arc(ee[0], ee[1], 10, 0, 2 * Math.PI); ctx.stroke();
-    const F = frame.operator_force, fn = Math.hypot(F[0], F[1]);
-    if (fn > 1e-6) { // the force arrow, 20 px per N
-      const tip = [ee[0] + 20 * F[0], ee[1] - 20 * F[1]];
+    const F = frame.operator_force, fn = Math.hypot(...F);
+    if (fn > 1e-6) { // the force arrow, 20 px per N (projected in 3-D)
+      const fp = view.dim === 3 ? [dot3(F, R3), dot3(F, U3)] : F;
+      const tip = [ee[0] + 20 * fp[0], ee[1] - 20 * fp[1]];
       ctx.strokeStyle = "#2e7d32"; ctx.lineWidth = 3; ctx.beginPath(); ctx.moveTo(ee[0], ee[1]); ctx.lineTo(tip[0], tip[1]); ctx.stroke();
       const ang = Math.atan2(tip[1] - ee[1], tip[0] - ee[0]);
       ctx.beginPath(); ctx.moveTo(tip[0], tip[1]);
@@ -195,13 +227,16 @@
   scene.addEventListener("mousedown", ev => {
     if (!frame || role !== "operator") return;
     const [x, y] = eventPoint(ev), ee = worldToPx(frame.local.X);
-    if (Math.hypot(x - ee[0], y - ee[1]) <= 30) { dragging = true; target = pxToWorld(x, y); sendDrag(true); }
+    if (Math.hypot(x - ee[0], y - ee[1]) <= 30) {
+      anchor = { w: frame.local.X.slice(), px: ee };
+      dragging = true; target = pxToWorld(x, y); sendDrag(true);
+    }
   });
   window.addEventListener("mousemove", ev => {
     if (!dragging) return;
     const [x, y] = eventPoint(ev); target = pxToWorld(x, y); sendDrag(false);
   });
-  window.addEventListener("mouseup", () => { if (dragging) { dragging = false; target = null; sendDrag(true); } });
+  window.addEventListener("mouseup", () => { if (dragging) { dragging = false; target = null; anchor = null; sendDrag(true); } });
   function sendDrag(force) {
     const now = performance.now();
     if (!force && now - lastSent < 10) return;
