@@ -176,7 +176,8 @@ def test_a_second_page_is_a_viewer(console, page):
 def test_a_urdf_scene_is_drawn_in_3d_and_the_panda_follows_a_drag(page):
     pytest.importorskip("pinocchio")
     page.select_option("#scenario", "panda-wall")
-    page.wait_for_function("document.body.dataset.dim === '3' && +document.body.dataset.t > 0.2", timeout=20_000)
+    # (on a fresh install the URDF side's compiled code is built first: up to a minute or two)
+    page.wait_for_function("document.body.dataset.dim === '3' && +document.body.dataset.t > 0.2", timeout=240_000)
     page.wait_for_function("+document.body.dataset.t > 6.0", timeout=30_000)  # the pair has converged
     box = page.locator("#scene").bounding_box()
     ex = float(page.locator("#scene").get_attribute("data-ee-px"))

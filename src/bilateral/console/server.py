@@ -132,12 +132,19 @@ async def _run_command(app: ConsoleApp, message) -> dict | None:
         app.refresh_verdict()
     elif kind == "scenario":
         sc = app.scenarios[f["name"]]
+        current = console.loop
+        if current.recording:
+            return {"type": "error", "text": "stop recording before choosing another scenario"}
+
+        def build() -> ConsoleLoop:  # models, plans and compiled code loaded here, off the real-time thread
+            fresh = ConsoleLoop(sc, current.rate, current.coupling)
+            fresh.frame()
+            return fresh
+        fresh = await asyncio.to_thread(build)
 
         def switch(loop: ConsoleLoop):
             if loop.recording:
                 raise ValueError("stop recording before choosing another scenario")
-            fresh = ConsoleLoop(sc, loop.rate, loop.coupling)
-            fresh.frame()
             console.loop = fresh
         try:
             await asyncio.wrap_future(console.submit(switch))
