@@ -62,7 +62,7 @@ def python_client(port: int, token: str, seconds: float) -> dict:
             now = time.monotonic()
             if now >= next_send:
                 i += 1
-                target = [x0[0] + 0.05 * np.sin(0.5 * i / 100), x0[1]]
+                target = [x0[0] + 0.05 * np.sin(0.5 * i / 100), *x0[1:]]
                 sent[i] = time.monotonic()
                 ws.send(json.dumps({"type": "drag", "id": i, "target": target, "sent": sent[i] * 1e3}))
                 next_send += 0.01
@@ -117,8 +117,10 @@ def browser_client(url: str, seconds: float) -> dict | None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--scenario", default="paper-s1", help="e.g. panda-wall: the 3-D URDF scene")
+    ap.add_argument("--rate", type=float, default=1000.0, help="ticks per second [Hz]")
     args = ap.parse_args()
-    app = build_console(load_scenario("paper-s1"), 1000.0, "/tmp/bilateral-bench-console")
+    app = build_console(load_scenario(args.scenario), args.rate, "/tmp/bilateral-bench-console")
     port = _free_port()
     holder: dict = {}
     thread = threading.Thread(target=serve, args=(app, "127.0.0.1", port, lambda s: holder.setdefault("s", s)),
@@ -139,7 +141,8 @@ def main() -> None:
     late_browser = np.array(app.console.lateness) * 1e3
     holder["s"].should_exit = True
     thread.join(timeout=5)
-    print(f"console latency, paper-s1 at 1 kHz, {args.seconds:g} s per client, {os.cpu_count()} cores")
+    print(f"console latency, {args.scenario} at {args.rate:g} Hz, {args.seconds:g} s per client, "
+          f"{os.cpu_count()} cores")
     for name, values in results.items():
         print(f"  {name:48s} {_pct(values)}")
     if browser is None:
