@@ -10,7 +10,8 @@ import pytest
 from matplotlib.colors import to_rgb
 from PIL import Image
 
-from bilateral.compare import CONTROLLER_VARIANTS, compare, controller_variant, write_comparison
+from bilateral.compare import CONTROLLER_VARIANTS as ALL_VARIANTS
+from bilateral.compare import compare, controller_variant, write_comparison
 from bilateral.plots import COMPARISON_FIGURES, FigureContext, style, write_comparison_figures
 from bilateral.scenario import SubtaskSpec, load_scenario
 from bilateral.sim.run import simulate
@@ -19,7 +20,10 @@ FIGURES = ("compare_positions.png", "compare_error.png", "compare_torques.png", 
 RUN_FILES = ("trajectory.parquet", "summary.json", "scenario.toml")
 ENTRY_KEYS = {"status", "message", "final_position_error", "time_to_converge_1mm", "saturated_fraction",
               "max_saturated_fraction", "lyapunov_largest_increase", "certificate_verdict",
-              "certificate_holds", "controller", "subtask"}
+              "certificate_holds", "controller", "subtask", "tracking"}
+
+# every variant the paper's pair (2 + 3 joints) takes: joint-space P+d needs the same joints
+CONTROLLER_VARIANTS = tuple(v for v in ALL_VARIANTS if v != "pd-joint")
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +118,7 @@ def test_write_comparison_writes_every_file(sc, results, tmp_path):
     paths = write_comparison(sc, results, tmp_path / "cmp")
     out = tmp_path / "cmp"
     expected = [out / n / f for n in CONTROLLER_VARIANTS for f in RUN_FILES]
-    expected += [out / f for f in FIGURES] + [out / "comparison.json"]
+    expected += [out / f for f in FIGURES] + [out / "comparison.md", out / "comparison.json"]
     assert paths == expected
     for p in expected:
         assert p.is_file() and p.stat().st_size > 0, p

@@ -18,7 +18,7 @@ from bilateral.forces import force_value, wall_force
 from bilateral.shaping import shape_integral
 from bilateral.sim import layout as L
 from bilateral.sim.kernel import record_row
-from bilateral.sim.plan import compile_plan
+from bilateral.sim.plan import compile_plan, initial_coupling_energy
 from bilateral.sim.reference import ReferenceLoop
 from bilateral.sim.run import simulate
 from bilateral.sim.trajectory import trajectory_columns
@@ -145,16 +145,26 @@ def test_row_table_names_every_column_once_in_the_documented_order(n, m, axes):
 def test_state_vector_is_the_one_the_kernel_documents_and_the_plan_builds():
     # bilateral.sim.kernel: y = [q_l (n), qd_l (n), q_r (m), qd_r (m), E_op, E_env, W_l, W1_l, W_r, W1_r]
     n, m, z = 2, 3, 2
-    documented = {"local_q": 0, "local_qd": n, "remote_q": 2 * n, "remote_qd": 2 * n + m, "E_op": 2 * n + 2 * m,
-                  "E_env": 2 * n + 2 * m + 1, "local_W": 2 * n + 2 * m + 2, "remote_W": 2 * n + 2 * m + 4}
+    # then the baseline schemes' [X_rd (z), U_l (z), V_r (z)] and the two-port's five energies
+    q = 2 * n + 2 * m
+    documented = {"local_q": 0, "local_qd": n, "remote_q": 2 * n, "remote_qd": 2 * n + m, "E_op": q,
+                  "E_env": q + 1, "local_W": q + 2, "remote_W": q + 4, "wave_target": q + 6,
+                  "wave_sent": q + 6 + z, "port_energy": q + 6 + 3 * z}
     assert {name: L.STATE.offset(name, n, m, z) for name in L.STATE.names} == documented
-    # the delay line: [X_l, X_r, W_l, W1_l, W_r, W1_r]
-    assert [L.HISTORY.offset(name, n, m, z) for name in L.HISTORY.names] == [0, z, 2 * z, 2 * z + 2]
+    assert L.STATE.size(n, m, z) == q + 6 + 3 * z + 5
+    # the delay line: [X_l, X_r, W_l, W1_l, W_r, W1_r], then [q_l, q_r, U_l, V_r, E_in_l, E_in_r]
+    assert [L.HISTORY.offset(name, n, m, z) for name in L.HISTORY.names] == [
+        0, z, 2 * z, 2 * z + 2, 2 * z + 4, 2 * z + 4 + n, 2 * z + 4 + n + m, 4 * z + 4 + n + m]
     sc = shortened("paper-s1", 0.1)
     plan = compile_plan(sc)
     assert plan.y0.shape == (L.STATE.size(plan.n, plan.m, plan.z),)
     assert np.array_equal(plan.y0[L.STATE.slice("remote_q", plan.n, plan.m, plan.z)], sc.remote.q0)
-    assert np.all(plan.y0[L.STATE.offset("E_op", plan.n, plan.m, plan.z):] == 0.0)
+    assert np.all(plan.y0[L.STATE.offset("E_op", plan.n, plan.m, plan.z):L.STATE.offset(
+        "port_energy", plan.n, plan.m, plan.z)] == 0.0)  # nP+D: no wave command
+    stored = initial_coupling_energy(sc)
+    assert stored > 0
+    assert plan.y0[L.STATE.slice("port_energy", plan.n, plan.m, plan.z)] == pytest.approx(
+        [stored, stored / 2, 0.0, stored / 2, 0.0])
 
 
 @pytest.mark.parametrize("n,m,axes", [(2, 3, ("x", "y")), (3, 7, ("x", "y", "z"))])

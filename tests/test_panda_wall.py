@@ -144,7 +144,8 @@ def test_compare_runs_the_baselines_on_the_urdf_robots_and_plots_every_task_axis
     from bilateral.compare import CONTROLLER_VARIANTS, compare, write_comparison
 
     sc = replace(load_scenario("panda-wall"), duration=1.0)
-    results = compare(sc, CONTROLLER_VARIANTS)
+    variants = [v for v in CONTROLLER_VARIANTS if v != "pd-joint"]  # the haptic arm and the Panda differ
+    results = compare(sc, variants)
     assert all(r.status == "finished" for r in results.values())
     # P+D uses phi as K_p: with the error still small after 1 s both laws are nearly linear
     e = {k: position_error(r.trajectory)[-1] for k, r in results.items()}

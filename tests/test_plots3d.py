@@ -135,6 +135,9 @@ def make_run(axes: tuple[str, ...] = ("x", "y", "z"), rows: int = 300, t_end: fl
     values["dissipation_remote"] = np.abs(np.sin(t))
     values["local_manip_det"] = 0.01 + 0.005 * np.sin(t) ** 2
     values["remote_manip_det"] = 0.02 + 0.005 * np.cos(t) ** 2
+    values["channel_energy"] = 0.5 + 0.1 * np.sin(t)
+    values["observed_energy_local"] = 0.2 + 0.1 * np.sin(t)
+    values["observed_energy_remote"] = 0.3 + 0.1 * np.cos(t)
     parts = [1.0 * np.exp(-0.3 * t), 0.2 * (1 + np.sin(t)), 0.1 * np.exp(-t), 0.05 + 0 * t]
     values["lyapunov"] = sum(parts)
     put("lyapunov_v", np.column_stack(parts))

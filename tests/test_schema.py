@@ -139,6 +139,9 @@ def _samples(tmp_path):
         "controller": {
             "npd": {"phi": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24},
             "pd": {"kp": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24},
+            "wave": {"sigma_local": 1.86, "sigma_remote": 6.24},
+            "tdpa": {"phi": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24, ALSO: {"solver.method": "rk4"}},
+            "pd-joint": {"kp": 10.0, "sigma_local": 1.86, "sigma_remote": [6.24, 6.24], ALSO: _SAME_JOINTS},
         },
         "environment": {
             "none": {},
@@ -154,9 +157,20 @@ def _samples(tmp_path):
 
 
 def _with(path: str, table: dict) -> dict:
+    """The base scenario with ``table`` at ``path``; a sample's ``ALSO`` entry holds the other
+    fields its kind needs (dotted paths: a TDPA controller needs RK4, joint-space P+d a pair with
+    the same joints and no sub-task)."""
     raw = _raw()
+    table = dict(table)
+    for other, value in table.pop(ALSO, {}).items():
+        _set(raw, other, value)
     _set(raw, path, table)
     return raw
+
+
+ALSO = "__also__"
+_SAME_JOINTS = {"remote.link_lengths": [0.38, 0.38], "remote.link_masses": [0.3, 0.3], "remote.q0": [0.5, 1.0],
+                "remote.qd0": [0.0, 0.0], "subtask": {"kind": "none"}}
 
 
 def _each_sample(tmp_path):

@@ -517,6 +517,7 @@ def _cmd_compare(args) -> int:
         tr = res.trajectory
         err = float("nan") if not len(tr) else float(position_error(tr)[-1])
         print(f"  {name:14s} {res.message}; final |X_l - X_r| = {err * 1e3:.3f} mm")
+    print((Path(args.out) / "comparison.md").read_text(encoding="utf-8"), end="")
     print(f"  wrote {len(paths)} files to {args.out}/")
     return 0
 
@@ -651,9 +652,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     cp = sub.add_parser("compare", help="one scenario under several controllers, figures overlaid",
                         epilog=_examples(
-                            "bilateral compare paper-s1 --controllers npd,pd,npd-nosubtask --out runs/cmp"))
+                            "bilateral compare paper-s1 --controllers npd,pd,wave,tdpa --out runs/cmp",
+                            "bilateral compare paper-s3 --controllers npd,wave,tdpa --out runs/cmp-wall"))
     cp.add_argument("scenario", help=scenario_help)
-    cp.add_argument("--controllers", default="npd,pd", help="comma-separated: npd, pd, npd-nosubtask")
+    cp.add_argument("--controllers", default="npd,pd",
+                    help="comma-separated: npd, pd, npd-nosubtask, wave, tdpa, pd-joint (same joints on both sides)")
     cp.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field")
     cp.add_argument("--out", required=True, help="output folder")
     cp.add_argument("--duration", type=float, help="override the duration [s]")

@@ -1,5 +1,6 @@
-"""One scenario under several controllers: the nP+D law, the classical P+D law and the
-nP+D law without the remote sub-task, run side by side and overlaid in figures.
+"""One scenario under several controllers: the nP+D law, the classical P+D law, the nP+D law
+without the remote sub-task and the field's baselines (wave variables, TDPA, joint-space P+d),
+run side by side under the same delays, saturation and contact, overlaid in figures and tabled.
 
 :func:`controller_variant` derives a variant of a scenario, :func:`compare` runs a list of
 variants (a pure library call) and :func:`write_comparison` writes, into one directory, a
@@ -13,6 +14,7 @@ overlaid figures and ``comparison.json``::
         compare_error.png       |X_l - X_r| against t (log scale)
         compare_torques.png     applied torque of every joint, with the +-B_i limits
         compare_lyapunov.png    V(t)
+        comparison.md           the metrics table (bilateral.metrics.TrackingMetrics)
         comparison.json         one entry per controller
 
 The figures are drawn by :mod:`bilateral.plots.compare` (imported only when figures are
@@ -22,6 +24,7 @@ as far as it got; its end is marked with a cross.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
@@ -35,12 +38,14 @@ __all__ = [
     "CONTROLLER_VARIANTS",
     "compare",
     "comparison_entry",
+    "comparison_table",
     "controller_variant",
+    "pd_joint_stiffness",
     "write_comparison",
 ]
 
 #: Names accepted by :func:`controller_variant`.
-CONTROLLER_VARIANTS = ("npd", "pd", "npd-nosubtask")
+CONTROLLER_VARIANTS = ("npd", "pd", "npd-nosubtask", "wave", "tdpa", "pd-joint")
 
 
 # ----------------------------------------------------------------------------- variants
@@ -64,6 +69,16 @@ def controller_variant(sc: Scenario, name: str) -> Scenario:
         ``"npd-nosubtask"``
             The ``"npd"`` variant with the remote sub-task removed
             (``SubtaskSpec("none")``).
+        ``"wave"``
+            Wave variables (:mod:`bilateral.controllers.baselines`) with the scenario file's
+            defaults (``b = 2`` N s/m, remote PD 20 N/m and 2 N s/m, drift correction 1 1/s) and
+            the ``sqrt(1 - d')`` scaling, or none over a packet ``network`` channel.
+        ``"tdpa"``
+            The time-domain passivity approach around the P+D coupling ``K_p e`` with the
+            ``"npd"`` variant's ``phi``, run with fixed-step RK4 (``solver.method = "rk4"``).
+        ``"pd-joint"``
+            Joint-space P+d with :func:`pd_joint_stiffness` and no sub-task; refused
+            (:class:`bilateral.scenario.ScenarioError`) for robots with different joint counts.
 
         The damping ``sigma_local``/``sigma_remote`` [N m s/rad], the robots, channel,
         operator, environment, solver and name are those of ``sc``.
@@ -88,7 +103,32 @@ def controller_variant(sc: Scenario, name: str) -> Scenario:
         return replace(sc, controller=npd)
     if name == "pd":
         return replace(sc, controller=replace(npd, kind="pd", shaping=LINEAR, b=1.0))
-    return replace(sc, controller=npd, subtask=SubtaskSpec("none"))
+    if name == "npd-nosubtask":
+        return replace(sc, controller=npd, subtask=SubtaskSpec("none"))
+    # the baseline schemes, through the scenario parser: their defaults and checks are the file's
+    damping = {"sigma_local": list(c.sigma_local), "sigma_remote": list(c.sigma_remote)}
+    if name == "wave":
+        from bilateral.live.netem import NetworkDelay
+
+        packets = any(isinstance(d, NetworkDelay) for d in (sc.forward, sc.backward))
+        return sc.with_changes({"controller": {"kind": "wave", **damping, "scaling": "none" if packets else
+                                               "time-varying"}})
+    if name == "tdpa":
+        return sc.with_changes({"controller": {"kind": "tdpa", "phi": list(npd.phi), "shaping": LINEAR, **damping},
+                                "solver.method": "rk4", "solver.step": None})
+    return sc.with_changes({"controller": {"kind": "pd-joint", "kp": pd_joint_stiffness(sc), **damping},
+                            "subtask": {"kind": "none"}})
+
+
+def pd_joint_stiffness(sc: Scenario, fraction: float = 0.5) -> float:
+    """The joint stiffness ``K`` [N m/rad] of the ``"pd-joint"`` variant: ``fraction`` of the
+    largest ``K`` that Nuno et al.'s condition ``4 B_l B_r > (T_l^2 + T_r^2) K^2`` allows with the
+    scenario's smallest damping and largest delays (10 N m/rad without delay)."""
+    c = sc.controller
+    t2 = sc.forward.bounds(sc.duration).maximum ** 2 + sc.backward.bounds(sc.duration).maximum ** 2
+    if t2 == 0:
+        return 10.0
+    return float(fraction * math.sqrt(4.0 * min(c.sigma_local) * min(c.sigma_remote) / t2))
 
 
 def compare(sc: Scenario, names: Sequence[str], *, progress: bool | None = False) -> dict[str, RunResult]:
@@ -179,7 +219,43 @@ def comparison_entry(summary: Mapping, scenario: Scenario) -> dict:
         "certificate_holds": holds,
         "controller": {"kind": c.kind, "phi": list(c.phi), "shaping": c.shaping, "b": c.b},
         "subtask": scenario.subtask.kind,
+        "tracking": summary.get("tracking"),
     }
+
+
+#: The columns of ``comparison.md``: (title, key of ``tracking`` or of the entry, scale, format).
+TABLE_COLUMNS = (
+    ("RMS ‖X_l(t−d)−X_r‖ [mm]", "rms_tracking_error", 1e3, "{:.2f}"),
+    ("RMS ‖X_l−X_r‖ [mm]", "rms_position_error", 1e3, "{:.2f}"),
+    ("steady-state [mm]", "steady_state_error", 1e3, "{:.3g}"),
+    ("force tracking RMS [N]", "force_tracking_rms", 1.0, "{:.3g}"),
+    ("energy generated [J]", "energy_generated", 1.0, "{:.3g}"),
+    ("min observed energy [J]", "observed_energy_min", 1.0, "{:.3g}"),
+    ("peak τ local/remote [N m]", "torque_peak", 1.0, "{:.3g}"),
+    ("saturated [%]", "max_saturated_fraction", 100.0, "{:.1f}"),
+    ("t to 1 mm [s]", "time_to_converge_1mm", 1.0, "{:.2f}"),
+)
+
+
+def comparison_table(entries: Mapping[str, Mapping]) -> str:
+    """A Markdown table of :func:`comparison_entry` values, one row per controller (``—``: not
+    defined, e.g. force tracking without contact, or a run without samples)."""
+    def cell(entry: Mapping, key: str, scale: float, fmt: str) -> str:
+        tr = entry.get("tracking") or {}
+        if key == "observed_energy_min":
+            lo, hi = tr.get("observed_energy_min_local"), tr.get("observed_energy_min_remote")
+            return "—" if lo is None or hi is None else fmt.format(min(lo, hi))
+        if key == "torque_peak":
+            vals = [tr.get("torque_peak_local"), tr.get("torque_peak_remote")]
+            return "—" if None in vals else "/".join(fmt.format(v) for v in vals)
+        v = tr.get(key, entry.get(key))
+        return "—" if v is None else fmt.format(scale * v)
+
+    head = "| controller | status | " + " | ".join(c[0] for c in TABLE_COLUMNS) + " | certificate |"
+    rule = "|" + "---|" * (len(TABLE_COLUMNS) + 3)
+    rows = [f"| {name} | {e['status']} | " + " | ".join(cell(e, *c[1:]) for c in TABLE_COLUMNS)
+            + f" | {'holds' if e['certificate_holds'] else 'no'} |" for name, e in entries.items()]
+    return "\n".join([head, rule, *rows]) + "\n"
 
 
 def write_comparison(sc: Scenario, results: Mapping[str, RunResult], out_dir: str | Path, *,
@@ -246,6 +322,8 @@ def write_comparison(sc: Scenario, results: Mapping[str, RunResult], out_dir: st
             written += [out / p.name for p in figs]
             report["figures"] = [p.name for p in figs]
             report["figure_seconds"] = time.perf_counter() - t0
+        (tmp / "comparison.md").write_text(comparison_table(entries), encoding="utf-8")
+        written.append(out / "comparison.md")
         write_json(report, tmp / "comparison.json")
         written.append(out / "comparison.json")
     return written

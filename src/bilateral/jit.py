@@ -41,6 +41,7 @@ PACKAGE_ROOT = Path(__file__).resolve().parent
 COMPILED_MODULES = (
     "actuators.py",
     "channel.py",
+    "controllers/baselines.py",
     "controllers/npd.py",
     "expression.py",
     "forces.py",

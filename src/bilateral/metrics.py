@@ -13,7 +13,15 @@ and a sweep's row (:func:`bilateral.sweep.evaluate_point`) both read them from
 * the largest dissipation term ``max_t max_i |(M zetadot + C zeta)_i|`` of the remote robot
   [N m] over the finite samples (Remark 5);
 * the Theorem 1 certificate with that dissipation (``phi_diss`` of condition (38)); a run
-  without samples is certified without it (``phi_diss = 0``).
+  without samples is certified without it (``phi_diss = 0``); the baseline schemes get their
+  own conditions (:func:`bilateral.stability.certify`);
+* the comparison metrics of every scheme (:class:`TrackingMetrics`): RMS of the tracking error
+  ``||X_l(t - d_l(t)) - X_r(t)||`` (the remote following what it was sent) and of
+  ``||X_l - X_r||``, the steady-state error (mean over the last :data:`STEADY_FRACTION` of the
+  run), the force tracking in contact (RMS of ``||F_op + F_env||`` over the samples in contact:
+  0 when the remote pushes on the wall exactly as the operator pushes), the energy the channel
+  generated (``max(0, -min_t E_ch)``, 0 for a passive two-port), the smallest observed energies
+  of the passivity observers, and peak and RMS applied torques per robot.
 """
 
 from __future__ import annotations
@@ -27,9 +35,80 @@ from bilateral.sim.run import RunResult
 from bilateral.sim.trajectory import position_error
 from bilateral.stability import Certificate, certify
 
-__all__ = ["CONVERGENCE_RADIUS", "RunMetrics", "run_metrics", "time_to_converge"]
+__all__ = ["CONVERGENCE_RADIUS", "STEADY_FRACTION", "RunMetrics", "TrackingMetrics", "delayed_tracking_error",
+           "run_metrics", "time_to_converge", "tracking_metrics"]
 
 CONVERGENCE_RADIUS = 1e-3  # m
+STEADY_FRACTION = 0.1  # the last tenth of the run is its steady state
+
+
+@dataclass(frozen=True)
+class TrackingMetrics:
+    """How well a scheme teleoperates (module docstring); units m, N, J, N m.
+
+    ``force_tracking_rms`` is None without contact samples; ``torque_peak_*`` and
+    ``torque_rms_*`` are over all joints of that robot and all samples of the applied torque."""
+
+    rms_tracking_error: float
+    rms_position_error: float
+    steady_state_error: float
+    force_tracking_rms: float | None
+    contact_fraction: float
+    channel_energy_min: float
+    energy_generated: float
+    observed_energy_min_local: float
+    observed_energy_min_remote: float
+    torque_peak_local: float
+    torque_peak_remote: float
+    torque_rms_local: float
+    torque_rms_remote: float
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def delayed_tracking_error(tr) -> np.ndarray:
+    """``||X_l(t - d_l(t)) - X_r(t)||`` [m] at every sample: the local position the remote was
+    sent, linearly interpolated in the recorded ``X_l`` (held at its first value before 0)."""
+    t = tr.t
+    axes = [c[len("local_"):] for c in tr.columns if c in ("local_x", "local_y", "local_z")]
+    s = t - np.asarray(tr["d_forward"], dtype=float)
+    sq = np.zeros(len(t))
+    for a in axes:
+        xl = np.interp(s, t, np.asarray(tr[f"local_{a}"], dtype=float))
+        sq += (xl - np.asarray(tr[f"remote_{a}"], dtype=float)) ** 2
+    return np.sqrt(sq)
+
+
+def tracking_metrics(result: RunResult) -> TrackingMetrics:
+    """The comparison metrics of a run with at least one sample (module docstring)."""
+    sc = result.scenario
+    if sc is None:
+        raise ValueError("tracking_metrics: the RunResult carries no scenario (expected one from simulate)")
+    tr = result.trajectory
+    err = position_error(tr)
+    z = sc.task_dim
+    fop = np.column_stack([tr[f"operator_f{a}"] for a in sc.task_axes]).reshape(len(tr), z)
+    fenv = np.column_stack([tr[f"env_f{a}"] for a in sc.task_axes]).reshape(len(tr), z)
+    contact = np.asarray(tr["penetration"], dtype=float) > 0.0
+    force = np.linalg.norm(fop + fenv, axis=1)
+    steady = err[int(len(err) * (1.0 - STEADY_FRACTION)):]
+    tau_l = np.abs(tr.block("local_tau", sc.local.dof))
+    tau_r = np.abs(tr.block("remote_tau", sc.remote.dof))
+    ech = np.asarray(tr["channel_energy"], dtype=float)
+    return TrackingMetrics(
+        rms_tracking_error=float(np.sqrt(np.mean(delayed_tracking_error(tr) ** 2))),
+        rms_position_error=float(np.sqrt(np.mean(err ** 2))),
+        steady_state_error=float(np.mean(steady)) if steady.size else float(err[-1]),
+        force_tracking_rms=float(np.sqrt(np.mean(force[contact] ** 2))) if contact.any() else None,
+        contact_fraction=float(contact.mean()),
+        channel_energy_min=float(np.min(ech)),
+        energy_generated=float(max(0.0, -np.min(ech))),
+        observed_energy_min_local=float(np.min(tr["observed_energy_local"])),
+        observed_energy_min_remote=float(np.min(tr["observed_energy_remote"])),
+        torque_peak_local=float(tau_l.max()), torque_peak_remote=float(tau_r.max()),
+        torque_rms_local=float(np.sqrt(np.mean(tau_l ** 2))), torque_rms_remote=float(np.sqrt(np.mean(tau_r ** 2))),
+    )
 
 
 def time_to_converge(t: np.ndarray, err: np.ndarray, radius: float = CONVERGENCE_RADIUS) -> float | None:
@@ -78,6 +157,8 @@ class RunMetrics:
         ``max_t (V(t) - min_{s <= t} V(s))`` [J].
     max_dissipation_remote : float or None
         Largest finite sample of ``dissipation_remote`` [N m].
+    tracking : TrackingMetrics or None
+        The comparison metrics (None without samples).
     certificate : Certificate
         Theorem 1 with ``dissipation = {"local": 0, "remote": max_dissipation_remote}``.
     """
@@ -92,6 +173,7 @@ class RunMetrics:
     saturated_any_remote: float | None
     lyapunov_largest_increase: float | None
     max_dissipation_remote: float | None
+    tracking: TrackingMetrics | None
     certificate: Certificate
 
 
@@ -112,7 +194,7 @@ def run_metrics(result: RunResult) -> RunMetrics:
         raise ValueError("run_metrics: the RunResult carries no scenario (expected one from simulate)")
     tr = result.trajectory
     if len(tr) == 0:
-        return RunMetrics(0, None, None, None, None, None, None, None, None, None, certify(sc))
+        return RunMetrics(0, None, None, None, None, None, None, None, None, None, None, certify(sc))
     err = position_error(tr)
     sat_l = np.abs(tr.block("local_tau_cmd", sc.local.dof)) > np.asarray(sc.local.torque_limit)
     sat_r = np.abs(tr.block("remote_tau_cmd", sc.remote.dof)) > np.asarray(sc.remote.torque_limit)
@@ -130,5 +212,6 @@ def run_metrics(result: RunResult) -> RunMetrics:
         saturated_any_remote=float(np.any(sat_r, axis=1).mean()),
         lyapunov_largest_increase=largest_increase(tr["lyapunov"]),
         max_dissipation_remote=diss,
+        tracking=tracking_metrics(result),
         certificate=certify(sc, dissipation={"local": 0.0, "remote": diss}),
     )

@@ -189,8 +189,10 @@ def _netem():
 class ControllerSpec:
     """The control law: ``"npd"`` (eq. 7) with ``phi`` per task axis [N/m], shaping ``P`` and
     its amplitude ``b``; or ``"pd"``, the classical task-space P+D law ``tau = -Theta - J^T K_p e
-    - Sigma phi``, stored as ``phi = K_p`` [N/m] with a linear ``P`` (shaping ``"linear"``).
-    Damping ``sigma_local``/``sigma_remote`` per joint [N m s/rad]."""
+    - Sigma phi``, stored as ``phi = K_p`` [N/m] with a linear ``P`` (shaping ``"linear"``); or a
+    baseline scheme of :mod:`bilateral.controllers.baselines`: ``"wave"`` (``phi`` = 0), ``"tdpa"``
+    (eq. 7's coupling with ``phi``, ``P``, ``b``, made passive) or
+    ``"pd-joint"`` (``phi`` = 0). Damping ``sigma_local``/``sigma_remote`` per joint [N m s/rad]."""
 
     kind: str
     phi: tuple[float, ...]
@@ -198,6 +200,14 @@ class ControllerSpec:
     b: float
     sigma_local: tuple[float, ...]
     sigma_remote: tuple[float, ...]
+    # the baseline schemes (bilateral.controllers.baselines); unused by "npd" and "pd"
+    wave_impedance: float = 0.0  # "wave": b [N s/m]
+    drift_gain: float = 0.0  # "wave": rate of the drift correction of the remote command [1/s]
+    remote_kp: float = 0.0  # "wave": the remote PD tracking the velocity command [N/m]
+    remote_kd: float = 0.0  # [N s/m]
+    wave_scaling: str = "time-varying"  # "wave": "time-varying" (sqrt(1 - d')) or "none"
+    energy_margin: float = 0.0  # "tdpa": the passivity controller's margin eps [J]
+    joint_kp: float = 0.0  # "pd-joint": the joint stiffness K [N m/rad]
 
 
 @dataclass(frozen=True)
@@ -301,6 +311,21 @@ def parse_scenario(raw: dict, *, source: str = "", base_dir: Path | None = None)
     sc = Scenario(top["name"], top["duration"], top["seed"], top["solver"], top["local"], top["remote"],
                   forward, backward, top["controller"], top["subtask"],
                   operator["x"], operator["y"], top["environment"], source, operator["z"], top["network"])
+    if sc.controller.kind == "pd-joint" and sc.subtask.kind != "none":
+        raise ScenarioError(f'subtask.kind = {sc.subtask.kind!r}: expected "none" with controller.kind = "pd-joint" '
+                            "(joint-space P+d couples every joint of the remote robot to the local one: no null "
+                            "space is left for a sub-task)")
+    if (sc.controller.kind == "wave" and sc.controller.wave_scaling == "time-varying"
+            and any(isinstance(d, NetworkDelay) for d in (forward, backward))):
+        raise ScenarioError('controller.scaling = "time-varying": expected "none" with a "network" channel (a held '
+                            "packet's delay grows at rate 1, where sqrt(1 - d') closes the channel, and drops at each "
+                            "arrival: the scaling is for continuous delays; over packets the waves are held as they "
+                            "arrive)")
+    if sc.controller.kind == "tdpa" and sc.solver.method != "rk4":
+        raise ScenarioError(f'solver.method = {sc.solver.method!r}: expected "rk4" with controller.kind = "tdpa" '
+                            "(its passivity controller switches with the sign of each port's power, and the "
+                            "adaptive method's steps collapse there: 1.5 million steps for 20 s of paper-s1); "
+                            'set solver.method = "rk4"')
     _warn_likely_slips(sc)
     return sc
 

@@ -962,6 +962,34 @@ def _inside_urdf_limits(q0: tuple[float, ...], scope: Scope) -> None:
         raise ScenarioError(f"{scope.at('q0')} = {list(q0)}: {exc}") from None
 
 
+_SIGMA_LOCAL = Field("sigma_local", PerItem(PER_LOCAL_JOINT, lo=0.0, lo_open=True, unit="N m s/rad"),
+                     "joint damping Sigma_l (B_l) of the local robot")
+_SIGMA_REMOTE = Field("sigma_remote", PerItem(PER_REMOTE_JOINT, lo=0.0, lo_open=True, unit="N m s/rad"),
+                      "joint damping Sigma_r (B_r) of the remote robot")
+
+
+def _build_wave_controller(values: dict, scope: Scope):
+    """The wave scheme (no task-space proportional gain: ``phi`` = 0)."""
+    from bilateral.scenario import ControllerSpec
+
+    return ControllerSpec(**values, phi=(0.0,) * len(scope.ctx.axes), shaping=LINEAR, b=1.0)
+
+
+def _build_pd_joint_controller(values: dict, scope: Scope):
+    from bilateral.scenario import ControllerSpec
+
+    return ControllerSpec(**values, phi=(0.0,) * len(scope.ctx.axes), shaping=LINEAR, b=1.0)
+
+
+def _same_joints(c: Any, scope: Scope) -> None:
+    """Joint-space P+d couples joint i of one robot to joint i of the other."""
+    n, m = scope.ctx.local.dof, scope.ctx.remote.dof
+    if n != m:
+        fail(scope.at("kind"), "pd-joint", f"two robots with the same number of joints (local {n}, remote {m}): "
+             "joint-space P+d couples q_l,i to q_r,i, which a heterogeneous pair does not have; use a task-space "
+             'scheme ("npd", "pd", "wave", "tdpa")')
+
+
 def _build_urdf_robot(values: dict, scope: Scope):
     from bilateral.scenario import UrdfRobotSpec
 
@@ -1180,6 +1208,38 @@ _declare(
             Field("sigma_remote", PerItem(PER_REMOTE_JOINT, lo=0.0, lo_open=True, unit="N m s/rad"),
                   "joint damping Sigma_r of the remote robot"),
         ), build=_scenario_class("ControllerSpec"), fixed={"shaping": LINEAR, "b": 1.0}),
+        Kind("wave", "wave variables in the task space (Niemeyer & Slotine 1991) with the time-varying-delay "
+             "scaling (Lozano, Chopra & Spong 2002), a remote PD on the velocity command and the drift correction "
+             "of Chopra, Spong & Lozano (2006)", (
+            Field("impedance", Number(lo=0.0, lo_open=True, unit="N s/m"), "wave impedance b",
+                  attr="wave_impedance", default=2.0),
+            Field("drift_gain", Number(lo=0.0, unit="1/s"),
+                  "rate at which the remote command is drawn to X_l(t - d_l) (0: no drift correction)", default=1.0),
+            Field("remote_kp", Number(lo=0.0, lo_open=True, unit="N/m"), "remote PD: stiffness tracking X_rd",
+                  default=20.0),
+            Field("remote_kd", Number(lo=0.0, unit="N s/m"), "remote PD: damping tracking Xd_rd", default=2.0),
+            Field("scaling", Choice({"time-varying": "u_r(t) = sqrt(1 - d_l'(t)) u_l(t - d_l): passive for d' < 1",
+                                     "none": "u_r(t) = u_l(t - d_l): the constant-delay channel"},
+                                    title="wave scalings"), "the received waves' scaling", attr="wave_scaling",
+                  default="time-varying"),
+            _SIGMA_LOCAL, _SIGMA_REMOTE,
+        ), build=_build_wave_controller),
+        Kind("tdpa", "the time-domain passivity approach (Ryu, Artigas & Preusche 2010) around eq. (7)'s coupling "
+             "phi P(e): passivity observers on each side, a variable damper when the observed energy runs out", (
+            Field("phi", PerItem(PER_TASK_AXIS, lo=0.0, lo_open=True, unit="N/m"), "proportional gain Phi"),
+            Field("shaping", Choice({"atan": "P(e) = b atan(e)", "tanh": "P(e) = b tanh(e)",
+                                     LINEAR: "P(e) = e (classical P+D)"}, title="TDPA couplings"),
+                  "the function P", default=LINEAR),
+            Field("b", Number(lo=0.0, lo_open=True, hi=1.0), "amplitude of P (atan, tanh)", default=1.0),
+            Field("energy_margin", Number(lo=0.0, lo_open=True, unit="J"),
+                  "the observed energy below which the damper acts", default=0.01),
+            _SIGMA_LOCAL, _SIGMA_REMOTE,
+        ), build=_scenario_class("ControllerSpec")),
+        Kind("pd-joint", "joint-space P+d (Nuno, Ortega, Barabanov & Basanez 2008): tau = G - K (q - q_peer(t - d)) "
+             "- B qd, for two robots with the same joints and no sub-task", (
+            Field("kp", Number(lo=0.0, lo_open=True, unit="N m/rad"), "joint stiffness K", attr="joint_kp"),
+            _SIGMA_LOCAL, _SIGMA_REMOTE,
+        ), build=_build_pd_joint_controller, check=_same_joints),
     )),
     TableSchema("subtask", "sub-task costs", "subtask", kind_attr="kind", kinds=(
         Kind("quadratic", "f = 1/2 q^T Q q + c^T q", (

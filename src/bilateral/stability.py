@@ -221,6 +221,10 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: s
         fixed[r.name] = _fixed_bound(r, T, n_max)
     sampled = [r.name for r in robots if r.bounds_kind == "sampled"]
     caveat = (f" (model bounds of {' and '.join(sampled)} sampled, not proven: not a proof)" if sampled else "")
+    if c.kind in ("wave", "tdpa", "pd-joint"):
+        gravity = [cd for cd in conditions if cd.name.startswith("gravity")]
+        cert = _certify_baseline(sc, T, dl, dr, robots, gravity, gravity_fail)
+        return replace(cert, verdict=cert.verdict + caveat, proof=not sampled)
     if c.kind == "pd":
         pd = _certify_pd(sc, T, dl, dr, phi_max, robots, conditions, gravity_fail)
         return replace(pd, verdict=pd.verdict + caveat, proof=not sampled)
@@ -307,6 +311,64 @@ def _certify_pd(sc, T, dl, dr, kp_max, robots, conditions, gravity_fail) -> Cert
     }
     return Certificate(sc.name, holds and not gravity_fail, verdict, T, dl.maximum, dr.maximum, float("inf"),
                        kp_max, robots, tuple(conditions), quantities)
+
+
+def _certify_baseline(sc, T, dl, dr, robots, conditions, gravity_fail) -> Certificate:
+    """The baseline schemes' own conditions (:mod:`bilateral.controllers.baselines`), beside the
+    gravity conditions that gravity compensation needs.
+
+    * ``"wave"``: the scattering channel is passive for any constant delay (Anderson & Spong
+      1989) and, with the ``sqrt(1 - d')`` scaling, for any delay with ``d' < 1`` (Lozano, Chopra &
+      Spong 2002): ``max |d_k'| < 1``; without the scaling only constant delays (``max |d'| = 0``).
+      The drift correction (``drift_gain > 0``) feeds positions around the channel and is outside
+      that argument: stated, not certified.
+    * ``"tdpa"``: passive by construction for any bounded delay (Ryu, Artigas & Preusche 2010):
+      the passivity controllers keep both observed energies >= 0; no condition on the gains.
+    * ``"pd-joint"``: ``4 B_l B_r > (T_l^2 + T_r^2) K^2`` with ``B_k`` the smallest joint
+      damping, ``T_k`` the largest delays and ``K`` the joint stiffness (Nuno, Basanez, Ortega &
+      Spong 2009, Proposition 1, the variable-delay form of Nuno et al. 2008).
+    """
+    c = sc.controller
+    conditions = list(conditions)
+    drift_note = ""
+    if c.kind == "wave":
+        scaled = c.wave_scaling == "time-varying"
+        for name, d in (("forward", dl), ("backward", dr)):
+            if scaled:
+                conditions.append(Condition(f"(wave) {name} delay rate", "max |d'| < 1 (Lozano, Chopra & Spong 2002)",
+                                            d.max_rate, "<=", 1.0, d.max_rate < 1.0,
+                                            "the scaled wave channel is passive while the delay grows slower than "
+                                            "time"))
+            else:
+                conditions.append(Condition(f"(wave) {name} delay constant", "max |d'| = 0 (Anderson & Spong 1989)",
+                                            d.max_rate, "<=", 0.0, d.max_rate == 0.0,
+                                            "without the sqrt(1 - d') scaling the channel is passive for constant "
+                                            "delays only"))
+        if c.drift_gain > 0:
+            drift_note = (f"; the drift correction (drift_gain = {c.drift_gain:g} 1/s) is outside the passivity "
+                          "argument")
+        scheme = "wave channel passive"
+    elif c.kind == "tdpa":
+        scheme = "passive by construction (the observers' energies are kept >= 0 for any bounded delay)"
+    else:
+        b_l, b_r = min(c.sigma_local), min(c.sigma_remote)
+        bound = (dl.maximum ** 2 + dr.maximum ** 2) * c.joint_kp ** 2
+        conditions.append(Condition("(P+d) damping", "4 B_l B_r > (T_l^2 + T_r^2) K^2 (Nuno et al. 2009)",
+                                    4 * b_l * b_r, ">=", bound, 4 * b_l * b_r > bound,
+                                    f"B_l = {b_l:g}, B_r = {b_r:g} N m s/rad, T_l = {dl.maximum:.4g} s, "
+                                    f"T_r = {dr.maximum:.4g} s, K = {c.joint_kp:g} N m/rad"))
+        scheme = "joint-space P+d damping condition holds"
+    holds = all(cd.holds for cd in conditions if cd.required)
+    if gravity_fail:
+        verdict = "gravity compensation cannot hold the arms: " + "; ".join(gravity_fail)
+    elif holds:
+        verdict = scheme + drift_note
+    else:
+        verdict = f"{c.kind}: not certified: " + ", ".join(cd.name for cd in conditions if not cd.holds) + " fail(s)"
+    quantities = {"T": T, "kind": c.kind, "delay_method": {"forward": dl.method, "backward": dr.method},
+                  "delay_rate_max": {"forward": dl.max_rate, "backward": dr.max_rate}}
+    return Certificate(sc.name, holds and not gravity_fail, verdict, T, dl.maximum, dr.maximum, float("inf"),
+                       max(c.phi), robots, tuple(conditions), quantities)
 
 
 def tune(sc: Scenario, margin: float = 0.05, bounds: str = "proven") -> tuple[Scenario, Certificate]:

@@ -62,6 +62,8 @@ def summarize(result: RunResult) -> dict:
         "lyapunov_final": float(tr["lyapunov"][-1]),
         "lyapunov_largest_increase": metrics.lyapunov_largest_increase,
         "max_dissipation_remote": metrics.max_dissipation_remote,
+        "controller": sc.controller.kind,
+        "tracking": metrics.tracking.to_dict() if metrics.tracking is not None else None,
         "certificate": metrics.certificate.to_dict(),
     }
     return out

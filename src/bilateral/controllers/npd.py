@@ -13,7 +13,7 @@ import numpy as np
 from bilateral.jit import njit
 from bilateral.shaping import ALL_SHAPING_CODES, shape_value
 
-__all__ = ["npd_torque", "npd_torque_numpy"]
+__all__ = ["npd_torque", "npd_torque_numpy", "task_space_torque"]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -53,10 +53,19 @@ def npd_torque(M, C, G, J, zeta, zetad, qd, e, phi, shaping_code, b, sigma, tau_
     float
         ``max_i |(M zetadot + C zeta)_i|`` [N m], the dissipation term of Remark 5.
     """
-    n = qd.shape[0]
-    z = e.shape[0]
-    for j in range(z):
+    for j in range(e.shape[0]):
         coord[j] = phi[j] * shape_value(shaping_code, b, e[j])
+    return task_space_torque(M, C, G, J, zeta, zetad, qd, coord, sigma, tau_cmd)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def task_space_torque(M, C, G, J, zeta, zetad, qd, coord, sigma, tau_cmd):
+    """``tau = -Theta - J^T coord - Sigma (qd - zeta)`` (eq. 7 with any task-space coupling force
+    ``coord`` [N]: ``Phi P(e)`` for nP+D, the baseline schemes' own in
+    :mod:`bilateral.controllers.baselines`), ``-Theta = M zetadot + C zeta + G`` (eq. 6).
+    Arguments as :func:`npd_torque`; returns the dissipation term of Remark 5 [N m]."""
+    n = qd.shape[0]
+    z = coord.shape[0]
     diss = 0.0
     for i in range(n):
         mz = 0.0

@@ -320,6 +320,10 @@ class Side:
 
         if which not in SIDES:
             raise ValueError(f"side {which!r}: expected one of {SIDES}")
+        if sc.controller.kind not in ("npd", "pd"):
+            raise ValueError(f"controller.kind = {sc.controller.kind!r}: expected \"npd\" or \"pd\" on a live side "
+                             "(the baseline schemes run offline: their signals, waves or energies, are not in the "
+                             "live packets)")
         plan = compile_plan(sc.with_changes({"solver.method": "auto"}))  # gains and models only
         self.which, self.h, self.t = which, 1.0 / rate, 0.0
         self.is_remote = which == "remote"

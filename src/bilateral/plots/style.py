@@ -81,8 +81,9 @@ STATUS_COLORS = {"converged": "#2ca02c", "bounded": "#f0b400", "diverged": "#d62
 THEOREM_COLOR = "#1f4e99"
 #: Colour of each known controller in the comparison figures; others cycle through
 #: :data:`EXTRA_COLORS`.
-CONTROLLER_COLORS = {"npd": "tab:blue", "pd": "tab:red", "npd-nosubtask": "tab:green"}
-EXTRA_COLORS = ("tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+CONTROLLER_COLORS = {"npd": "tab:blue", "pd": "tab:red", "npd-nosubtask": "tab:green", "wave": "tab:purple",
+                     "tdpa": "tab:orange", "pd-joint": "tab:brown"}
+EXTRA_COLORS = ("tab:pink", "tab:olive", "tab:cyan", "tab:gray")
 #: Colour map of the numeric sweep heatmaps.
 SEQUENTIAL_CMAP = "viridis"
 #: Grid opacity.

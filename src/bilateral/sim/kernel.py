@@ -26,7 +26,16 @@ import numpy as np
 
 from bilateral.actuators import saturate_into
 from bilateral.channel import delay_value_into
-from bilateral.controllers.npd import npd_torque
+from bilateral.controllers.baselines import (
+    CTRL_NPD,
+    CTRL_PD_JOINT,
+    CTRL_WAVE,
+    delay_rate,
+    passivity_gate,
+    wave_local,
+    wave_remote,
+)
+from bilateral.controllers.npd import npd_torque, task_space_torque
 from bilateral.forces import force_value, wall_force
 from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
@@ -120,6 +129,36 @@ def gram_determinant(J):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def history_interval(t_grid, nstep, s):
+    """The grid interval ``k`` whose cubic Hermite interpolant the delay line evaluates at ``s``:
+    ``t_k <= s < t_{k+1}``, ``k <= nstep - 1`` (the last completed interval past ``t_nstep``),
+    for ``t_grid[0] < s`` and ``nstep >= 1``."""
+    if s >= t_grid[nstep]:
+        return nstep - 1
+    # a guess from the first step (exact on a uniform grid), then bisection (adaptive steps)
+    h0 = t_grid[1] - t_grid[0]
+    k = int((s - t_grid[0]) / h0)
+    k = min(k, nstep - 1)
+    k = max(k, 0)
+    if not (t_grid[k] <= s < t_grid[k + 1]):
+        if k > 0 and t_grid[k - 1] <= s < t_grid[k]:
+            k -= 1
+        elif k < nstep - 1 and t_grid[k + 1] <= s < t_grid[k + 2]:
+            k += 1
+        else:
+            lo = 0
+            hi = nstep  # t_grid[lo] <= s < t_grid[hi]
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if t_grid[mid] <= s:
+                    lo = mid
+                else:
+                    hi = mid
+            k = lo
+    return k
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def delayed(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out):
     """Value of history channels ``ch0 .. ch0+nch-1`` at time ``s`` (see module docstring)."""
     if s <= t_grid[0] or nstep == 0:
@@ -130,30 +169,7 @@ def delayed(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out):
             if nstep == 0:
                 out[c] += hist_der[0, ch0 + c] * ds
         return
-    # locate k with t_k <= s < t_{k+1}, k <= nstep - 1 (extrapolate past t_nstep)
-    if s >= t_grid[nstep]:
-        k = nstep - 1
-    else:
-        # a guess from the first step (exact on a uniform grid), then bisection (adaptive steps)
-        h0 = t_grid[1] - t_grid[0]
-        k = int((s - t_grid[0]) / h0)
-        k = min(k, nstep - 1)
-        k = max(k, 0)
-        if not (t_grid[k] <= s < t_grid[k + 1]):
-            if k > 0 and t_grid[k - 1] <= s < t_grid[k]:
-                k -= 1
-            elif k < nstep - 1 and t_grid[k + 1] <= s < t_grid[k + 2]:
-                k += 1
-            else:
-                lo = 0
-                hi = nstep  # t_grid[lo] <= s < t_grid[hi]
-                while hi - lo > 1:
-                    mid = (lo + hi) // 2
-                    if t_grid[mid] <= s:
-                        lo = mid
-                    else:
-                        hi = mid
-                k = lo
+    k = history_interval(t_grid, nstep, s)
     t0 = t_grid[k]
     h = t_grid[k + 1] - t0
     th = (s - t0) / h
@@ -167,6 +183,27 @@ def delayed(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out):
                   + h01 * hist_val[k + 1, ch0 + c] + h11 * h * hist_der[k + 1, ch0 + c])
 
 
+@njit(cache=True, error_model="numpy")
+def history_rate(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out):
+    """Time derivative at ``s`` of the interpolant :func:`delayed` evaluates (its extension past
+    ``t_grid[nstep]`` included); 0 before ``t_grid[0]``, where the signals hold their initial
+    values. Used for signals sent as integrals (the wave channel's ``U, V``)."""
+    if s <= t_grid[0] or nstep == 0:
+        for c in range(nch):
+            out[c] = 0.0 if s <= t_grid[0] else hist_der[0, ch0 + c]
+        return
+    k = history_interval(t_grid, nstep, s)
+    t0 = t_grid[k]
+    h = t_grid[k + 1] - t0
+    th = (s - t0) / h
+    d00 = (6.0 * th * th - 6.0 * th) / h
+    d10 = 3.0 * th * th - 4.0 * th + 1.0
+    d11 = 3.0 * th * th - 2.0 * th
+    for c in range(nch):
+        out[c] = (d00 * (hist_val[k, ch0 + c] - hist_val[k + 1, ch0 + c]) + d10 * hist_der[k, ch0 + c]
+                  + d11 * hist_der[k + 1, ch0 + c])
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _copy(dst, dst_start, src, src_start, count):
     """``dst[dst_start:dst_start + count] = src[src_start:src_start + count]``."""
@@ -174,9 +211,199 @@ def _copy(dst, dst_start, src, src_start, count):
         dst[dst_start + i] = src[src_start + i]
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def store_baseline_history(y, nstep, ctrl, hist_val, hist_der, local, remote, at):
+    """The delay line's columns of the baseline schemes and of the passivity observers at grid
+    index ``nstep`` (:data:`bilateral.sim.layout.HISTORY`): the joint angles (sent by joint-space
+    P+d) with their rates, the sent wave integrals ``[U_l, V_r]`` and the input energies
+    ``[E_in_l, E_in_r]``. The derivatives of the last two (the waves ``u_l, v_r``, the input
+    powers) are known only once the controllers have run (:func:`baseline_torques`,
+    :func:`port_energy_rates` write them); until then they hold the previous grid time's, which
+    only a delay shorter than the current step reads."""
+    ho = at.history
+    so = at.state
+    h_in = ho[HistorySlot.energy_in]
+    y_E = so[StateSlot.port_energy]  # [E_ch, E_in_l, E_out_l, E_in_r, E_out_r]
+    hist_val[nstep, h_in] = y[y_E + 1]
+    hist_val[nstep, h_in + 1] = y[y_E + 3]
+    prev = max(nstep - 1, 0)
+    hist_der[nstep, h_in] = hist_der[prev, h_in]
+    hist_der[nstep, h_in + 1] = hist_der[prev, h_in + 1]
+    if ctrl[0] == CTRL_NPD:
+        return
+    n = local.q.shape[0]
+    m = remote.q.shape[0]
+    h_ql = ho[HistorySlot.local_joint_q]
+    h_qr = ho[HistorySlot.remote_joint_q]
+    for i in range(n):
+        hist_val[nstep, h_ql + i] = local.q[i]
+        hist_der[nstep, h_ql + i] = local.qd[i]
+    for i in range(m):
+        hist_val[nstep, h_qr + i] = remote.q[i]
+        hist_der[nstep, h_qr + i] = remote.qd[i]
+    h_ws = ho[HistorySlot.wave_sent]
+    y_ws = so[StateSlot.wave_sent]
+    for c in range(ho[HistorySlot.wave_sent + 1] - h_ws):
+        hist_val[nstep, h_ws + c] = y[y_ws + c]
+        hist_der[nstep, h_ws + c] = hist_der[prev, h_ws + c]
+
+
+@njit(cache=True, error_model="numpy")
+def baseline_torques(t, y, nstep, store, t_grid, hist_val, hist_der, ctrl, phi, shaping_code, b, lsigma, rsigma, d_f,
+                     d_b, fwd_code, fwd_params, bwd_code, bwd_params, local, remote, shared, at):
+    """The commanded torques of a baseline scheme (:mod:`bilateral.controllers.baselines`:
+    ``ctrl[0]`` is ``CTRL_WAVE``, ``CTRL_TDPA`` or ``CTRL_PD_JOINT``) into ``local.tau_cmd`` and
+    ``remote.tau_cmd``, their task-space coupling forces (as ``Phi P(e)`` enters eq. 7:
+    ``tau = -Theta - J^T coordination - Sigma phi``) into ``coordination``, the wave scheme's
+    state rates into ``shared.controller_rates[:3 z]`` and, at a stored grid time, the sent waves'
+    derivatives into the delay line. Reads the errors ``e`` (eq. 4), ``Xdot`` and the remote
+    sub-task's ``zeta``, ``zetadot``.
+
+    Returns
+    -------
+    (p_l, p_r, dissipation_remote) : floats
+        The power each robot puts into the coupling [W] (``Xdot_k . coordination_k``, or
+        ``qd_k . K (q_k - q_peer)`` in the joints) and the Remark 5 term of the remote side [N m].
+    """
+    code = ctrl[0]
+    lXd, rXd, lc, rc = local.Xdot, remote.Xdot, local.coordination, remote.coordination
+    rates, buf, stack = shared.controller_rates, shared.delayed_position, shared.stack
+    z = lXd.shape[0]
+    n = local.q.shape[0]
+    m = remote.q.shape[0]
+    ho = at.history
+    so = at.state
+    for a in range(3 * z):
+        rates[a] = 0.0
+    p_l = 0.0
+    p_r = 0.0
+    if code == CTRL_PD_JOINT:
+        # Nuno et al. (2008): tau_k = G_k - K (q_k - q_peer(t - d)) - B_k qd_k, every joint coupled
+        kq = ctrl[1]
+        dj = shared.delayed_joints
+        delayed(hist_val, hist_der, t_grid, nstep, t - d_b, ho[HistorySlot.remote_joint_q], m, dj)  # q_r(t - d_r)
+        for i in range(n):
+            c = kq * (local.q[i] - dj[i])
+            local.tau_cmd[i] = local.G[i] - c - lsigma[i] * local.qd[i]
+            p_l += local.qd[i] * c
+        delayed(hist_val, hist_der, t_grid, nstep, t - d_f, ho[HistorySlot.local_joint_q], n, dj)  # q_l(t - d_l)
+        for i in range(m):
+            c = kq * (remote.q[i] - dj[i])
+            remote.tau_cmd[i] = remote.G[i] - c - rsigma[i] * remote.qd[i]
+            p_r += remote.qd[i] * c
+        for j in range(z):
+            lc[j] = 0.0
+            rc[j] = 0.0
+        return p_l, p_r, 0.0
+    if code == CTRL_WAVE:
+        wb, drift_rate, kp, kd = ctrl[1], ctrl[2], ctrl[3], ctrl[4]
+        s_b = 1.0
+        s_f = 1.0
+        if ctrl[5] != 0.0:  # Lozano, Chopra & Spong (2002): u_r(t) = sqrt(1 - d_l'(t)) u_l(t - d_l(t))
+            s_b = math.sqrt(max(1.0 - delay_rate(bwd_code, bwd_params, t, stack), 0.0))
+            s_f = math.sqrt(max(1.0 - delay_rate(fwd_code, fwd_params, t, stack), 0.0))
+        h_ws = ho[HistorySlot.wave_sent]  # U_l, then V_r
+        y_target = so[StateSlot.wave_target]
+        # a delay shorter than the last step reads the waves being computed now (at d = 0 the
+        # channel is an algebraic loop): at a stored grid time the two ends are then evaluated
+        # twice, the second time with the other end's wave of this time (a fixed-point correction)
+        passes = 1
+        if store and nstep > 0 and min(d_f, d_b) < t - t_grid[nstep - 1]:
+            passes = 2
+        for _ in range(passes):
+            p_l = 0.0
+            p_r = 0.0
+            history_rate(hist_val, hist_der, t_grid, nstep, t - d_b, h_ws + z, z, buf)  # v_r(t - d_r)
+            for j in range(z):
+                F, u = wave_local(wb, lXd[j], s_b * buf[j])
+                lc[j] = F  # the robot feels -F
+                rates[z + j] = u
+                p_l += lXd[j] * F
+                if store:
+                    hist_der[nstep, h_ws + j] = u
+            history_rate(hist_val, hist_der, t_grid, nstep, t - d_f, h_ws, z, buf)  # u_l(t - d_l)
+            for j in range(z):
+                X_rd = y[y_target + j]
+                F, xd_cmd, v = wave_remote(wb, kp, kd, s_f * buf[j], rXd[j], X_rd - remote.X[j])
+                rc[j] = -F  # the PD's force on the robot
+                # the drift correction (Chopra, Spong & Lozano 2006): the command is drawn to the
+                # delayed local position X_l(t - d_l) = X_r - e_r at the rate drift_rate
+                xd_target = xd_cmd + drift_rate * (remote.X[j] - remote.e[j] - X_rd)
+                rates[j] = xd_target
+                rates[2 * z + j] = v
+                p_r -= xd_target * F  # the channel's remote port is (Xd_rd, F)
+                if store:
+                    hist_der[nstep, h_ws + z + j] = v
+    else:  # CTRL_TDPA: the coupling of eq. (7), observed and damped (Ryu, Artigas & Preusche 2010)
+        eps = ctrl[1]
+        for j in range(z):
+            lc[j] = phi[j] * shape_value(shaping_code, b, local.e[j])
+            rc[j] = phi[j] * shape_value(shaping_code, b, remote.e[j])
+            p_l += lXd[j] * lc[j]
+            p_r += rXd[j] * rc[j]
+        h_in = ho[HistorySlot.energy_in]
+        y_E = so[StateSlot.port_energy]  # [E_ch, E_in_l, E_out_l, E_in_r, E_out_r]
+        for r in range(2):
+            p = p_l if r == 0 else p_r
+            if not p < 0.0:
+                continue
+            # W_l = E_in_r(t - d_r) - E_out_l(t), W_r = E_in_l(t - d_l) - E_out_r(t)
+            s = t - d_b if r == 0 else t - d_f
+            delayed(hist_val, hist_der, t_grid, nstep, s, h_in + 1 - r, 1, buf)
+            W = buf[0] - y[y_E + 2 + 2 * r]
+            g = passivity_gate(W, eps)
+            Xd = lXd if r == 0 else rXd
+            c = lc if r == 0 else rc
+            v2 = 0.0
+            for j in range(z):
+                v2 += Xd[j] * Xd[j]
+            if v2 > 0.0 and g < 1.0:
+                alpha = (1.0 - g) * (-p) / v2  # the variable damper [N s/m]
+                for j in range(z):
+                    c[j] += alpha * Xd[j]
+                if r == 0:
+                    p_l = g * p
+                else:
+                    p_r = g * p
+    task_space_torque(local.M, local.C, local.G, local.J, shared.zero_zeta, shared.zero_zeta, local.qd, lc, lsigma,
+                      local.tau_cmd)
+    diss = task_space_torque(remote.M, remote.C, remote.G, remote.J, remote.zeta, remote.zetad, remote.qd, rc,
+                             rsigma, remote.tau_cmd)
+    return p_l, p_r, diss
+
+
+@njit(cache=True, error_model="numpy")  # not inlined: its two history reads would double _torques_and_forces' IR
+def port_energy_rates(t, y, nstep, store, t_grid, hist_val, hist_der, p_l, p_r, d_f, d_b, shared, aux, at):
+    """The two-port's energy bookkeeping, for every scheme: the rates of
+    ``[E_ch, E_in_l, E_out_l, E_in_r, E_out_r]`` into ``shared.controller_rates[3 z:]`` from the
+    port powers ``p_l, p_r`` [W], the input powers into the delay line (with ``store``), and the
+    outputs ``channel_energy`` and the observed energies ``E_in,r(t - d_r) - E_out,l(t)``,
+    ``E_in,l(t - d_l) - E_out,r(t)`` [J] into ``aux``."""
+    rates = shared.controller_rates
+    buf = shared.delayed_position
+    z = buf.shape[0]
+    e0 = 3 * z
+    rates[e0] = p_l + p_r
+    rates[e0 + 1] = max(p_l, 0.0)
+    rates[e0 + 2] = max(-p_l, 0.0)
+    rates[e0 + 3] = max(p_r, 0.0)
+    rates[e0 + 4] = max(-p_r, 0.0)
+    h_in = at.history[HistorySlot.energy_in]
+    if store:
+        hist_der[nstep, h_in] = rates[e0 + 1]
+        hist_der[nstep, h_in + 1] = rates[e0 + 3]
+    y_E = at.state[StateSlot.port_energy]
+    ao = at.aux
+    aux[ao[AuxSlot.channel_energy]] = y[y_E]
+    delayed(hist_val, hist_der, t_grid, nstep, t - d_b, h_in + 1, 1, buf)
+    aux[ao[AuxSlot.observed_energy_local]] = buf[0] - y[y_E + 2]
+    delayed(hist_val, hist_der, t_grid, nstep, t - d_f, h_in, 1, buf)
+    aux[ao[AuxSlot.observed_energy_remote]] = buf[0] - y[y_E + 4]
+
+
 @njit(cache=True, error_model="numpy")
 def closed_loop_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der,
-                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                     sub_code, Q, cvec, sub_gain,
                     fwd_code, fwd_params, bwd_code, bwd_params,
                     op_x, op_y, env_code, env_params,
@@ -204,7 +431,7 @@ def closed_loop_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der,
                  remote.Jdot)
     cost_gradient_hessian_into(sub_code, Q, cvec, sub_gain, rgeom, qr, remote.J, remote.grad, remote.hess,
                                remote.cost_work)
-    coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi, shaping_code, b,
+    coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi, shaping_code, b, ctrl,
                 fwd_code, fwd_params, bwd_code, bwd_params, (op_x, op_y, op_y), env_code, env_params,
                 local, remote, shared, aux, at)
 
@@ -223,7 +450,7 @@ def _inline_into_callers_of_coupled_rhs(expr, caller_ir, callee_ir):
 
 
 @njit(cache=True, error_model="numpy", inline=_inline_into_callers_of_coupled_rhs)
-def _send_and_receive(t, y, nstep, store, t_grid, hist_val, hist_der, phi, shaping_code, b,
+def _send_and_receive(t, y, nstep, store, t_grid, hist_val, hist_der, phi, shaping_code, b, ctrl,
                       fwd_code, fwd_params, bwd_code, bwd_params, local, remote, shared, at):
     """First part of :func:`coupled_rhs`: the task velocities ``Xdot = J qd`` and the V4
     integrands ``w_k`` (eq. 18), the history at ``nstep`` (with ``store``), the delays and the
@@ -268,6 +495,7 @@ def _send_and_receive(t, y, nstep, store, t_grid, hist_val, hist_der, phi, shapi
         hist_der[nstep, h_Wr] = wr
         hist_val[nstep, h_Wr + 1] = y[y_Wr + 1]
         hist_der[nstep, h_Wr + 1] = t * wr
+        store_baseline_history(y, nstep, ctrl, hist_val, hist_der, local, remote, at)
     # delays and errors, eq. (4)
     d_f = delay_value_into(fwd_code, fwd_params, t, stack)
     d_b = delay_value_into(bwd_code, bwd_params, t, stack)
@@ -281,8 +509,9 @@ def _send_and_receive(t, y, nstep, store, t_grid, hist_val, hist_der, phi, shapi
 
 
 @njit(cache=True, error_model="numpy", inline=_inline_into_callers_of_coupled_rhs)
-def _torques_and_forces(t, lB, lsigma, rB, rsigma, phi, shaping_code, b, ops, env_code, env_params,
-                        local, remote, shared):
+def _torques_and_forces(t, y, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi, shaping_code,
+                        b, ctrl, ops, env_code, env_params, d_f, d_b, fwd_code, fwd_params, bwd_code, bwd_params,
+                        local, remote, shared, aux, at):
     """Second part of :func:`coupled_rhs`: the remote sub-task (eqs. 5, 45), both controllers
     (eq. 7) and their saturation (eq. 2), the operator and environment forces. Returns
     ``(det(J_r J_r^T), dissipation_remote, penetration)``."""
@@ -302,11 +531,25 @@ def _torques_and_forces(t, lB, lsigma, rB, rsigma, phi, shaping_code, b, ops, en
         psid[i] = -a
     det_r = null_space_velocity(rJ, rJd, psi, psid, qdr, remote.gram, remote.gram_inverse, remote.null_space_work,
                                 zeta, zetad, remote.ste)
-    # controllers, eq. (7), and saturation, eq. (2)
-    npd_torque(lM, lC, lG, lJ, lzero, lzero, qdl, local.e, phi, shaping_code, b, lsigma, local.tau_cmd,
-               local.coordination)
-    diss = npd_torque(rM, rC, rG, rJ, zeta, zetad, qdr, remote.e, phi, shaping_code, b, rsigma, remote.tau_cmd,
-                      remote.coordination)
+    # controllers, eq. (7) (or a baseline scheme, bilateral.controllers.baselines), and saturation, eq. (2)
+    if ctrl[0] == CTRL_NPD:
+        npd_torque(lM, lC, lG, lJ, lzero, lzero, qdl, local.e, phi, shaping_code, b, lsigma, local.tau_cmd,
+                   local.coordination)
+        diss = npd_torque(rM, rC, rG, rJ, zeta, zetad, qdr, remote.e, phi, shaping_code, b, rsigma,
+                          remote.tau_cmd, remote.coordination)
+        rates = shared.controller_rates
+        for a in range(3 * z):
+            rates[a] = 0.0
+        p_l = 0.0
+        p_r = 0.0
+        for j in range(z):
+            p_l += local.Xdot[j] * local.coordination[j]
+            p_r += rXd[j] * remote.coordination[j]
+    else:
+        p_l, p_r, diss = baseline_torques(t, y, nstep, store, t_grid, hist_val, hist_der, ctrl, phi, shaping_code, b,
+                                          lsigma, rsigma, d_f, d_b, fwd_code, fwd_params, bwd_code, bwd_params,
+                                          local, remote, shared, at)
+    port_energy_rates(t, y, nstep, store, t_grid, hist_val, hist_der, p_l, p_r, d_f, d_b, shared, aux, at)
     saturate_into(local.tau_cmd, lB, local.tau)
     saturate_into(remote.tau_cmd, rB, remote.tau)
     # operator and environment
@@ -342,7 +585,7 @@ def lyapunov_v1_v3_into(local, remote, phi, shaping_code, b, aux, at):
 
 
 @njit(cache=True, error_model="numpy", inline=_inline_into_callers_of_coupled_rhs)
-def _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, local, remote, shared, aux, at, wl, wr, d_f, d_b,
+def _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, ctrl, local, remote, shared, aux, at, wl, wr, d_f, d_b,
                           det_r, diss, pen):
     """Third part of :func:`coupled_rhs`: the dynamics (eq. 1) into ``dy`` with the Lyapunov
     quadratures, the outputs ``aux``, and V1, V3 (eqs. 15, 17) with ``store``; ``wl`` to
@@ -400,6 +643,9 @@ def _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, local, remote, 
     dy[y_Wl + 1] = t * wl
     dy[y_Wr] = wr
     dy[y_Wr + 1] = t * wr
+    # the baseline schemes' states and the two-port's energies, as port_energy_rates left them
+    _copy(dy, so[StateSlot.wave_target], shared.controller_rates, 0, so[StateSlot.port_energy + 1]
+          - so[StateSlot.wave_target])
     # outputs
     _copy(aux, ao[AuxSlot.local_tau], lta, 0, n)
     _copy(aux, ao[AuxSlot.remote_tau], rta, 0, m)
@@ -422,7 +668,7 @@ def _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, local, remote, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi, shaping_code, b,
+def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi, shaping_code, b, ctrl,
                 fwd_code, fwd_params, bwd_code, bwd_params, ops, env_code, env_params, local, remote, shared, aux,
                 at):
     """Right-hand side of the closed loop (eqs. 1, 2, 4, 5, 7) at ``(t, y)`` given both robots'
@@ -438,17 +684,19 @@ def coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, 
 
     Three parts, inlined one by one into the caller (:func:`_inline_into_callers_of_coupled_rhs`).
     """
-    wl, wr, d_f, d_b = _send_and_receive(t, y, nstep, store, t_grid, hist_val, hist_der, phi, shaping_code, b,
+    wl, wr, d_f, d_b = _send_and_receive(t, y, nstep, store, t_grid, hist_val, hist_der, phi, shaping_code, b, ctrl,
                                          fwd_code, fwd_params, bwd_code, bwd_params, local, remote, shared, at)
-    det_r, diss, pen = _torques_and_forces(t, lB, lsigma, rB, rsigma, phi, shaping_code, b, ops, env_code,
-                                           env_params, local, remote, shared)
-    _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, local, remote, shared, aux, at, wl, wr, d_f, d_b,
+    det_r, diss, pen = _torques_and_forces(t, y, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma,
+                                           phi, shaping_code, b, ctrl, ops, env_code, env_params, d_f, d_b,
+                                           fwd_code, fwd_params, bwd_code, bwd_params, local, remote, shared, aux,
+                                           at)
+    _dynamics_and_outputs(t, y, dy, store, phi, shaping_code, b, ctrl, local, remote, shared, aux, at, wl, wr, d_f, d_b,
                           det_r, diss, pen)
 
 
 @njit(cache=True, error_model="numpy")
 def rk4_finish(t, h, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
-               lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+               lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                op_x, op_y, env_code, env_params, local, remote, shared, aux, at):
     """Stages 2-4 of classical RK4 from ``(t, y)`` with stage 1 ``k1`` given; updates ``y``."""
@@ -457,19 +705,19 @@ def rk4_finish(t, h, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
     for a in range(ny):
         ys[a] = y[a] + 0.5 * h * k1[a]
     closed_loop_rhs(t + 0.5 * h, ys, k2, i, no_store, t_grid, hist_val, hist_der,
-                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                     op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
     for a in range(ny):
         ys[a] = y[a] + 0.5 * h * k2[a]
     closed_loop_rhs(t + 0.5 * h, ys, k3, i, no_store, t_grid, hist_val, hist_der,
-                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                     op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
     for a in range(ny):
         ys[a] = y[a] + h * k3[a]
     closed_loop_rhs(t + h, ys, k4, i, no_store, t_grid, hist_val, hist_der,
-                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                     op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
     for a in range(ny):
@@ -526,7 +774,7 @@ def hermite_root(p0, m0, p1, m1):
 
 @njit(cache=True, error_model="numpy")
 def advance(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, rec_ptr, out,
-            lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+            lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
             sub_code, Q, cvec, sub_gain,
             fwd_code, fwd_params, bwd_code, bwd_params,
             op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit, at):
@@ -558,7 +806,7 @@ def advance(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, rec_ptr,
     vbuf = np.zeros(2)
     tipbuf = np.zeros(4)
     return _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, rec_ptr, out,
-            lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+            lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
             sub_code, Q, cvec, sub_gain,
             fwd_code, fwd_params, bwd_code, bwd_params,
             op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
@@ -633,7 +881,7 @@ def record_row(t, i, y, row, aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd, 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, rec_ptr, out,
-            lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+            lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
             sub_code, Q, cvec, sub_gain,
             fwd_code, fwd_params, bwd_code, bwd_params,
             op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
@@ -655,7 +903,7 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
     for i in range(start, last):
         t = t_grid[i]
         closed_loop_rhs(t, y, k1, i, store, t_grid, hist_val, hist_der,
-                        lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                        lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                         sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                         op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
         if rec_ptr < rec_idx.shape[0] and rec_idx[rec_ptr] == i:
@@ -670,7 +918,7 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
         pen0 = aux[a_pen]
         pend0 = -(env_params[1] * remote.Xdot[0] + env_params[2] * remote.Xdot[1])  # stage 1: -n . Xdot_r
         rk4_finish(t, h, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
-                   lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                   lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                    sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                    op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
         if env_code == 1:
@@ -683,15 +931,15 @@ def _advance_loop(start, stop, final, y, t_grid, hist_val, hist_der, rec_idx, re
                         y[a] = y0s[a]
                     h1 = theta * h
                     rk4_finish(t, h1, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
-                               lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                               lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                                sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                                op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
                     closed_loop_rhs(t + h1, y, k1, i, no_store, t_grid, hist_val, hist_der,
-                                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                                    lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                                     sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                                     op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
                     rk4_finish(t + h1, h - h1, i, y, k1, k2, k3, k4, ys, t_grid, hist_val, hist_der,
-                               lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                               lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                                sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                                op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
                     events += 1

@@ -223,6 +223,10 @@ STATE = Layout("state", (
     Slot("E_env", (ONE,)),      # int -Xd_r . F_env dt [J], V2 (eq. 16)
     Slot("local_W", (2 * ONE,)),   # [W_l, W1_l] = [int w_l dt, int t w_l dt], w_l = Xd_l^T Phi P(Xd_l), V4 (eq. 18)
     Slot("remote_W", (2 * ONE,)),  # [W_r, W1_r], the same for the remote side
+    # the baseline controllers (bilateral.controllers.baselines); constant for the nP+D law
+    Slot("wave_target", (Z,)),     # X_rd = int Xd_rd dt [m], the wave scheme's remote position command
+    Slot("wave_sent", (2 * Z,)),   # [U_l, V_r] = [int u_l dt, int v_r dt], the sent wave variables' integrals
+    Slot("port_energy", (5 * ONE,)),  # [E_ch, E_in_l, E_out_l, E_in_r, E_out_r] [J]: the two-port's energy
 ))
 StateSlot = STATE.slot_enum("StateSlot")
 
@@ -232,6 +236,10 @@ HISTORY = Layout("history", (
     Slot("remote_position", (Z,)),  # X_r [m] (derivative Xd_r), sent to the local side
     Slot("local_W", (2 * ONE,)),    # [W_l, W1_l] (derivatives [w_l, t w_l]), delayed in V4 (eq. 18)
     Slot("remote_W", (2 * ONE,)),   # [W_r, W1_r] (derivatives [w_r, t w_r])
+    Slot("local_joint_q", (N,)),    # q_l [rad] (derivative qd_l), sent by joint-space P+d
+    Slot("remote_joint_q", (M,)),   # q_r [rad] (derivative qd_r)
+    Slot("wave_sent", (2 * Z,)),    # [U_l, V_r] (derivatives [u_l, v_r]): the wave channel
+    Slot("energy_in", (2 * ONE,)),  # [E_in_l, E_in_r] (derivatives: the input powers), sent by TDPA
 ))
 HistorySlot = HISTORY.slot_enum("HistorySlot")
 
@@ -251,6 +259,9 @@ RECORDED_OUTPUTS = (
     Slot("dissipation_remote", (ONE,)),                  # max_i |(M zetadot + C zeta)_i|, Remark 5
     Slot("local_manip_det", (ONE,)),                     # det(J_l J_l^T)
     Slot("remote_manip_det", (ONE,)),
+    Slot("channel_energy", (ONE,)),          # E_ch = int (p_l + p_r) dt [J]: energy into the two-port
+    Slot("observed_energy_local", (ONE,)),   # E_in_r(t - d_r) - E_out_l(t) [J]: the local passivity observer
+    Slot("observed_energy_remote", (ONE,)),  # E_in_l(t - d_l) - E_out_r(t) [J]
 )
 AUX = Layout("aux", (*RECORDED_OUTPUTS,
                      Slot("lyapunov_v1", (ONE,)),   # V1, eq. (15), written at grid times only
@@ -321,6 +332,8 @@ SHARED_SCRATCH = Layout("shared scratch", (
     Slot("F_op", (Z,)),              # operator force [N]
     Slot("F_env", (Z,)),             # environment force [N]
     Slot("zero_zeta", (N,)),         # the local side's zeta and zetadot: no sub-task, stays 0
+    Slot("controller_rates", (3 * Z + 5 * ONE,)),  # d/dt of [wave_target, wave_sent, port_energy]
+    Slot("delayed_joints", (N + M,)),  # q_r(t - d_r) (M), then q_l(t - d_l) (N), joint-space P+d
     Slot("stack", (MAX_STACK * ONE,)),  # evaluation stack of the delay expressions
 ))
 SCRATCH_LAYOUTS = (LOCAL_SCRATCH, REMOTE_SCRATCH, SHARED_SCRATCH)  # in buffer order
@@ -478,5 +491,7 @@ def scratch_views(work, at):
                            _vector(work, so, SharedSlot.F_op),
                            _vector(work, so, SharedSlot.F_env),
                            _vector(work, so, SharedSlot.zero_zeta),
+                           _vector(work, so, SharedSlot.controller_rates),
+                           _vector(work, so, SharedSlot.delayed_joints),
                            _vector(work, so, SharedSlot.stack))
     return local, remote, shared

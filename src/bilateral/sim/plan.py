@@ -19,10 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from bilateral import forces as fo
+from bilateral.controllers.baselines import encode_controller
 from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
 from bilateral.scenario import Scenario
-from bilateral.shaping import ALL_SHAPING_CODES
+from bilateral.shaping import ALL_SHAPING_CODES, shape_integral
 from bilateral.sim.layout import STATE
 from bilateral.subtask import SUBTASK_CODES, quadratic_cost_matrices
 
@@ -220,6 +221,7 @@ class Plan:
     phi: np.ndarray
     shaping_code: int
     b: float
+    ctrl: np.ndarray  # the controller's kind and parameters (bilateral.controllers.baselines.encode_controller)
     sub_code: int
     Q: np.ndarray
     cvec: np.ndarray
@@ -247,6 +249,30 @@ class Plan:
     max_step: float = math.inf
     knots: np.ndarray | None = None  # "auto": breakpoints, then the duration
     record_times: np.ndarray | None = None  # "auto": output times [s]
+
+
+def _initial_position(spec) -> np.ndarray:
+    """End-effector position [m] of a robot at its initial joint angles."""
+    q0 = np.asarray(spec.q0, dtype=float)
+    return np.asarray(spec.chain().terms(q0, np.zeros_like(q0))[3], dtype=float)
+
+
+def initial_coupling_energy(sc: Scenario) -> float:
+    """The energy stored in the coupling between the robots at ``t = 0`` [J], where every delayed
+    signal holds its initial value: ``sum_j phi_j int_0^{e_j(0)} P`` with ``e(0) = X_l(0) - X_r(0)``
+    for the task-space laws (eq. 17's V3 at ``t = 0``), ``K |q_l(0) - q_r(0)|^2 / 2`` for joint-space
+    P+d, 0 for the wave scheme (its channel and its remote PD start at rest). The two-port's
+    energy ``E_ch`` starts there and each passivity observer gets half of it as its initial input
+    energy (:mod:`bilateral.controllers.baselines`)."""
+    c = sc.controller
+    if c.kind == "wave":
+        return 0.0
+    if c.kind == "pd-joint":
+        dq = np.asarray(sc.local.q0, dtype=float) - np.asarray(sc.remote.q0, dtype=float)
+        return 0.5 * c.joint_kp * float(dq @ dq)
+    e0 = _initial_position(sc.local) - _initial_position(sc.remote)
+    code = ALL_SHAPING_CODES[c.shaping]
+    return float(sum(p * shape_integral(code, c.b, float(e)) for p, e in zip(c.phi, e0, strict=True)))
 
 
 def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
@@ -279,6 +305,12 @@ def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
     for slot, values in (("local_q", sc.local.q0), ("local_qd", sc.local.qd0), ("remote_q", sc.remote.q0),
                          ("remote_qd", sc.remote.qd0)):
         y0[STATE.slice(slot, n, m, len(sc.task_axes))] = values
+    # the wave scheme's remote position command starts at the remote end effector
+    z = len(sc.task_axes)
+    if sc.controller.kind == "wave":  # the remote command starts at the remote end effector
+        y0[STATE.slice("wave_target", n, m, z)] = _initial_position(sc.remote)
+    stored = initial_coupling_energy(sc)
+    y0[STATE.slice("port_energy", n, m, z)] = [stored, stored / 2, 0.0, stored / 2, 0.0]
     st = sc.subtask
     if st.kind == "manipulability":
         Q, c = np.zeros((m, m)), np.zeros(m)
@@ -304,7 +336,8 @@ def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
         rgeom=geometry(sc.remote), rgrav=scalar_gravity(sc.remote),
         rB=np.array(sc.remote.torque_limit, dtype=float), rsigma=np.array(sc.controller.sigma_remote, dtype=float),
         phi=np.asarray(sc.controller.phi, dtype=float), shaping_code=ALL_SHAPING_CODES[sc.controller.shaping],
-        b=float(sc.controller.b), sub_code=SUBTASK_CODES[st.kind], Q=np.ascontiguousarray(Q, dtype=float),
+        b=float(sc.controller.b), ctrl=encode_controller(sc.controller), sub_code=SUBTASK_CODES[st.kind],
+        Q=np.ascontiguousarray(Q, dtype=float),
         cvec=np.ascontiguousarray(c, dtype=float), sub_gain=float(st.gain),
         fwd_code=fwd_code, fwd_params=np.ascontiguousarray(fwd_params, dtype=float),
         bwd_code=bwd_code, bwd_params=np.ascontiguousarray(bwd_params, dtype=float),

@@ -174,7 +174,7 @@ def solve_stage(hg, r, u, at, lM, lK, lL, rM, rK, rL, sl, xl, sr, xr):
 @njit(cache=True, error_model="numpy")
 def error_norm(err, y0, y1, rtol, atol, at, n, m):
     """Weighted RMS of the error estimate ``err`` over the joint angles and rates of both
-    robots, scale ``atol + rtol max(|y0|, |y1|)`` (rad, rad/s)."""
+    robots and the wave scheme's states, scale ``atol + rtol max(|y0|, |y1|)`` (rad, rad/s, m)."""
     so = at.state
     total = 0.0
     for r in range(2):
@@ -184,7 +184,16 @@ def error_norm(err, y0, y1, rtol, atol, at, n, m):
             sc = atol + rtol * max(abs(y0[a]), abs(y1[a]))
             v = err[a] / sc
             total += v * v
-    return math.sqrt(total / (2 * (n + m)))
+    # the wave scheme's states (its remote command and the sent wave integrals, constant for
+    # every other scheme): counted when they move
+    count = 2 * (n + m)
+    for a in range(so[StateSlot.wave_target], so[StateSlot.port_energy]):
+        if y1[a] != y0[a]:
+            sc = atol + rtol * max(abs(y0[a]), abs(y1[a]))
+            v = err[a] / sc
+            total += v * v
+            count += 1
+    return math.sqrt(total / count)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -201,7 +210,7 @@ def hermite_state(y0, f0, y1, f1, theta, h, out):
 
 
 def advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, t_pause,
-                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                      sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                      op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
                      rtol, atol, max_step, at):
@@ -236,7 +245,7 @@ def advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knot
     small = np.zeros((4, max(n, m)))
     vbuf = np.zeros(2)
     return adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, t_pause,
-                          lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                          lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                           sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                           op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
                           rtol, atol, max_step, at, local, remote, shared, aux, aux1, vec, stages, mats_l,
@@ -273,7 +282,7 @@ def _penetration_rate(env_params, Xd):
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, t_pause,
-                   lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                   lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                    sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                    op_x, op_y, env_code, env_params, dmax_fwd, dmax_bwd, rate_limit,
                    rtol, atol, max_step, at, local, remote, shared, aux, aux1, vec, stages, mats_l, mats_r,
@@ -311,7 +320,7 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
     # stage 1 at (t, y), stored in the history at nstep (again, on a call that continues a run)
     t_grid[nstep] = t
     K.closed_loop_rhs(t, y, f0, nstep, store, t_grid, hist_val, hist_der,
-                      lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                      lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                       sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                       op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
     nfev += 1
@@ -365,7 +374,7 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
                     v += A[i, j] * stages[j, a]
                 ys[a] = v
             K.closed_loop_rhs(t + C[i] * h, ys, fs, nstep, no_store, t_grid, hist_val, hist_der,
-                              lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                              lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                               sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                               op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
             nfev += 1
@@ -393,7 +402,7 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
         t1 = knots[kp] if land else t + h
         t_grid[nstep + 1] = t1
         K.closed_loop_rhs(t1, y1, f1, nstep + 1, store, t_grid, hist_val, hist_der,
-                          lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                          lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                           sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                           op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
         nfev += 1
@@ -442,7 +451,7 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
             tau = rec_t[rec_ptr]
             hermite_state(y, f0, y1, f1, (tau - t) / hs, hs, ys)
             K.closed_loop_rhs(tau, ys, fs, nstep + 1, no_store, t_grid, hist_val, hist_der,
-                              lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b,
+                              lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                               sub_code, Q, cvec, sub_gain, fwd_code, fwd_params, bwd_code, bwd_params,
                               op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
             nfev += 1

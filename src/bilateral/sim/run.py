@@ -122,7 +122,7 @@ def run_plan(plan: Plan, *, progress: bool | None = None,
     where = 0
     events = 0
     consts = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
-              plan.phi, plan.shaping_code, plan.b,
+              plan.phi, plan.shaping_code, plan.b, plan.ctrl,
               plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
               plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params,
               plan.op_x, plan.op_y, plan.env_code, plan.env_params, plan.dmax_fwd, plan.dmax_bwd,
@@ -204,7 +204,7 @@ def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int =
     ictl[7] = -1
     limit = budget.default_memory_limit() if max_memory is None else max_memory
     consts = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
-              plan.phi, plan.shaping_code, plan.b,
+              plan.phi, plan.shaping_code, plan.b, plan.ctrl,
               plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
               plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params,
               plan.op_x, plan.op_y, plan.env_code, plan.env_params, plan.dmax_fwd, plan.dmax_bwd,

@@ -82,7 +82,7 @@ def load_terms(Mu, Cp, Gp, X3, J6, Jd6, rows, q_off, qd_off, dof, y, ws):
 # floats of the kernel's scratch in `work` (the manipulability scratch follows), _I_INDEX the
 # start in iconst of the run's flat KernelIndex (bilateral.sim.layout.flat_kernel_index)
 _I_N, _I_M, _I_Z, _I_SHAPING, _I_SUB, _I_FWD, _I_BWD, _I_ENV, _I_SCRATCH, _I_INDEX, _I_OFFSETS = range(11)
-_N_SEGMENTS = 14  # lB, lsigma, rB, rsigma, phi, Q, cvec, fwd, bwd, env, op0, op1, op2, (b, sub_gain)
+_N_SEGMENTS = 15  # lB, lsigma, rB, rsigma, phi, Q, cvec, fwd, bwd, env, op0, op1, op2, (b, sub_gain), ctrl
 
 
 def pack_constants(plan):
@@ -92,7 +92,7 @@ def pack_constants(plan):
     (:func:`bilateral.sim.layout.flat_kernel_index`)."""
     ops = plan.ops
     segments = [plan.lB, plan.lsigma, plan.rB, plan.rsigma, plan.phi, np.ravel(plan.Q), plan.cvec, plan.fwd_params,
-                plan.bwd_params, plan.env_params, ops[0], ops[1], ops[2], np.array([plan.b, plan.sub_gain])]
+                plan.bwd_params, plan.env_params, ops[0], ops[1], ops[2], np.array([plan.b, plan.sub_gain]), plan.ctrl]
     offsets = np.concatenate([[0], np.cumsum([len(x) for x in segments])])
     fconst = np.ascontiguousarray(np.concatenate([np.asarray(x, dtype=float).ravel() for x in segments]))
     n, m, z = plan.n, plan.m, plan.z
@@ -135,6 +135,7 @@ def spatial_rhs(t, y, dy, nstep, store, lMu, lCp, lGp, lX3, lJ6, lJd6, rMu, rCp,
     ops = (fconst[o[10]:o[11]], fconst[o[11]:o[12]], fconst[o[12]:o[13]])
     b = fconst[o[13]]
     sub_gain = fconst[o[13] + 1]
+    ctrl = fconst[o[14]:o[15]]
     env_code = iconst[_I_ENV]
     at = kernel_index_view(iconst[iconst[_I_INDEX]:])
     local, remote, shared = scratch_views(work, at)
@@ -149,7 +150,7 @@ def spatial_rhs(t, y, dy, nstep, store, lMu, lCp, lGp, lX3, lJ6, lJd6, rMu, rCp,
         cost_gradient_hessian_into(0, Q, cvec, sub_gain, remote.J, remote.q, remote.J, remote.grad, remote.hess,
                                    remote.cost_work)
     K.coupled_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der, lB, lsigma, rB, rsigma, phi,
-                  iconst[_I_SHAPING], b, iconst[_I_FWD], fwd_params, iconst[_I_BWD], bwd_params, ops, env_code,
+                  iconst[_I_SHAPING], b, ctrl, iconst[_I_FWD], fwd_params, iconst[_I_BWD], bwd_params, ops, env_code,
                   env_params, local, remote, shared, aux, at)
     if coef != 0.0:
         for a in range(y.shape[0]):

@@ -1,0 +1,158 @@
+"""The field's baseline teleoperation schemes, beside the paper's nP+D law (eq. 7), run by the
+same kernel under the same delays, saturation and contact.
+
+Every scheme is written as ``tau_k = -Theta_k + J_k^T f_k - Sigma_k phi_k`` (task-space
+schemes) or ``tau_k = G_k + tau_c,k - B_k qd_k`` (joint-space P+d), where ``f_k`` [N] is the
+coupling force the scheme applies to robot ``k``'s end effector; ``Theta`` (eq. 6), the remote
+sub-task (eqs. 5, 45) and the joint damping are those of the paper's law.
+
+``"wave"``: wave variables / scattering (Anderson & Spong 1989; Niemeyer & Slotine 1991,
+2004), in the task space, per axis::
+
+    u = (b Xd + F) / sqrt(2 b),   v = (b Xd - F) / sqrt(2 b),   Xd^T F = (u^T u - v^T v) / 2
+
+with the wave impedance ``b`` [N s/m]. The local side (velocity in, force out) receives
+``v_l(t) = s_r(t) v_r(t - d_r)``, feeds back ``F_l = b Xd_l - sqrt(2 b) v_l`` and sends
+``u_l = sqrt(2 b) Xd_l - v_l``; the remote side receives ``u_r(t) = s_l(t) u_l(t - d_l)``, turns
+it into the velocity command ``Xd_rd = (sqrt(2 b) u_r - F_r) / b`` and sends
+``v_r = u_r - sqrt(2/b) F_r``, where ``F_r = kp (X_rd - X_r) + kd (Xd_rd - Xd_r)`` is the local PD
+that tracks the command (its algebraic loop with ``Xd_rd`` solved in closed form,
+:func:`wave_remote`). ``s_k = sqrt(1 - d_k'(t))`` is the time-varying-delay scaling of Lozano,
+Chopra & Spong (2002), which keeps the channel passive for ``d' < 1``; without it (``scaling =
+false``) the received waves are those of a constant-delay channel. The position-drift
+correction (Chopra, Spong & Lozano 2006: the delayed master position fed forward to the slave)
+draws the remote command to the delayed local position,
+``d/dt X_rd = Xd_rd + lambda (X_l(t - d_l) - X_rd)`` with ``lambda = drift_gain`` [1/s]: with
+``drift_gain = 0`` the scheme keeps any initial offset and drifts under time-varying delay,
+which is measured, not hidden. The channel's remote port is ``(d/dt X_rd, F_r)``, so the energy
+the correction injects is counted as the channel's.
+
+``"tdpa"``: the time-domain passivity approach (Hannaford & Ryu 2002; Ryu, Artigas & Preusche
+2010) around the task-space coupling ``f_k = -Phi P(e_k)`` of eq. (7). Each port's power into
+the coupling ``p_k = -Xd_k^T f_k`` is split into input and output energies
+``E_in,k = int max(p_k, 0)``, ``E_out,k = int max(-p_k, 0)``; each side sends its ``E_in`` with its
+signal and observes ``W_l = E_in,r(t - d_r) - E_out,l(t)`` (Ryu et al. 2010, eq. 10; the same for
+the remote side). The passivity controller is a variable damper ``f_k <- f_k - alpha_k Xd_k``:
+while ``W_k > eps`` it is off, below it lets out the fraction ``W_k / eps`` of the output power and
+at ``W_k <= 0`` none (``alpha_k = (1 - g) max(-p_k, 0) / |Xd_k|^2``, ``g = clip(W_k / eps, 0, 1)``):
+the continuous-time form of the sampled controller, ``W_k`` never decreases through 0.
+
+``"pd-joint"``: joint-space P+d (Nuno, Ortega, Barabanov & Basanez 2008; Nuno, Basanez, Ortega
+& Spong 2009 for variable delays): ``tau_l = G_l - K (q_l - q_r(t - d_r)) - B_l qd_l``,
+``tau_r = G_r - K (q_r - q_l(t - d_l)) - B_r qd_r``, for two robots with the same joints.
+
+The energy bookkeeping is kept for every scheme, nP+D included (:func:`port_powers_npd`): the
+two-port between the robots gets ``E_ch = int (p_l + p_r) dt`` [J] (energy into it: negative
+values are energy the channel generated) and the four energies of the passivity observers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bilateral.channel import delay_value_into
+from bilateral.jit import njit
+
+__all__ = [
+    "CONTROLLER_CODES",
+    "CTRL_NPD",
+    "CTRL_PD_JOINT",
+    "CTRL_TDPA",
+    "CTRL_WAVE",
+    "encode_controller",
+    "passivity_gate",
+    "pd_joint_torques_numpy",
+    "wave_local",
+    "wave_remote",
+    "wave_transform",
+]
+
+CTRL_NPD = 0  # the nP+D law and the classical P+D (eq. 7): bilateral.controllers.npd
+CTRL_WAVE = 1
+CTRL_TDPA = 2
+CTRL_PD_JOINT = 3
+#: ``controller.kind`` -> the code the kernel reads in ``ctrl[0]``.
+CONTROLLER_CODES = {"npd": CTRL_NPD, "pd": CTRL_NPD, "wave": CTRL_WAVE, "tdpa": CTRL_TDPA, "pd-joint": CTRL_PD_JOINT}
+CTRL_SIZE = 6
+DELAY_RATE_STEP = 1e-6  # s: the central difference that gives d'(t) of any encoded profile
+
+
+def encode_controller(spec) -> np.ndarray:
+    """The kernel's ``ctrl`` array of a :class:`bilateral.scenario.ControllerSpec`:
+    ``[code, ...]`` with, for ``"wave"``, ``[b, drift_gain, kp, kd, scaling]``, for ``"tdpa"``
+    ``[energy_margin]`` and for ``"pd-joint"`` ``[joint_kp]`` (SI units, see the module
+    docstring)."""
+    out = np.zeros(CTRL_SIZE)
+    code = CONTROLLER_CODES[spec.kind]
+    out[0] = code
+    if code == CTRL_WAVE:
+        out[1:6] = (spec.wave_impedance, spec.drift_gain, spec.remote_kp, spec.remote_kd,
+                    1.0 if spec.wave_scaling == "time-varying" else 0.0)
+    elif code == CTRL_TDPA:
+        out[1] = spec.energy_margin
+    elif code == CTRL_PD_JOINT:
+        out[1] = spec.joint_kp
+    return out
+
+
+# ----------------------------------------------------------------------------- the laws
+@njit(cache=True, error_model="numpy")
+def wave_transform(b, Xd, F):
+    """``(u, v) = ((b Xd + F) / sqrt(2 b), (b Xd - F) / sqrt(2 b))`` of one axis (Niemeyer &
+    Slotine 1991): ``b`` [N s/m], ``Xd`` [m/s], ``F`` [N]; ``u, v`` in sqrt(W)."""
+    r = math.sqrt(2.0 * b)
+    return (b * Xd + F) / r, (b * Xd - F) / r
+
+
+@njit(cache=True, error_model="numpy")
+def wave_local(b, Xd, v):
+    """The local (velocity-in, force-out) end of the wave channel on one axis: given the
+    measured ``Xd`` [m/s] and the received ``v``, the force ``F`` [N] the robot applies to the
+    channel (it feels ``-F``) and the wave ``u`` it sends: ``(F, u)``."""
+    r = math.sqrt(2.0 * b)
+    F = b * Xd - r * v
+    return F, r * Xd - v
+
+
+@njit(cache=True, error_model="numpy")
+def wave_remote(b, kp, kd, u, Xd, position_error):
+    """The remote end of the wave channel on one axis with the PD that tracks its velocity
+    command: given the received ``u``, the robot's ``Xd`` [m/s] and ``X_rd - X_r`` [m], the PD
+    force ``F`` [N] on the robot, the command ``Xd_rd`` [m/s] and the wave ``v`` it sends:
+    ``(F, Xd_rd, v)``. ``F = kp (X_rd - X_r) + kd (Xd_rd - Xd)`` with
+    ``Xd_rd = (sqrt(2 b) u - F) / b`` is solved for ``F``:
+    ``F = (kp (X_rd - X_r) + kd (sqrt(2/b) u - Xd)) / (1 + kd / b)``."""
+    s = math.sqrt(2.0 / b)
+    F = (kp * position_error + kd * (s * u - Xd)) / (1.0 + kd / b)
+    Xd_cmd = (math.sqrt(2.0 * b) * u - F) / b
+    return F, Xd_cmd, u - s * F
+
+
+@njit(cache=True, error_model="numpy")
+def passivity_gate(W, eps):
+    """The fraction ``g`` in [0, 1] of a port's output power that the passivity controller lets
+    through at the observed energy ``W`` [J] with the margin ``eps`` [J]: 1 above ``eps``, 0 at
+    or below 0, ``W / eps`` between."""
+    if eps <= W:
+        return 1.0
+    if W <= 0.0:
+        return 0.0
+    return W / eps
+
+
+@njit(cache=True, error_model="numpy")
+def delay_rate(code, params, t, stack):
+    """``d'(t)`` [s/s] of an encoded delay profile by a central difference of
+    :data:`DELAY_RATE_STEP` (exact for piecewise-linear profiles away from their knots, error
+    ``O(1e-12) d'''`` for smooth ones)."""
+    h = DELAY_RATE_STEP
+    lo = max(t - h, 0.0)
+    return (delay_value_into(code, params, t + h, stack) - delay_value_into(code, params, lo, stack)) / (t + h - lo)
+
+
+# ----------------------------------------------------------------------------- NumPy references
+def pd_joint_torques_numpy(G, q, qd, q_peer_delayed, kp: float, damping) -> np.ndarray:
+    """Joint-space P+d (Nuno et al. 2008, eq. 4): ``G - K (q - q_peer(t - d)) - B qd`` [N m]."""
+    return np.asarray(G) - kp * (np.asarray(q) - np.asarray(q_peer_delayed)) - np.asarray(damping) * np.asarray(qd)
