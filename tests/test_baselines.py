@@ -44,7 +44,7 @@ def _constant_delay(d: float) -> dict:
 def test_wave_transform_carries_the_power(b, xd, f):
     """Xd F = (u^2 - v^2) / 2 (Niemeyer & Slotine 1991) to round-off."""
     u, v = wave_transform(b, xd, f)
-    assert xd * f == pytest.approx(0.5 * (u * u - v * v), rel=1e-12, abs=1e-12 * (b * xd * xd + f * f / b))
+    assert 0.5 * (u * u - v * v) == pytest.approx(xd * f, rel=1e-12, abs=1e-12 * (u * u + v * v) + 1e-300)
 
 
 def test_wave_ends_by_hand():
@@ -162,8 +162,9 @@ def test_tdpa_observed_energies_never_go_negative_under_time_varying_delay():
     """Ryu et al.'s claim, at every recorded sample; the same observers on the plain coupling
     (nP+D, no passivity controller) see the channel generate energy: the check can fail."""
     sc = _s1(20.0, controller={"kind": "tdpa", "phi": 2.0, "shaping": "atan", **DAMPING},
-             **{"solver.method": "rk4"})
+             **{"solver.method": "rk4", "solver.step": 1e-3, "solver.record_every": 1e-3})  # every step a row
     tr = simulate(sc).trajectory
+    assert len(tr) == 20001
     for side in ("local", "remote"):
         assert np.min(tr[f"observed_energy_{side}"]) > -1e-9
     assert np.min(tr["channel_energy"]) > -1e-9
@@ -258,3 +259,13 @@ def test_force_tracking_in_contact():
     m = run_metrics(simulate(sc)).tracking
     assert m.contact_fraction > 0.1
     assert m.force_tracking_rms is not None and m.force_tracking_rms < 5.0
+
+
+def test_a_sweep_point_of_a_baseline_scheme_has_its_metrics():
+    from bilateral.sweep import base_table, evaluate_point
+
+    row = evaluate_point(base_table(_s1(3.0, controller={"kind": "wave", **DAMPING})))
+    assert row["status"] == "bounded", row["message"]
+    assert math.isnan(row["margin_31_local"]) and math.isnan(row["margin_38_per_joint"])  # Theorem 1's, not its
+    assert row["rms_tracking_error"] > 0 and row["energy_generated"] > 0
+    assert row["theorem1_verdict"].startswith("wave channel passive")

@@ -15,8 +15,8 @@ and a sweep's row (:func:`bilateral.sweep.evaluate_point`) both read them from
 * the Theorem 1 certificate with that dissipation (``phi_diss`` of condition (38)); a run
   without samples is certified without it (``phi_diss = 0``); the baseline schemes get their
   own conditions (:func:`bilateral.stability.certify`);
-* the comparison metrics of every scheme (:class:`TrackingMetrics`): RMS of the tracking error
-  ``||X_l(t - d_l(t)) - X_r(t)||`` (the remote following what it was sent) and of
+* the comparison metrics of every scheme (:class:`TrackingMetrics`): RMS and peak of the tracking
+  error ``||X_l(t - d_l(t)) - X_r(t)||`` (the remote following what it was sent) and of
   ``||X_l - X_r||``, the steady-state error (mean over the last :data:`STEADY_FRACTION` of the
   run), the force tracking in contact (RMS of ``||F_op + F_env||`` over the samples in contact:
   0 when the remote pushes on the wall exactly as the operator pushes), the energy the channel
@@ -50,6 +50,7 @@ class TrackingMetrics:
     ``torque_rms_*`` are over all joints of that robot and all samples of the applied torque."""
 
     rms_tracking_error: float
+    peak_tracking_error: float
     rms_position_error: float
     steady_state_error: float
     force_tracking_rms: float | None
@@ -96,8 +97,10 @@ def tracking_metrics(result: RunResult) -> TrackingMetrics:
     tau_l = np.abs(tr.block("local_tau", sc.local.dof))
     tau_r = np.abs(tr.block("remote_tau", sc.remote.dof))
     ech = np.asarray(tr["channel_energy"], dtype=float)
+    tracking = delayed_tracking_error(tr)
     return TrackingMetrics(
-        rms_tracking_error=float(np.sqrt(np.mean(delayed_tracking_error(tr) ** 2))),
+        rms_tracking_error=float(np.sqrt(np.mean(tracking ** 2))),
+        peak_tracking_error=float(np.max(tracking)),
         rms_position_error=float(np.sqrt(np.mean(err ** 2))),
         steady_state_error=float(np.mean(steady)) if steady.size else float(err[-1]),
         force_tracking_rms=float(np.sqrt(np.mean(force[contact] ** 2))) if contact.any() else None,

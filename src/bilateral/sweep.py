@@ -81,7 +81,7 @@ METRIC_COLUMNS = (
     "status", "message", "final_position_error", "time_to_converge_1mm", "peak_position_error",
     "saturated_fraction_local", "saturated_fraction_remote", "lyapunov_largest_increase",
     "theorem1_holds", "theorem1_verdict", "margin_31_local", "margin_31_remote", "margin_38", "margin_38_per_joint",
-    "point_seconds",
+    "rms_tracking_error", "steady_state_error", "energy_generated", "observed_energy_min", "point_seconds",
 )
 
 
@@ -330,12 +330,17 @@ def evaluate_point(raw: dict) -> dict:
         sc = parse_scenario(raw)
         res = simulate(sc, progress=False)
         m = run_metrics(res)
-        by = {c.name: c for c in m.certificate.conditions}
+        by = {c.name: c.margin for c in m.certificate.conditions}  # a baseline scheme has its own conditions
         row = _failed_row(res.message)
+        tr = m.tracking
         row.update(theorem1_holds=bool(m.certificate.holds), theorem1_verdict=m.certificate.verdict,
-                   margin_31_local=by["(31) local"].margin, margin_31_remote=by["(31) remote"].margin,
-                   margin_38=by["(38)"].margin if "(38)" in by else float("nan"),
-                   margin_38_per_joint=by["(38) per joint"].margin if "(38) per joint" in by else float("nan"),
+                   margin_31_local=by.get("(31) local", math.nan), margin_31_remote=by.get("(31) remote", math.nan),
+                   margin_38=by.get("(38)", math.nan), margin_38_per_joint=by.get("(38) per joint", math.nan),
+                   rms_tracking_error=math.nan if tr is None else tr.rms_tracking_error,
+                   steady_state_error=math.nan if tr is None else tr.steady_state_error,
+                   energy_generated=math.nan if tr is None else tr.energy_generated,
+                   observed_energy_min=math.nan if tr is None else min(tr.observed_energy_min_local,
+                                                                       tr.observed_energy_min_remote),
                    final_position_error=_nan(m.final_position_error), peak_position_error=_nan(m.peak_position_error),
                    time_to_converge_1mm=_nan(m.time_to_converge_1mm),
                    saturated_fraction_local=_nan(m.saturated_any_local),

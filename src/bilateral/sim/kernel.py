@@ -372,26 +372,31 @@ def baseline_torques(t, y, nstep, store, t_grid, hist_val, hist_der, ctrl, phi, 
     return p_l, p_r, diss
 
 
-@njit(cache=True, error_model="numpy")  # not inlined: its two history reads would double _torques_and_forces' IR
+@njit(cache=True, error_model="numpy", inline="always")
 def port_energy_rates(t, y, nstep, store, t_grid, hist_val, hist_der, p_l, p_r, d_f, d_b, shared, aux, at):
     """The two-port's energy bookkeeping, for every scheme: the rates of
     ``[E_ch, E_in_l, E_out_l, E_in_r, E_out_r]`` into ``shared.controller_rates[3 z:]`` from the
-    port powers ``p_l, p_r`` [W], the input powers into the delay line (with ``store``), and the
-    outputs ``channel_energy`` and the observed energies ``E_in,r(t - d_r) - E_out,l(t)``,
-    ``E_in,l(t - d_l) - E_out,r(t)`` [J] into ``aux``."""
+    port powers ``p_l, p_r`` [W]; with ``store`` (a grid time, where rows are recorded) the input
+    powers into the delay line and the outputs of :func:`observed_energies_into`."""
     rates = shared.controller_rates
-    buf = shared.delayed_position
-    z = buf.shape[0]
-    e0 = 3 * z
+    e0 = rates.shape[0] - 5
     rates[e0] = p_l + p_r
     rates[e0 + 1] = max(p_l, 0.0)
     rates[e0 + 2] = max(-p_l, 0.0)
     rates[e0 + 3] = max(p_r, 0.0)
     rates[e0 + 4] = max(-p_r, 0.0)
-    h_in = at.history[HistorySlot.energy_in]
     if store:
+        h_in = at.history[HistorySlot.energy_in]
         hist_der[nstep, h_in] = rates[e0 + 1]
         hist_der[nstep, h_in + 1] = rates[e0 + 3]
+        observed_energies_into(t, y, nstep, t_grid, hist_val, hist_der, d_f, d_b, shared.delayed_position, aux, at)
+
+
+@njit(cache=True, error_model="numpy")  # not inlined: two more history reads would double the caller's IR
+def observed_energies_into(t, y, nstep, t_grid, hist_val, hist_der, d_f, d_b, buf, aux, at):
+    """The outputs ``channel_energy`` and the observed energies ``E_in,r(t - d_r) - E_out,l(t)``,
+    ``E_in,l(t - d_l) - E_out,r(t)`` [J] into ``aux`` (``buf``: scratch of one float)."""
+    h_in = at.history[HistorySlot.energy_in]
     y_E = at.state[StateSlot.port_energy]
     ao = at.aux
     aux[ao[AuxSlot.channel_energy]] = y[y_E]

@@ -456,6 +456,8 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
                               op_x, op_y, env_code, env_params, local, remote, shared, aux, at)
             nfev += 1
             K.lyapunov_v1_v3_into(local, remote, phi, shaping_code, b, aux, at)
+            K.observed_energies_into(tau, ys, nstep + 1, t_grid, hist_val, hist_der, aux[at.aux[AuxSlot.d_forward]],
+                                     aux[at.aux[AuxSlot.d_backward]], shared.delayed_position, aux, at)
             K.record_row(tau, nstep + 1, ys, out[rec_ptr], aux, local.X, remote.X, hist_val, hist_der, t_grid,
                          dmax_fwd, dmax_bwd, at, vbuf)
             rec_ptr += 1

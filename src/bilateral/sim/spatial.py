@@ -31,6 +31,7 @@ from bilateral.sim.layout import (
     AUX,
     HISTORY,
     STATE,
+    AuxSlot,
     StateSlot,
     flat_kernel_index,
     kernel_index,
@@ -189,12 +190,16 @@ def spatial_stiff_terms(work, iconst, fconst, mats_l, mats_r):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def spatial_lyapunov(work, iconst, fconst, aux):
-    """V1 and V3 (eqs. 15, 17) into ``aux`` from the scratch of the last :func:`spatial_rhs`."""
+def spatial_lyapunov(work, iconst, fconst, aux, t, y, nstep, t_grid, hist_val, hist_der):
+    """V1 and V3 (eqs. 15, 17) and the observed energies
+    (:func:`bilateral.sim.kernel.observed_energies_into`) into ``aux`` from the scratch of the
+    last :func:`spatial_rhs` at ``(t, y)``, a row between grid times."""
     o = iconst[_I_OFFSETS:_I_OFFSETS + _N_SEGMENTS + 1]
     at = kernel_index_view(iconst[iconst[_I_INDEX]:])
-    local, remote, _ = scratch_views(work, at)
+    local, remote, shared = scratch_views(work, at)
     K.lyapunov_v1_v3_into(local, remote, fconst[o[4]:o[5]], iconst[_I_SHAPING], fconst[o[13]], aux, at)
+    K.observed_energies_into(t, y, nstep, t_grid, hist_val, hist_der, aux[at.aux[AuxSlot.d_forward]],
+                             aux[at.aux[AuxSlot.d_backward]], shared.delayed_position, aux, at)
 
 
 @njit(cache=True, error_model="numpy")
@@ -487,7 +492,8 @@ class _AdaptiveLoop(_Loop):
                 tau = float(rec_t[rec_ptr])
                 R.hermite_state(y, f0, y1, f1, (tau - t) / hs, hs, yo)
                 self.rhs(tau, yo, fs, nstep + 1, False)
-                spatial_lyapunov(self.work, iconst, fconst, self.aux)
+                spatial_lyapunov(self.work, iconst, fconst, self.aux, tau, yo, nstep + 1, self.t_grid, self.hist_val,
+                                 self.hist_der)
                 K.record_row(tau, nstep + 1, yo, out[rec_ptr], self.aux, self.lX, self.rX, self.hist_val,
                              self.hist_der, self.t_grid, p.dmax_fwd, p.dmax_bwd, self.at, vbuf)
                 rec_ptr += 1
