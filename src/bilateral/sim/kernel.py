@@ -184,6 +184,14 @@ def delayed(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out):
 
 
 @njit(cache=True, error_model="numpy")
+def delayed_values(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out):
+    """:func:`delayed`, compiled once and called (not inlined): for the code off the nP+D path
+    (the baseline schemes, the observers at recorded times), whose inlined copies of it would add
+    to every cold compile."""
+    delayed(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out)
+
+
+@njit(cache=True, error_model="numpy")
 def history_rate(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out):
     """Time derivative at ``s`` of the interpolant :func:`delayed` evaluates (its extension past
     ``t_grid[nstep]`` included); 0 before ``t_grid[0]``, where the signals hold their initial
@@ -281,12 +289,13 @@ def baseline_torques(t, y, nstep, store, t_grid, hist_val, hist_der, ctrl, phi, 
         # Nuno et al. (2008): tau_k = G_k - K (q_k - q_peer(t - d)) - B_k qd_k, every joint coupled
         kq = ctrl[1]
         dj = shared.delayed_joints
-        delayed(hist_val, hist_der, t_grid, nstep, t - d_b, ho[HistorySlot.remote_joint_q], m, dj)  # q_r(t - d_r)
+        # q_r(t - d_r), then q_l(t - d_l)
+        delayed_values(hist_val, hist_der, t_grid, nstep, t - d_b, ho[HistorySlot.remote_joint_q], m, dj)
         for i in range(n):
             c = kq * (local.q[i] - dj[i])
             local.tau_cmd[i] = local.G[i] - c - lsigma[i] * local.qd[i]
             p_l += local.qd[i] * c
-        delayed(hist_val, hist_der, t_grid, nstep, t - d_f, ho[HistorySlot.local_joint_q], n, dj)  # q_l(t - d_l)
+        delayed_values(hist_val, hist_der, t_grid, nstep, t - d_f, ho[HistorySlot.local_joint_q], n, dj)
         for i in range(m):
             c = kq * (remote.q[i] - dj[i])
             remote.tau_cmd[i] = remote.G[i] - c - rsigma[i] * remote.qd[i]
@@ -349,7 +358,7 @@ def baseline_torques(t, y, nstep, store, t_grid, hist_val, hist_der, ctrl, phi, 
                 continue
             # W_l = E_in_r(t - d_r) - E_out_l(t), W_r = E_in_l(t - d_l) - E_out_r(t)
             s = t - d_b if r == 0 else t - d_f
-            delayed(hist_val, hist_der, t_grid, nstep, s, h_in + 1 - r, 1, buf)
+            delayed_values(hist_val, hist_der, t_grid, nstep, s, h_in + 1 - r, 1, buf)
             W = buf[0] - y[y_E + 2 + 2 * r]
             g = passivity_gate(W, eps)
             Xd = lXd if r == 0 else rXd
@@ -400,9 +409,9 @@ def observed_energies_into(t, y, nstep, t_grid, hist_val, hist_der, d_f, d_b, bu
     y_E = at.state[StateSlot.port_energy]
     ao = at.aux
     aux[ao[AuxSlot.channel_energy]] = y[y_E]
-    delayed(hist_val, hist_der, t_grid, nstep, t - d_b, h_in + 1, 1, buf)
+    delayed_values(hist_val, hist_der, t_grid, nstep, t - d_b, h_in + 1, 1, buf)
     aux[ao[AuxSlot.observed_energy_local]] = buf[0] - y[y_E + 2]
-    delayed(hist_val, hist_der, t_grid, nstep, t - d_f, h_in, 1, buf)
+    delayed_values(hist_val, hist_der, t_grid, nstep, t - d_f, h_in, 1, buf)
     aux[ao[AuxSlot.observed_energy_remote]] = buf[0] - y[y_E + 4]
 
 
