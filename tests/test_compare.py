@@ -16,7 +16,8 @@ from bilateral.plots import COMPARISON_FIGURES, FigureContext, style, write_comp
 from bilateral.scenario import SubtaskSpec, load_scenario
 from bilateral.sim.run import simulate
 
-FIGURES = ("compare_positions.png", "compare_error.png", "compare_torques.png", "compare_lyapunov.png")
+FIGURES = ("compare_positions.png", "compare_error.png", "compare_torques.png", "compare_lyapunov.png",
+           "compare_energy.png")
 RUN_FILES = ("trajectory.parquet", "summary.json", "scenario.toml")
 ENTRY_KEYS = {"status", "message", "final_position_error", "time_to_converge_1mm", "saturated_fraction",
               "max_saturated_fraction", "lyapunov_largest_increase", "certificate_verdict",

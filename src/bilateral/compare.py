@@ -14,6 +14,7 @@ overlaid figures and ``comparison.json``::
         compare_error.png       |X_l - X_r| against t (log scale)
         compare_torques.png     applied torque of every joint, with the +-B_i limits
         compare_lyapunov.png    V(t)
+        compare_energy.png      the two-port's energy and the passivity observers
         comparison.md           the metrics table (bilateral.metrics.TrackingMetrics)
         comparison.json         one entry per controller
 
@@ -274,15 +275,15 @@ def write_comparison(sc: Scenario, results: Mapping[str, RunResult], out_dir: st
         Directory to write into (created if missing), replaced atomically as a whole
         (:func:`bilateral.results.atomic_folder`); a folder of other files is refused.
     figures : bool, optional
-        Write the four ``compare_*.png`` figures (default True).
+        Write the five ``compare_*.png`` figures (default True).
 
     Returns
     -------
     list of pathlib.Path
         Every file written: per controller ``<name>/trajectory.parquet``,
         ``<name>/summary.json`` and ``<name>/scenario.toml``; then ``compare_positions.png``,
-        ``compare_error.png``, ``compare_torques.png``, ``compare_lyapunov.png``; last
-        ``comparison.json``.
+        ``compare_error.png``, ``compare_torques.png``, ``compare_lyapunov.png``,
+        ``compare_energy.png``; then ``comparison.md``; last ``comparison.json``.
 
     Raises
     ------

@@ -7,6 +7,8 @@ controller (:data:`~bilateral.plots.style.CONTROLLER_COLORS`).
     compare_error.png       |X_l - X_r| against t (log scale)
     compare_torques.png     applied torque of every joint, with the +-B_i limits
     compare_lyapunov.png    V(t)
+    compare_energy.png      the two-port's energy E_ch(t) and the smaller observed energy
+                            (bilateral.controllers.baselines): below 0, the channel generated energy
 
 A diverged run is plotted as far as it got; its end is marked with a cross.
 """
@@ -33,7 +35,7 @@ __all__ = ["COMPARISON_FIGURES", "write_comparison_figures"]
 
 #: The files :func:`write_comparison_figures` writes, in order.
 COMPARISON_FIGURES = ("compare_positions.png", "compare_error.png", "compare_torques.png",
-                      "compare_lyapunov.png")
+                      "compare_lyapunov.png", "compare_energy.png")
 #: Floor of the log-scale position error [m], so an exact zero stays on the plot.
 ERROR_LOG_FLOOR = 1e-12
 
@@ -203,6 +205,29 @@ def _plot_lyapunov(ctx: FigureContext, runs: list[_Run], path: Path) -> Path:
     return st.save(fig, path)
 
 
+def _plot_energy(ctx: FigureContext, runs: list[_Run], path: Path) -> Path:
+    fig, axs = st.figure(2, 1, sharex=True, figsize=(st.FIGSIZE[0], st.FIGSIZE[1] * 1.4))
+    for run in runs:
+        label = run.label
+        if run.rows:
+            e = run.column("channel_energy")
+            finite = e[np.isfinite(e)]
+            label = f"{run.label}\n  generated {max(0.0, -finite.min()) if finite.size else math.nan:.3g} J"
+        run.plot(axs[0], "channel_energy", label=label)
+        observed = None
+        if run.rows:
+            observed = np.minimum(run.column("observed_energy_local"), run.column("observed_energy_remote"))
+        run.plot(axs[1], None, y=observed)
+    for ax in axs:
+        ax.axhline(0.0, color="black", lw=0.8)
+        st.grid(ax)
+    axs[0].set(ylabel="$E_{ch}$ [J]", title=_title(ctx, "energy in the two-port between the robots"))
+    axs[1].set(xlabel=st.TIME_LABEL, ylabel="min observed [J]",
+               title="passivity observers: min of $E_{in,r}(t-d_r)-E_{out,l}$ and the remote's")
+    st.legend_outside(axs[0])
+    return st.save(fig, path)
+
+
 def write_comparison_figures(results: Mapping[str, RunResult], out_dir: str | Path, *,
                              context: FigureContext | None = None) -> list[Path]:
     """Write the overlaid comparison figures of several runs of one scenario.
@@ -234,5 +259,5 @@ def write_comparison_figures(results: Mapping[str, RunResult], out_dir: str | Pa
     ctx = FigureContext.of(runs[0].result, context)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    draws = (_plot_positions, _plot_error, _plot_torques, _plot_lyapunov)
+    draws = (_plot_positions, _plot_error, _plot_torques, _plot_lyapunov, _plot_energy)
     return [draw(ctx, runs, out / name) for draw, name in zip(draws, COMPARISON_FIGURES)]
