@@ -269,3 +269,30 @@ def test_a_sweep_point_of_a_baseline_scheme_has_its_metrics():
     assert math.isnan(row["margin_31_local"]) and math.isnan(row["margin_38_per_joint"])  # Theorem 1's, not its
     assert row["rms_tracking_error"] > 0 and row["energy_generated"] > 0
     assert row["theorem1_verdict"].startswith("wave channel passive")
+
+
+def _wave_file(tmp_path):
+    import tomli_w
+
+    from bilateral.scenario import scenario_to_dict
+
+    sc = _s1(5.0, controller={"kind": "wave", **DAMPING})
+    path = tmp_path / "wave.toml"
+    path.write_bytes(tomli_w.dumps(scenario_to_dict(sc)).encode())
+    return path
+
+
+def test_cli_states_a_wave_certificate_and_live_commands_refuse_the_scheme(tmp_path, capsys):
+    from bilateral.cli import EXIT_INVALID, EXIT_OK, EXIT_USAGE, main
+    from bilateral.live.packets import keygen
+
+    path = _wave_file(tmp_path)
+    assert main(["stability", str(path)]) == EXIT_OK
+    out = capsys.readouterr().out
+    assert "wave channel certificate" in out and "(wave) forward delay rate" in out
+    assert main(["console", str(path), "--record-dir", str(tmp_path / "rec")]) == EXIT_USAGE
+    assert 'expected "npd" or "pd" on a live side' in capsys.readouterr().err
+    keygen(tmp_path / "key")
+    assert main(["node", "local", str(path), "--bind", "127.0.0.1:0", "--peer", "127.0.0.1:9", "--key",
+                 str(tmp_path / "key"), "--out", str(tmp_path / "node")]) == EXIT_INVALID
+    assert 'expected "npd" or "pd" on a live side' in capsys.readouterr().err

@@ -120,10 +120,14 @@ def _cmd_run(args) -> int:
 
 
 def _certificate_table(cert) -> str:
-    rows = [f"{'Theorem 1' if cert.quantities.get('N_max') is not None else 'P+D delay'} certificate for "
-            f"{cert.scenario}",
-            f"  T = d_l,max + d_r,max = {cert.delay_forward_max:.4g} + {cert.delay_backward_max:.4g} = "
-            f"{cert.round_trip_delay:.4g} s;  N_max = {cert.shaping_bound:.4g};  phi_max = {cert.phi_max:.4g}"]
+    q = cert.quantities
+    baseline = q.get("kind")  # a baseline scheme's own conditions (bilateral.stability._certify_baseline)
+    title = ({"wave": "wave channel", "tdpa": "TDPA", "pd-joint": "joint-space P+d"}.get(baseline)
+             or ("Theorem 1" if q.get("N_max") is not None else "P+D delay"))
+    delays = (f"  T = d_l,max + d_r,max = {cert.delay_forward_max:.4g} + {cert.delay_backward_max:.4g} = "
+              f"{cert.round_trip_delay:.4g} s")
+    rows = [f"{title} certificate for {cert.scenario}",
+            delays if baseline else f"{delays};  N_max = {cert.shaping_bound:.4g};  phi_max = {cert.phi_max:.4g}"]
     for r in cert.robots:
         rows.append(f"  {r.name:6s}: Omega = [{', '.join(f'{x:.4g}' for x in r.omega)}] N m "
                     f"(Omega_max = {r.omega_max:.4g}), J_max = {r.jacobian_max:.4g} m, "
@@ -136,9 +140,9 @@ def _certificate_table(cert) -> str:
             rows.append(f"          attained: Omega = [{', '.join(f'{x:.4g}' for x in r.omega_attained)}] N m, "
                         f"J_i,max = [{', '.join(f'{x:.4g}' for x in r.column_attained)}] m, "
                         f"J2_max = {r.jacobian2_attained:.4g} m^2 (largest gap {r.bounds_gap:.2%})")
-    q = cert.quantities
-    rows.append(f"  (31) needs sigma_l >= {q['sigma_over_phi_local']:.4g} phi_max, "
-                f"sigma_r >= {q['sigma_over_phi_remote']:.4g} phi_max")
+    if "sigma_over_phi_local" in q:
+        rows.append(f"  (31) needs sigma_l >= {q['sigma_over_phi_local']:.4g} phi_max, "
+                    f"sigma_r >= {q['sigma_over_phi_remote']:.4g} phi_max")
     if "phi_fixed" in q:
         rows.append(f"  Remark 5: phi_fixed local = {q['phi_fixed']['local']:.4g}, "
                     f"remote = {q['phi_fixed']['remote']:.4g}; min_k phi_k,fixed = {q['min_phi_fixed']:.4g}")

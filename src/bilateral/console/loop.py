@@ -92,7 +92,10 @@ def _sinusoid_of(profile, horizon: float) -> tuple[float, float, float]:
 def console_scenario(sc: Scenario, settings: ConsoleSettings | None = None) -> Scenario:
     """The scenario the console runs: its operator profiles replaced by constants (the console
     sets their value every tick), its delays by the console's sinusoids and, with ``settings``,
-    its gains by theirs. Planar or URDF robots (a 2-D or 3-D task space)."""
+    its gains by theirs. Planar or URDF robots (a 2-D or 3-D task space), the nP+D or P+D law."""
+    from bilateral.live.side import check_live_controller
+
+    check_live_controller(sc)
     changes: dict = {f"operator.{a}": {"kind": "constant", "value": 0.0} for a in ("x", "y", "z")[:sc.task_dim]}
     if settings is None:
         fo, fa, ff = _sinusoid_of(sc.forward, sc.duration)

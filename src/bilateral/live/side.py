@@ -43,9 +43,22 @@ from bilateral.subtask import (
     spatial_manipulability_work_size,
 )
 
-__all__ = ["SIDES", "RobotDriver", "Side", "SimulatedRobot", "plant_rhs", "plant_step", "side_rhs"]
+__all__ = ["LIVE_CONTROLLERS", "SIDES", "RobotDriver", "Side", "SimulatedRobot", "check_live_controller", "plant_rhs",
+           "plant_step", "side_rhs"]
 
 SIDES = ("local", "remote")
+LIVE_CONTROLLERS = ("npd", "pd")
+
+
+def check_live_controller(sc) -> None:
+    """Refuse a scenario whose controller a live side (a node, the console) does not run, with
+    the reason: the baseline schemes' signals (waves, energies) are not in the live packets."""
+    if sc.controller.kind not in LIVE_CONTROLLERS:
+        from bilateral.schema import ScenarioError
+
+        raise ScenarioError(f"controller.kind = {sc.controller.kind!r}: expected \"npd\" or \"pd\" on a live side "
+                         "(the baseline schemes run offline: their signals, waves or energies, are not in the "
+                         "live packets)")
 
 
 @njit(cache=True, error_model="numpy")
@@ -320,10 +333,7 @@ class Side:
 
         if which not in SIDES:
             raise ValueError(f"side {which!r}: expected one of {SIDES}")
-        if sc.controller.kind not in ("npd", "pd"):
-            raise ValueError(f"controller.kind = {sc.controller.kind!r}: expected \"npd\" or \"pd\" on a live side "
-                             "(the baseline schemes run offline: their signals, waves or energies, are not in the "
-                             "live packets)")
+        check_live_controller(sc)
         plan = compile_plan(sc.with_changes({"solver.method": "auto"}))  # gains and models only
         self.which, self.h, self.t = which, 1.0 / rate, 0.0
         self.is_remote = which == "remote"
