@@ -296,3 +296,28 @@ def test_cli_states_a_wave_certificate_and_live_commands_refuse_the_scheme(tmp_p
     assert main(["node", "local", str(path), "--bind", "127.0.0.1:0", "--peer", "127.0.0.1:9", "--key",
                  str(tmp_path / "key"), "--out", str(tmp_path / "node")]) == EXIT_INVALID
     assert 'expected "npd" or "pd" on a live side' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["wave", "tdpa"])
+def test_rk4_converges_on_the_baseline_schemes(kind):
+    """Against RK4 at h = 0.1 ms over 10 s of paper-s1: the wave scheme is smooth but for the
+    instants its delay is shorter than a step (an algebraic loop there), ~1e-7 m at the default
+    step and falling; TDPA's damper switches with the sign of each port's power, a kink that
+    leaves RK4 about first order (the README states the step to choose for its accuracy)."""
+    ctrl = {"kind": kind, **DAMPING} if kind == "wave" else {"kind": "tdpa", "phi": 2.0, **DAMPING}
+    sc = _s1(10.0, controller=ctrl, **{"solver.method": "rk4"})
+
+    def run(h):
+        return simulate(sc.with_changes({"solver.step": h})).trajectory
+
+    ref = run(1e-4)
+    errs = []
+    for h in (1.6e-3, 8e-4, 4e-4):
+        tr = run(h)
+        errs.append(max(np.max(np.abs(np.asarray(tr[c]) - np.asarray(ref[c])))
+                        for c in ("local_x", "local_y", "remote_x", "remote_y")))
+    assert errs[0] > errs[1] > errs[2]
+    if kind == "wave":
+        assert errs[0] < 3e-7 and errs[2] < 1e-8
+    else:
+        assert errs[0] / errs[2] > 4.0 and errs[0] < 1e-3
