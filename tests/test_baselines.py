@@ -124,7 +124,8 @@ def test_tdpa_asks_for_rk4():
 def test_live_side_refuses_a_baseline_scheme():
     from bilateral.live.side import Side
 
-    with pytest.raises(ValueError, match=r"controller.kind = 'wave': expected \"npd\" or \"pd\" on a live side"):
+    with pytest.raises(ValueError,
+                       match=r"controller.kind = 'wave': expected one of \"npd\", \"pd\", \"tdpa\" on a live side"):
         Side(_s1(5.0, controller={"kind": "wave", **DAMPING}), "local")
 
 
@@ -291,11 +292,11 @@ def test_cli_states_a_wave_certificate_and_live_commands_refuse_the_scheme(tmp_p
     out = capsys.readouterr().out
     assert "wave channel certificate" in out and "(wave) forward delay rate" in out
     assert main(["console", str(path), "--record-dir", str(tmp_path / "rec")]) == EXIT_USAGE
-    assert 'expected "npd" or "pd" on a live side' in capsys.readouterr().err
+    assert 'expected one of "npd", "pd" on a live side (the console' in capsys.readouterr().err
     keygen(tmp_path / "key")
     assert main(["node", "local", str(path), "--bind", "127.0.0.1:0", "--peer", "127.0.0.1:9", "--key",
                  str(tmp_path / "key"), "--out", str(tmp_path / "node")]) == EXIT_INVALID
-    assert 'expected "npd" or "pd" on a live side' in capsys.readouterr().err
+    assert 'expected one of "npd", "pd", "tdpa" on a live side' in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("kind", ["wave", "tdpa"])
@@ -321,3 +322,19 @@ def test_rk4_converges_on_the_baseline_schemes(kind):
         assert errs[0] < 3e-7 and errs[2] < 1e-8
     else:
         assert errs[0] / errs[2] > 4.0 and errs[0] < 1e-3
+
+
+def test_tdpa_on_the_live_pair_keeps_both_observers_nonnegative_and_npd_does_not():
+    """The two live sides through the packet network model (bilateral.live.pair): sampled TDPA
+    (Ryu et al. 2010) keeps each observer >= 0 at every 1 ms tick with 5 % loss; the same
+    observers on nP+D go negative."""
+    from bilateral.live.pair import simulate_pair
+
+    net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
+    changes = {"channel": {"forward": net, "backward": net}, "network": {"loss": {"kind": "bernoulli", "p": 0.05}},
+               "solver.method": "rk4"}
+    tdpa = simulate_pair(_s1(8.0, controller={"kind": "tdpa", "phi": 2.0, **DAMPING}, **changes))
+    assert tdpa.lost[0] > 100 and tdpa.lost[1] > 100
+    assert tdpa.observed_energy.min() > -1e-12
+    npd = simulate_pair(_s1(8.0, **changes))
+    assert npd.observed_energy.min() < -0.05

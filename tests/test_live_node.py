@@ -169,8 +169,8 @@ def test_hostile_datagrams_during_a_run_are_rejected_and_counted(link, tmp_path)
     _wait_until_bound(local_port)
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     right_key = pk.read_key(key)
-    hostile = [_secrets.token_bytes(120) for _ in range(20)]  # forged
-    hostile += [_secrets.token_bytes(n) for n in (0, 1, 119, 121, 500)]  # malformed
+    hostile = [_secrets.token_bytes(pk.PACKET_BYTES) for _ in range(20)]  # forged
+    hostile += [_secrets.token_bytes(n) for n in (0, 1, pk.PACKET_BYTES - 1, pk.PACKET_BYTES + 1, 500)]  # malformed
     hostile += [pk.encode(pk.Packet(10**6, 1.0, pk.REMOTE, b"x" * 16, (0.0, 0.0), (0.0, 0.0)), bytes(32))]  # wrong key
     hostile += [pk.encode(pk.Packet(7, 1.0, pk.LOCAL, b"x" * 16, (0.0, 0.0), (0.0, 0.0)), right_key)]  # reflected
     hostile += [pk.encode(pk.Packet(10**6, 1.0, pk.REMOTE, b"x" * 16, (9.0, 9.0), (0.0, 0.0)), right_key)]  # other run
@@ -187,3 +187,42 @@ def test_hostile_datagrams_during_a_run_are_rejected_and_counted(link, tmp_path)
     assert s["watchdog_trips"] == 0
     lt = _table(tmp_path / "local")
     assert np.nanmax(np.abs(lt["peer_x"])) < 2.0  # the forged (9, 9) was never used
+
+
+def test_tdpa_nodes_keep_their_observed_energy_over_a_lossy_network(link, tmp_path):
+    """The time-domain passivity approach on two live nodes, with 20 % of the packets lost each
+    way: each side's observed energy (the peer's input energy from its newest packet minus its
+    own output) stays >= 0 at every tick, the damper acts, and the record replays."""
+    import tomli_w
+
+    from bilateral.live.netem import Bernoulli
+    from bilateral.live.replay import replay_node
+    from bilateral.scenario import scenario_to_dict
+
+    local_port, remote_port, relay_l, relay_r, key, relay = link
+    sc = load_scenario("paper-s1").with_changes({
+        "controller": {"kind": "tdpa", "phi": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24},
+        "solver.method": "rk4"})
+    path = tmp_path / "tdpa.toml"
+    path.write_bytes(tomli_w.dumps(scenario_to_dict(sc)).encode())
+    relay.forward = LinkEmulator(LinkModel(sc.forward, loss=Bernoulli(0.2)), 3)
+    relay.backward = LinkEmulator(LinkModel(sc.backward, loss=Bernoulli(0.2)), 4)
+    code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
+    procs = [subprocess.Popen([sys.executable, "-c", code, "node", side, str(path), "--bind", f"127.0.0.1:{bind}",
+                               "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(tmp_path / side),
+                               "--duration", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for side, bind, peer in (("remote", remote_port, relay_r), ("local", local_port, relay_l))]
+    for p in procs:
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err
+    damped = 0
+    for side in ("local", "remote"):
+        t = _table(tmp_path / side)
+        assert np.min(t["observed_energy"]) > -1e-12, side
+        assert np.all(np.diff(t["energy_in"]) >= 0) and np.all(np.diff(t["energy_out"]) >= 0)
+        damped += int(np.sum(t["damper"] > 0))
+        _, cols, states = replay_node(tmp_path / side)
+        n = (len([c for c in cols if c.startswith("q") and not c.startswith("qd")]))
+        recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
+        assert np.abs(states - recorded).max() < 1e-9, side
+    assert damped > 0  # the passivity controller did act

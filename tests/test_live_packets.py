@@ -34,7 +34,7 @@ def test_round_trip_is_exact():
     rx = PacketReceiver(KEY, REMOTE, RUN)
     p = _packet(1, X=(0.5527054293945088, 0.5089323426232368, -1e-300), Xdot=(1e300, -0.0, 3.0))
     data = encode(p, KEY)
-    assert len(data) == PACKET_BYTES == 120
+    assert len(data) == PACKET_BYTES == 128
     assert rx.accept(data) == p
     assert rx.counts == {"accepted": 1}
 

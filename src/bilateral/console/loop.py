@@ -95,7 +95,8 @@ def console_scenario(sc: Scenario, settings: ConsoleSettings | None = None) -> S
     its gains by theirs. Planar or URDF robots (a 2-D or 3-D task space), the nP+D or P+D law."""
     from bilateral.live.side import check_live_controller
 
-    check_live_controller(sc)
+    check_live_controller(sc, ("npd", "pd"), "the console's delay line carries positions only; TDPA runs on two "
+                                             "`bilateral node` processes, the wave scheme and joint-space P+d offline")
     changes: dict = {f"operator.{a}": {"kind": "constant", "value": 0.0} for a in ("x", "y", "z")[:sc.task_dim]}
     if settings is None:
         fo, fa, ff = _sinusoid_of(sc.forward, sc.duration)

@@ -129,8 +129,8 @@ class NetworkedConsoleLoop(ConsoleLoop):
                                           *(peer if peer is not None else (np.nan, np.nan)), *F, self.peer_age,
                                           1.0 if ok else 0.0]))
         self.last_peers = (peer, L.X.copy())
-        self.local.step(peer)
-        self.link.send(pk.DATA, self.local.t, self.local.robot.X, self.local.robot.Xdot)
+        self.local.step(peer, None if self.newest is None else self.newest.energy_in)
+        self.link.send(pk.DATA, self.local.t, self.local.robot.X, self.local.robot.Xdot, self.local.energy_in)
         self.k += 1
 
     # -- what the page shows ----------------------------------------------------------

@@ -17,8 +17,11 @@ not delay a tick; the summary records the scheduling it got.
 The node writes ``trajectory.parquet`` (per tick: time, joint state, position and rate,
 commanded and applied torques, the force, the peer position the step used (NaN: none, the
 watchdog's safe mode) with its packet's sequence number and age, whether the link was up, the
-tick's lateness), ``scenario.toml`` and ``summary.json`` (tick lateness p50 /
-p99 / max, missed deadlines, packets sent and received by outcome, watchdog trips).
+tick's lateness, and the passivity observer's: the peer's input energy the step used (NaN: none
+received), this side's input and output energies, the observed energy and the damper of the
+time-domain passivity approach, which acts with ``controller.kind = "tdpa"``), ``scenario.toml``
+and ``summary.json`` (tick lateness p50 / p99 / max, missed deadlines, packets sent and received
+by outcome, watchdog trips).
 """
 
 from __future__ import annotations
@@ -77,11 +80,11 @@ class NodeLink:
         self.seq = 0
         self.sent = 0
 
-    def send(self, kind: int, send_time: float, X=(0.0, 0.0), Xdot=(0.0, 0.0)) -> None:
+    def send(self, kind: int, send_time: float, X=(0.0, 0.0), Xdot=(0.0, 0.0), energy_in: float = 0.0) -> None:
         assert self.run_id is not None
         self.seq += 1
-        data = pk.encode(pk.Packet(self.seq, send_time, self.side, self.run_id, tuple(X), tuple(Xdot), kind),
-                         self.cfg.key)
+        data = pk.encode(pk.Packet(self.seq, send_time, self.side, self.run_id, tuple(X), tuple(Xdot), kind,
+                                   energy_in), self.cfg.key)
         try:
             self.sock.sendto(data, self.cfg.peer)
             self.sent += 1
@@ -208,7 +211,8 @@ def _loop(side: Side, link: NodeLink, cfg: NodeConfig, t_start: float, stop: dic
     n = side.n
     columns = (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["x", "y", "xd", "yd"]
                + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)] + ["fx", "fy"]
-               + ["peer_x", "peer_y", "peer_seq", "peer_age", "link_up", "lateness"])
+               + ["peer_x", "peer_y", "peer_seq", "peer_age", "link_up", "lateness"]
+               + ["peer_energy_in", "energy_in", "energy_out", "observed_energy", "damper"])
     rows = np.full((ticks + 1, len(columns)), np.nan)
     newest: pk.Packet | None = None
     last_valid = t_start + delay  # the first packet is due after the longest delay
@@ -251,10 +255,15 @@ def _loop(side: Side, link: NodeLink, cfg: NodeConfig, t_start: float, stop: dic
             row[10 + 4 * n] = (now - t_start) - newest.send_time
         row[11 + 4 * n] = 1.0 if link_ok else 0.0
         row[12 + 4 * n] = lateness
-        link.send(pk.DATA, side.t, r.X, r.Xdot)
+        peer_energy = None if newest is None else newest.energy_in
+        # the passivity observer (TDPA): the peer's input energy the step uses (NaN: its initial
+        # one, nothing received), then this side's energies and damper after the previous tick
+        row[13 + 4 * n] = np.nan if peer_energy is None else peer_energy
+        row[14 + 4 * n:18 + 4 * n] = (side.energy_in, side.energy_out, side.observed_energy, side.damper)
+        link.send(pk.DATA, side.t, r.X, r.Xdot, side.energy_in)
         if k == ticks or stop["now"]:
             break
-        side.step(peer)
+        side.step(peer, peer_energy)
     for _ in range(3):
         link.send(pk.BYE, side.t)
     return rows[:k + 1], columns, trips, peer_gone

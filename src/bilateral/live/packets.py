@@ -2,11 +2,11 @@
 authenticated with HMAC-SHA256 under a shared key, with a replay window on the sequence
 number.
 
-Layout (network byte order, 120 bytes)::
+Layout (network byte order, 128 bytes)::
 
     offset size  field
     0      4     magic b"BLTP"
-    4      1     version (1)
+    4      1     version (2)
     5      1     sender side (0 local, 1 remote)
     6      1     task dimension z (2 or 3)
     7      1     kind (0 data, 1 hello, 2 ready, 3 start, 4 bye)
@@ -15,7 +15,10 @@ Layout (network byte order, 120 bytes)::
     24     16    run id (random, the same on both sides of a run)
     40     24    X [m] (3 float64; the unused axis 0)
     64     24    Xdot [m/s] (3 float64)
-    88     32    HMAC-SHA256 of bytes 0..87 under the shared key
+    88     8     energy_in [J] (float64): the sender's input energy into the coupling, which the
+                 time-domain passivity approach's observer on the other side reads
+                 (:mod:`bilateral.controllers.baselines`); every side sends it
+    96     32    HMAC-SHA256 of bytes 0..95 under the shared key
 
 A receiver (:class:`PacketReceiver`) never raises on what the network delivers: each datagram
 is accepted or rejected with a reason that is counted (``malformed``: wrong size, magic,
@@ -44,10 +47,10 @@ __all__ = ["BYE", "DATA", "HELLO", "KEY_BYTES", "PACKET_BYTES", "READY", "START"
            "keygen", "read_key"]
 
 MAGIC = b"BLTP"
-VERSION = 1
+VERSION = 2  # 2: energy_in added
 LOCAL, REMOTE = 0, 1
 KEY_BYTES = 32
-_BODY = struct.Struct("!4sBBBBQd16s3d3d")
+_BODY = struct.Struct("!4sBBBBQd16s3d3dd")
 DATA, HELLO, READY, START, BYE = range(5)  # packet kinds: the signal, then the start handshake and the stop
 SEND_TIME_OFFSET = 16  # bytes: where the send time sits (read by the network emulator)
 TAG_BYTES = 32
@@ -59,8 +62,8 @@ REJECTIONS = ("malformed", "forged", "reflected", "wrong_run", "replayed", "stal
 @dataclass(frozen=True)
 class Packet:
     """One side's signal at one tick: ``X`` [m] and ``Xdot`` [m/s] (``z`` entries used), its
-    ``send_time`` [s] on the sender's clock since the run's common start, its sequence number
-    and the sender's side (0 local, 1 remote)."""
+    ``send_time`` [s] on the sender's clock since the run's common start, its sequence number,
+    the sender's side (0 local, 1 remote) and its input energy ``energy_in`` [J]."""
 
     seq: int
     send_time: float
@@ -69,6 +72,7 @@ class Packet:
     X: tuple[float, ...]
     Xdot: tuple[float, ...]
     kind: int = DATA
+    energy_in: float = 0.0
 
 
 def encode(packet: Packet, key: bytes) -> bytes:
@@ -81,7 +85,7 @@ def encode(packet: Packet, key: bytes) -> bytes:
         raise ValueError(f"run id: expected 16 bytes, got {len(packet.run_id)}")
     pad = (0.0,) * (3 - z)
     body = _BODY.pack(MAGIC, VERSION, packet.side, z, packet.kind, packet.seq, packet.send_time, packet.run_id,
-                      *packet.X, *pad, *packet.Xdot, *pad)
+                      *packet.X, *pad, *packet.Xdot, *pad, float(packet.energy_in))
     return body + hmac.new(key, body, hashlib.sha256).digest()
 
 
@@ -135,7 +139,7 @@ class PacketReceiver:
             return None
         self._newest_accepted = seq
         self.counts["accepted"] += 1
-        return Packet(seq, send_time, side, run_id, tuple(values[:z]), tuple(values[3:3 + z]), kind)
+        return Packet(seq, send_time, side, run_id, tuple(values[:z]), tuple(values[3:3 + z]), kind, values[6])
 
     def _mark(self, seq: int) -> bool:
         """Record ``seq`` in the replay window; False if it was seen or is older than the window."""

@@ -24,13 +24,15 @@ __all__ = ["PairRun", "simulate_pair"]
 @dataclass(frozen=True)
 class PairRun:
     """Per tick ``t`` [s] and the two sides' positions ``X_local``, ``X_remote`` [m], whether
-    each side's link was up, and the packets lost per direction."""
+    each side's link was up, the packets lost per direction and each side's observed energy
+    [J] (the time-domain passivity approach's observer, :meth:`bilateral.live.side.Side.passivity_step`)."""
 
     t: np.ndarray
     X_local: np.ndarray
     X_remote: np.ndarray
     link_up: np.ndarray  # (ticks, 2): local, remote
     lost: tuple[int, int]
+    observed_energy: np.ndarray | None = None  # (ticks, 2): local, remote
 
 
 def simulate_pair(sc, rate: float | None = None, link_timeout: float = 0.1) -> PairRun:
@@ -45,33 +47,36 @@ def simulate_pair(sc, rate: float | None = None, link_timeout: float = 0.1) -> P
              LinkEmulator(sc.network.link_model(sc.backward), sc.seed + 1_000_003))
     start = (sides[1].robot.X.copy(), sides[0].robot.X.copy())  # what each side holds first
     grace = (sc.backward.bounds(sc.duration).maximum, sc.forward.bounds(sc.duration).maximum)
-    in_flight: tuple[list, list] = ([], [])  # per receiving side: (arrival, seq, X)
-    newest: list[tuple[int, np.ndarray] | None] = [None, None]  # (seq, X) of each side's newest packet
+    in_flight: tuple[list, list] = ([], [])  # per receiving side: (arrival, seq, X, energy_in)
+    newest: list[tuple | None] = [None, None]  # (seq, X, energy_in) of each side's newest packet
     last_valid = [grace[0], grace[1]]
     out = np.empty((ticks + 1, 4))
     up = np.zeros((ticks + 1, 2), dtype=bool)
+    observed = np.empty((ticks + 1, 2))
     for k in range(ticks + 1):
         t = k * h
         peers = []
         for r in (0, 1):
             q = in_flight[r]
             while q and q[0][0] <= t:
-                _, seq, X = heapq.heappop(q)
+                _, seq, X, energy = heapq.heappop(q)
                 held = newest[r]
                 if held is None or seq > held[0]:
-                    newest[r] = (seq, X)
+                    newest[r] = (seq, X, energy)
                     last_valid[r] = t
             ok = t - last_valid[r] <= link_timeout
             up[k, r] = ok
             held = newest[r]
             peers.append(None if not ok else (start[r] if held is None else held[1]))
         out[k] = (*sides[0].robot.X, *sides[1].robot.X)
+        observed[k] = (sides[0].observed_energy, sides[1].observed_energy)
         for s, side in enumerate(sides):  # send: local -> remote (receiver 1), remote -> local (receiver 0)
             for arrival in links[s].deliveries(t):
-                heapq.heappush(in_flight[1 - s], (arrival, k + 1, side.robot.X.copy()))
+                heapq.heappush(in_flight[1 - s], (arrival, k + 1, side.robot.X.copy(), side.energy_in))
         if k == ticks:
             break
         for r, side in enumerate(sides):
-            side.step(peers[r])
+            held = newest[r]
+            side.step(peers[r], None if held is None else held[2])
     return PairRun(np.arange(ticks + 1) * h, out[:, :2], out[:, 2:], up,
-                   (links[0].counts["lost"], links[1].counts["lost"]))
+                   (links[0].counts["lost"], links[1].counts["lost"]), observed)

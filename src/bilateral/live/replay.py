@@ -41,10 +41,12 @@ def replay_node(folder: Path) -> tuple[dict, dict[str, np.ndarray], np.ndarray]:
     axes = [a for a in ("x", "y", "z") if f"peer_{a}" in cols]  # a 3-D task space has peer_z
     peers = np.stack([cols[f"peer_{a}"] for a in axes], axis=1)
     operator = np.stack([cols[f"op_f{a}"] for a in axes], axis=1) if "op_fx" in cols else None  # a console's
+    energies = cols.get("peer_energy_in")  # the peer's input energy each tick used (a node's)
     for k in range(ticks - 1):
         peer = peers[k]
         if operator is not None:
             side.set_operator_force(operator[k])
-        side.step(None if np.isnan(peer[0]) else peer)
+        energy = None if energies is None or np.isnan(energies[k]) else float(energies[k])
+        side.step(None if np.isnan(peer[0]) else peer, energy)
         states[k + 1] = side.y
     return summary, cols, states

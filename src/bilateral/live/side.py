@@ -24,6 +24,7 @@ damping and gravity compensation.
 
 from __future__ import annotations
 
+import warnings
 from typing import Protocol
 
 import numpy as np
@@ -47,18 +48,22 @@ __all__ = ["LIVE_CONTROLLERS", "SIDES", "RobotDriver", "Side", "SimulatedRobot",
            "plant_step", "side_rhs"]
 
 SIDES = ("local", "remote")
-LIVE_CONTROLLERS = ("npd", "pd")
+LIVE_CONTROLLERS = ("npd", "pd", "tdpa")
 
 
-def check_live_controller(sc) -> None:
-    """Refuse a scenario whose controller a live side (a node, the console) does not run, with
-    the reason: the baseline schemes' signals (waves, energies) are not in the live packets."""
-    if sc.controller.kind not in LIVE_CONTROLLERS:
+LIVE_REASON = ("the live packets carry X, Xdot and the input energy: the wave scheme's waves and joint-space P+d's "
+               "joint angles run offline only")
+
+
+def check_live_controller(sc, allowed: tuple[str, ...] = LIVE_CONTROLLERS, reason: str = LIVE_REASON) -> None:
+    """Refuse a scenario whose controller a live side does not run (``allowed``: a node's, by
+    default), with the ``reason``."""
+    if sc.controller.kind not in allowed:
         from bilateral.schema import ScenarioError
 
-        raise ScenarioError(f"controller.kind = {sc.controller.kind!r}: expected \"npd\" or \"pd\" on a live side "
-                         "(the baseline schemes run offline: their signals, waves or energies, are not in the "
-                         "live packets)")
+        names = ", ".join(f'"{k}"' for k in allowed)
+        raise ScenarioError(f"controller.kind = {sc.controller.kind!r}: expected one of {names} on a live side "
+                            f"({reason})")
 
 
 @njit(cache=True, error_model="numpy")
@@ -245,6 +250,19 @@ class RobotDriver(Protocol):
     def write(self, tau: np.ndarray) -> None: ...
 
 
+def models_plan(sc):
+    """The scenario's plan for its gains and models only (a live side has no offline grid):
+    compiled for the adaptive method, or for RK4 at a 1 ms step with TDPA, which runs offline with
+    RK4 only."""
+    from bilateral.sim.plan import compile_plan
+
+    solver = {"solver.method": "rk4", "solver.step": 1e-3} if sc.controller.kind == "tdpa" else {
+        "solver.method": "auto"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a step warning of the offline integrator does not concern a tick
+        return compile_plan(sc.with_changes(solver))
+
+
 class SimulatedRobot:
     """The scenario's planar robot behind the :class:`RobotDriver` interface: each
     :meth:`write` integrates it (eq. 1, classical RK4) over one ``period`` with the torque held,
@@ -252,9 +270,7 @@ class SimulatedRobot:
     wall (remote) acts on it."""
 
     def __init__(self, sc, which: str, rate: float = 1000.0) -> None:
-        from bilateral.sim.plan import compile_plan
-
-        plan = compile_plan(sc.with_changes({"solver.method": "auto"}))  # the models only
+        plan = models_plan(sc)
         self.period, self.t = 1.0 / rate, 0.0
         self.is_remote = which == "remote"
         spec = sc.remote if self.is_remote else sc.local
@@ -329,12 +345,10 @@ class Side:
     """
 
     def __init__(self, sc, which: str, rate: float = 1000.0, driver: RobotDriver | None = None) -> None:
-        from bilateral.sim.plan import compile_plan
-
         if which not in SIDES:
             raise ValueError(f"side {which!r}: expected one of {SIDES}")
         check_live_controller(sc)
-        plan = compile_plan(sc.with_changes({"solver.method": "auto"}))  # gains and models only
+        plan = models_plan(sc)
         self.which, self.h, self.t = which, 1.0 / rate, 0.0
         self.is_remote = which == "remote"
         spec = sc.remote if self.is_remote else sc.local
@@ -370,6 +384,16 @@ class Side:
             y0, t0 = self.driver.y.copy(), self.driver.t
             self.driver.write(np.zeros(n))
             self.driver.y[:], self.driver.t = y0, t0
+        # the passivity observer of the time-domain passivity approach, kept for every law (its
+        # energies are sent in every packet); the controller acts only for controller.kind = "tdpa".
+        # Each side starts with half the coupling's spring energy as input, as offline.
+        from bilateral.sim.plan import initial_coupling_energy
+
+        self.passivity_control = sc.controller.kind == "tdpa"
+        start = 0.5 * initial_coupling_energy(sc)
+        self.energy_in, self.energy_out, self.peer_energy_in, self.observed_energy = start, 0.0, start, start
+        self.damper = 0.0  # the passivity controller's damper of the last tick [N s/m]
+        self._B = args[2]
         self.outputs()  # the outputs at t = 0, uncoupled
 
     @property
@@ -420,11 +444,42 @@ class Side:
                          shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, self._robot, self.F,
                          self._zero, mwork)
 
-    def step(self, peer_X=None) -> None:
+    def passivity_step(self, peer_energy_in: float | None) -> None:
+        """The sampled time-domain passivity approach for this tick (Ryu, Artigas & Preusche 2010,
+        eqs. 10-12), after :meth:`outputs`: the port power ``p = Xdot . coordination`` [W] is split
+        into input and output energies; the observer ``W = E_in,peer - E_out - max(-p, 0) h`` [J]
+        uses the newest input energy the peer sent (None: none received yet, its initial one);
+        with :attr:`passivity_control` and ``W < 0`` the damper ``alpha = -W / (h |Xdot|^2)``
+        [N s/m] is added to the coupling (``tau -= alpha J^T Xdot``, saturated again), which makes
+        ``W = 0``. The observer runs for every law (nothing acts unless ``tdpa``)."""
+        r = self._robot
+        h = self.h
+        if peer_energy_in is not None:
+            self.peer_energy_in = float(peer_energy_in)
+        p = float(r.Xdot @ r.coordination)
+        out = max(-p, 0.0) * h
+        W = self.peer_energy_in - self.energy_out - out
+        v2 = float(r.Xdot @ r.Xdot)
+        self.damper = 0.0
+        if self.passivity_control and W < 0.0 and v2 > 0.0:
+            self.damper = -W / (h * v2)
+            r.coordination[:] += self.damper * r.Xdot  # the scratch is a named tuple of views: write into them
+            r.tau_cmd[:] -= self.damper * (r.J.T @ r.Xdot)
+            np.clip(r.tau_cmd, -self._B, self._B, out=r.tau)  # eq. (2)
+            out += W
+        self.energy_out += out
+        self.energy_in += max(p, 0.0) * h
+        self.observed_energy = self.peer_energy_in - self.energy_out
+
+    def step(self, peer_X=None, peer_energy_in: float | None = None) -> None:
         """One tick: the law at the current state against ``peer_X`` [m] (None: uncoupled, the
-        watchdog's safe mode), its saturated torque written to the robot for the tick, then the
-        new state read and the outputs evaluated there."""
+        watchdog's safe mode) and, coupled, the passivity observer and controller
+        (:meth:`passivity_step`, with the peer's newest input energy [J]), its saturated torque
+        written to the robot for the tick, then the new state read and the outputs evaluated
+        there."""
         self.outputs(peer_X)
+        if peer_X is not None:
+            self.passivity_step(peer_energy_in)
         self.driver.write(self._robot.tau.copy())
         q, qd = self.driver.read()
         self.y[:self.n], self.y[self.n:] = q, qd
