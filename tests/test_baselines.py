@@ -338,3 +338,19 @@ def test_tdpa_on_the_live_pair_keeps_both_observers_nonnegative_and_npd_does_not
     assert tdpa.observed_energy.min() > -1e-12
     npd = simulate_pair(_s1(8.0, **changes))
     assert npd.observed_energy.min() < -0.05
+
+
+def test_without_delay_the_wave_channel_stores_nothing_and_pd_joint_is_a_joint_spring():
+    """Kernel-level modelling checks at zero delay: the wave channel passes power straight
+    through (E_ch = int (Xd_l F_l - Xd_rd F_r) = 0 while the arms move), and joint-space P+d's
+    two-port is the spring K |q_l - q_r|^2 / 2."""
+    wave = simulate(_s1(10.0, controller={"kind": "wave", "drift_gain": 0.0, **DAMPING}, **_constant_delay(0.0)))
+    tr = wave.trajectory
+    assert np.max(np.abs(tr["local_qd1"])) > 0.05  # the operator moved the arm
+    assert np.max(np.abs(np.asarray(tr["channel_energy"]))) < 1e-6
+    pdj = simulate(_s1(10.0, controller={"kind": "pd-joint", "kp": 8.0, **DAMPING}, subtask={"kind": "none"},
+                       remote=_local_table(), **_constant_delay(0.0))).trajectory
+    dq = pdj.block("local_q", 2) - pdj.block("remote_q", 2)
+    spring = 0.5 * 8.0 * np.sum(dq ** 2, axis=1)
+    # to the integration's tolerance: 2e-5 J of the 11 J the spring starts with (auto, rtol 1e-6)
+    assert np.asarray(pdj["channel_energy"]) == pytest.approx(spring, abs=2e-5)
