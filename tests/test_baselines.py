@@ -354,3 +354,17 @@ def test_without_delay_the_wave_channel_stores_nothing_and_pd_joint_is_a_joint_s
     spring = 0.5 * 8.0 * np.sum(dq ** 2, axis=1)
     # to the integration's tolerance: 2e-5 J of the 11 J the spring starts with (auto, rtol 1e-6)
     assert np.asarray(pdj["channel_energy"]) == pytest.approx(spring, abs=2e-5)
+
+
+def test_a_stiff_wave_channel_runs_on_rk4_and_stops_at_once_where_the_adaptive_steps_collapse():
+    """b = 50 N s/m: where paper-s1's delay touches 0 the channel is a stiff algebraic loop.
+    RK4 runs through it (the delayed waves past the last stored time are extrapolated linearly,
+    not by the cubic's derivative); the adaptive method's error control collapses there, and the
+    run stops with that status after a bounded number of steps instead of millions."""
+    sc = _s1(8.0, controller={"kind": "wave", "impedance": 50.0, **DAMPING})
+    rk4 = simulate(sc.with_changes({"solver.method": "rk4"}))
+    assert rk4.status == "finished"
+    auto = simulate(sc)
+    if auto.status != "finished":
+        assert "the error control collapsed" in auto.message
+        assert auto.steps < 200_000

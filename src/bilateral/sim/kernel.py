@@ -59,7 +59,7 @@ STATUS_RUNNING = 0
 STATUS_FINISHED = 1
 STATUS_NONFINITE = 2
 STATUS_EXPLODED = 3
-STATUS_STEP_TOO_SMALL = 4  # the adaptive step fell below round-off (bilateral.sim.rosenbrock)
+STATUS_STEP_TOO_SMALL = 4  # the adaptive step collapsed (bilateral.sim.rosenbrock.MIN_STEP_FRACTION)
 STATUS_NEEDS_ROOM = 5  # the adaptive step history is full: the driver enlarges it and continues
 
 
@@ -199,6 +199,15 @@ def history_rate(hist_val, hist_der, t_grid, nstep, s, ch0, nch, out):
     if s <= t_grid[0] or nstep == 0:
         for c in range(nch):
             out[c] = 0.0 if s <= t_grid[0] else hist_der[0, ch0 + c]
+        return
+    if s >= t_grid[nstep]:
+        # past the last stored time (a delay shorter than the step): the last two stored rates
+        # extrapolated linearly. Extending the cubic's derivative instead multiplies the stored
+        # rates by up to 8 at the step's end, and a stiff wave channel (b = 50 N s/m) then
+        # diverged where the delay touches 0
+        w = (s - t_grid[nstep]) / (t_grid[nstep] - t_grid[nstep - 1])
+        for c in range(nch):
+            out[c] = hist_der[nstep, ch0 + c] + w * (hist_der[nstep, ch0 + c] - hist_der[nstep - 1, ch0 + c])
         return
     k = history_interval(t_grid, nstep, s)
     t0 = t_grid[k]

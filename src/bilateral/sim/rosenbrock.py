@@ -97,6 +97,11 @@ GROW_MAX = 5.0
 SHRINK_MIN = 0.2
 SAFETY = 0.9
 KNOT_STRETCH = 1.05  # a step that would end within 5 % before a knot is stretched onto it
+# the smallest step the error control may ask for, relative to max(1, t) [s]: a nanosecond, far
+# below any time scale of a teleoperator, so a run whose steps collapse (a stiff wave channel
+# where its delay touches 0) stops at once instead of taking millions of steps of 1e-13 s; a
+# step shortened to land on a knot is only held to round-off
+MIN_STEP_FRACTION = 1e-9
 
 
 
@@ -356,7 +361,7 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
         if t + KNOT_STRETCH * h >= knots[kp] - tol_t:
             h = knots[kp] - t
             land = True
-        if h <= 1e-14 * max(1.0, abs(t)):
+        if wanted <= MIN_STEP_FRACTION * max(1.0, abs(t)) or h <= 1e-14 * max(1.0, abs(t)):
             status = K.STATUS_STEP_TOO_SMALL
             break
         hg = h * gamma

@@ -29,8 +29,8 @@ def _divergence_cause(status: int, plan: Plan, step: float | None = None) -> str
         return "non-finite state"
     if status == K.STATUS_EXPLODED:
         return f"a joint rate exceeded {plan.rate_limit:g} rad/s"
-    return (f"the adaptive step fell to {step:.3g} s, below round-off (rtol = {plan.rtol:g}, "
-            f"atol = {plan.atol:g})")
+    return (f"the adaptive step fell to {step:.3g} s, below 1e-9 max(1, t) s: the error control collapsed "
+            f"(rtol = {plan.rtol:g}, atol = {plan.atol:g})")
 
 
 @dataclass(frozen=True)

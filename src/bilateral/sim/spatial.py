@@ -444,7 +444,7 @@ class _AdaptiveLoop(_Loop):
             wanted, land = h, False
             if t + R.KNOT_STRETCH * h >= knots[kp] - tol_t:
                 h, land = knots[kp] - t, True
-            if h <= 1e-14 * max(1.0, abs(t)):
+            if wanted <= R.MIN_STEP_FRACTION * max(1.0, abs(t)) or h <= 1e-14 * max(1.0, abs(t)):
                 status = K.STATUS_STEP_TOO_SMALL
                 break
             if not spatial_stage(0, h, f0, y, u, ys, iconst, cur_l, cur_r, small):
