@@ -87,43 +87,16 @@ def test_gradient_enclosures_contain_the_derivatives_and_the_mean_value_form_tig
 # ----------------------------------------------------------------------------- the kinematic tree
 pin = pytest.importorskip("pinocchio")
 from bilateral.robots.urdf import UrdfChain  # noqa: E402
+from urdf_chains import ODD_JOINTS, chain_urdf  # noqa: E402
 
 ROBOTS = "src/bilateral/scenarios/robots"
-
-
-def _link(name, mass, com):
-    return (f'<link name="{name}"><inertial><origin xyz="{com[0]} {com[1]} {com[2]}"/><mass value="{mass}"/>'
-            f'<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>')
-
-
-def chain_urdf(path, joints, tip=(0.0, 0.0, 0.3)) -> str:
-    """A serial chain: ``joints`` = [(type, origin xyz, origin rpy, axis, lower, upper, mass, com)]."""
-    parts = ['<robot name="chain"><link name="base"/>']
-    parent = "base"
-    for k, (kind, xyz, rpy, axis, lower, upper, mass, com) in enumerate(joints):
-        child = f"l{k}"
-        parts.append(_link(child, mass, com))
-        parts.append(f'<joint name="j{k}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
-                     f'<origin xyz="{xyz[0]} {xyz[1]} {xyz[2]}" rpy="{rpy[0]} {rpy[1]} {rpy[2]}"/>'
-                     f'<axis xyz="{axis[0]} {axis[1]} {axis[2]}"/>'
-                     f'<limit lower="{lower}" upper="{upper}" effort="50" velocity="2"/></joint>')
-        parent = child
-    parts.append('<link name="tip"/>')
-    parts.append(f'<joint name="tip_joint" type="fixed"><parent link="{parent}"/><child link="tip"/>'
-                 f'<origin xyz="{tip[0]} {tip[1]} {tip[2]}"/></joint></robot>')
-    path.write_text("".join(parts))
-    return str(path)
 
 
 @pytest.fixture(scope="module")
 def odd_chain(tmp_path_factory):
     """Four joints: unaligned revolute axes, a negative axis, a prismatic joint, tilted placements."""
     path = tmp_path_factory.mktemp("urdf") / "odd.urdf"
-    joints = [("revolute", (0, 0, 0.1), (0, 0, 0), (0, 0, 1), -2.5, 2.5, 1.2, (0.02, 0.0, 0.1)),
-              ("revolute", (0, 0, 0.2), (0.3, -0.2, 0.1), (0, 0.6, 0.8), -1.5, 2.0, 0.9, (0.1, 0.03, 0.0)),
-              ("prismatic", (0.25, 0, 0), (0, 0.4, 0), (1, 0, 0), -0.05, 0.15, 0.5, (0.05, 0, 0.02)),
-              ("revolute", (0.1, 0.05, 0), (0, 0, 0.7), (0, -1, 0), -2.0, 1.0, 0.4, (0.0, 0.0, 0.1))]
-    return UrdfChain(chain_urdf(path, joints), "tip", ("x", "y", "z"))
+    return UrdfChain(chain_urdf(path, ODD_JOINTS), "tip", ("x", "y", "z"))
 
 
 @pytest.mark.parametrize("which", ["panda", "haptic", "odd", "odd-xz"])

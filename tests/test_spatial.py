@@ -1,4 +1,4 @@
-"""The URDF simulation path (Pinocchio per right-hand side) against the compiled planar kernel."""
+"""The URDF simulation path (compiled tree dynamics per right-hand side) against the compiled planar kernel."""
 
 from __future__ import annotations
 
@@ -46,19 +46,25 @@ def _best_seconds(f, repeats: int) -> float:
 
 
 def test_urdf_rhs_cost_is_measured_per_call():
-    # one right-hand side = both robots' Pinocchio calls + one compiled call, so its cost lies
-    # between the two Pinocchio calls timed alone (the same best-of-5 rule) and a few times
-    # that: RESULTS.md measures 15.5 us = 1.7 x the 8.9 us of Pinocchio for these arms. A
-    # cost per `repeats` calls (x200) or per call divided twice (/200) falls far outside.
+    # one right-hand side = both robots' compiled tree terms + the closed loop in one compiled
+    # call, so its cost lies above one robot's terms timed alone (one compiled call of
+    # tree_terms_into, the same best-of-5 rule) and below a few times both robots' (RESULTS.md:
+    # 3.8 us against 2 x 1.3 us for these arms). A cost per `repeats` calls (x200) or per call
+    # divided twice (/200) falls far outside.
+    from bilateral.robots.tree_dynamics import pack_tree, tree_terms_into, tree_work_size
+
     sc = load_scenario(DATA / "paper-s1-urdf.toml")
     res = simulate(replace(sc, duration=0.05), progress=False)
     local, remote = sc.local.chain(), sc.remote.chain()
     cost = seconds_per_rhs(res.plan, local, remote, repeats=200)
-    y, n, m = res.plan.y0, local.dof, remote.dof
-    ld, rd = local.create_data(), remote.create_data()
-    ql, qdl, qr, qdr = y[:n], y[n:2 * n], y[2 * n:2 * n + m], y[2 * n + m:2 * n + 2 * m]
-    pinocchio = _best_seconds(lambda: (local.raw_terms(ld, ql, qdl), remote.raw_terms(rd, qr, qdr)), 200)
-    assert pinocchio < cost < 4.0 * pinocchio
+    y, m = res.plan.y0, remote.dof
+    n = local.dof
+    tf, ti = pack_tree(remote.kinematic_tree())
+    q, qd = y[2 * n:2 * n + m].copy(), y[2 * n + m:2 * n + 2 * m].copy()
+    bufs = (np.zeros((m, m)), np.zeros((m, m)), np.zeros(m), np.zeros(3), np.zeros((6, m)), np.zeros((6, m)),
+            np.zeros(tree_work_size(m)))
+    one = _best_seconds(lambda: tree_terms_into(tf, ti, q, qd, *bufs), 200)
+    assert one < cost < 8.0 * one
 
 
 @pytest.mark.parametrize("n,m,z", [(2, 3, 2), (3, 7, 3), (7, 7, 2)])
@@ -136,7 +142,8 @@ def _joint_states(res, n, m):
 @pytest.mark.parametrize("name", ["haptic-haptic", "panda-panda"])
 def test_two_robots_from_one_urdf_file_match_the_independent_numpy_loop(name):
     # issue #8: both sides load the same file, hence share one model; each must still run on
-    # its own Pinocchio Data. The reference loop computes each robot's terms with its own Data.
+    # its own buffers (the compiled tree terms here). The reference loop computes each robot's
+    # terms with Pinocchio, on a Data of its own.
     from bilateral.sim.reference import ReferenceLoop
 
     sc = load_scenario(DATA / f"{name}.toml").with_changes({"solver.method": "rk4"})  # as the reference loop

@@ -47,6 +47,7 @@ COMPILED_MODULES = (
     "forces.py",
     "live/side.py",
     "robots/planar.py",
+    "robots/tree_dynamics.py",
     "shaping.py",
     "sim/kernel.py",
     "sim/layout.py",

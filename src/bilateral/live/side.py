@@ -14,8 +14,9 @@ robot instead of two. The robot sits behind a small driver interface (:class:`Ro
 read the joints, write the torques, once per tick); the shipped one is the scenario's
 simulated robot, integrated by classical RK4 over each tick with the torque held (a digital
 controller's zero-order hold) and the peer's position constant over the tick. Planar robots use
-the compiled closed-form terms; URDF robots Pinocchio's (:meth:`bilateral.robots.urdf.UrdfChain.raw_terms`,
-a Data per side) at every evaluation, then the same compiled law (:func:`spatial_side_rhs`).
+the compiled closed-form terms; URDF robots the compiled rigid-body terms of their kinematic tree
+(:class:`bilateral.robots.tree_dynamics.TreeTerms`, buffers per side; equal to Pinocchio's to
+round-off) at every evaluation, then the same compiled law (:func:`spatial_side_rhs`).
 
 Without a valid packet for the link timeout the node calls :meth:`Side.step` with
 ``coupled=False``: the coordination force is dropped (``e = 0``) and the side keeps only its
@@ -34,6 +35,7 @@ from bilateral.controllers.npd import npd_torque
 from bilateral.forces import force_value, wall_force
 from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
+from bilateral.robots.tree_dynamics import TreeTerms
 from bilateral.sim.kernel import spd_solve
 from bilateral.sim.layout import kernel_index, scratch_size, scratch_views
 from bilateral.sim.spatial import load_terms
@@ -85,8 +87,8 @@ def side_rhs(t, y, dy, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, sh
 @njit(cache=True, error_model="numpy")
 def spatial_side_rhs(t, y, dy, is_remote, peer_X, coupled, Mu, Cp, Gp, X3, J6, Jd6, rows, B, sigma, phi,
                      shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, robot, F, zero, mwork):
-    """:func:`side_rhs` for a URDF robot: its terms from Pinocchio's buffers at ``y``
-    (:meth:`bilateral.robots.urdf.UrdfChain.raw_terms`; ``rows`` the task axes), the remote's
+    """:func:`side_rhs` for a URDF robot: its terms at ``y`` in the layout of Pinocchio's buffers
+    (:class:`bilateral.robots.tree_dynamics.TreeTerms`; ``rows`` the task axes), the remote's
     sub-task the manipulability (``sub_code = 1``, scratch ``mwork``) or the quadratic family,
     as :func:`bilateral.sim.spatial.spatial_rhs` composes them."""
     n = robot.M.shape[0]
@@ -285,11 +287,10 @@ class SimulatedRobot:
         self.operator_encodings = ops[:z]  # what set_operator_force writes
         self._F = np.zeros(z)
         self._bufs = tuple(np.zeros(2 * n) for _ in range(5))
-        # a URDF robot: Pinocchio's terms at every stage (a Data of this robot's own)
+        # a URDF robot: its compiled tree terms at every stage (buffers of this robot's own)
         self._urdf = None
         if spec.model == "urdf":
-            chain = spec.chain()
-            self._urdf = (chain, chain.create_data(), np.asarray(plan.task_rows, dtype=np.int64))
+            self._urdf = (TreeTerms(spec.chain().kinematic_tree()), np.asarray(plan.task_rows, dtype=np.int64))
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles [rad] and rates [rad/s] now."""
@@ -306,14 +307,14 @@ class SimulatedRobot:
         self.t += self.period
 
     def _spatial_step(self, tau: np.ndarray) -> None:
-        """Classical RK4 over the period for a URDF robot: Pinocchio's terms at each stage."""
-        chain, data, rows = self._urdf  # type: ignore[misc]
+        """Classical RK4 over the period for a URDF robot: its tree terms at each stage."""
+        terms_of, rows = self._urdf  # type: ignore[misc]
         n, h, t, y = self.n, self.period, self.t, self.y
         k1, k2, k3, k4, ys = self._bufs
         _, _, ops, env_code, env_params = self._args
 
         def stage(state, k, at):
-            terms = chain.raw_terms(data, state[:n], state[n:])
+            terms = terms_of.evaluate(state[:n], state[n:])
             spatial_plant_rhs(state, k, tau, at, self.is_remote, *terms, rows, ops, env_code, env_params, self._robot,
                               self._F)
 
@@ -375,9 +376,8 @@ class Side:
         self._dy = np.zeros(2 * n)
         self._peer = np.zeros(z)
         self._urdf = None
-        if spec.model == "urdf":  # Pinocchio's terms, a Data of this side's own; the manipulability scratch
-            chain = spec.chain()
-            self._urdf = (chain, chain.create_data(), np.asarray(plan.task_rows, dtype=np.int64),
+        if spec.model == "urdf":  # the tree terms, buffers of this side's own; the manipulability scratch
+            self._urdf = (TreeTerms(spec.chain().kinematic_tree()), np.asarray(plan.task_rows, dtype=np.int64),
                           np.zeros(spatial_manipulability_work_size(n, z)))
         if isinstance(self.driver, SimulatedRobot):
             # load the compiled plant now, not in the first tick of a real-time loop
@@ -436,9 +436,9 @@ class Side:
             side_rhs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, *self._args, self._robot, self.F,
                      self._zero)
             return
-        chain, data, rows, mwork = self._urdf
+        terms_of, rows, mwork = self._urdf
         n = self.n
-        terms = chain.raw_terms(data, self.y[:n], self.y[n:])
+        terms = terms_of.evaluate(self.y[:n], self.y[n:])
         _, _, B, sigma, phi, shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params = self._args
         spatial_side_rhs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, *terms, rows, B, sigma, phi,
                          shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, self._robot, self.F,

@@ -94,6 +94,10 @@ class KinematicTree:
     lower, upper : (n,) float arrays
         The joint-limit box [rad] or [m]; a revolute joint whose limits span a full turn (or
         none) gets ``[-pi, pi]``, which covers every configuration.
+    rotational_inertias : (n, 3, 3) float array, optional
+        Inertia tensors about the centres of mass, in the body frames [kg m^2] (``None``: point
+        masses). The bounds do not need them; the rigid-body dynamics
+        (:mod:`bilateral.robots.tree_dynamics`) do.
     """
 
     name: str
@@ -109,6 +113,7 @@ class KinematicTree:
     task_rows: tuple[int, ...]
     lower: np.ndarray
     upper: np.ndarray
+    rotational_inertias: np.ndarray | None = None
 
     @property
     def dof(self) -> int:
@@ -140,7 +145,8 @@ class KinematicTree:
     def from_planar(cls, chain) -> KinematicTree:
         """A :class:`bilateral.robots.planar.PlanarChain`: joints about z, link ``a`` along its
         body's x axis, its mass at ``r_a`` on it, gravity ``-g e_y``, task axes x, y. Planar
-        chains have no joint limits: the box is ``[-pi, pi]^n``."""
+        chains have no joint limits: the box is ``[-pi, pi]^n``. Each link's inertia ``I_a`` about
+        its mass point is its moment about z (the plane's normal; the others never act)."""
         n = chain.dof
         lengths = np.asarray(chain.lengths, dtype=float)
         translations = np.zeros((n, 3))
@@ -151,7 +157,9 @@ class KinematicTree:
                    kinds=(REVOLUTE,) * n, rotations=np.tile(np.eye(3), (n, 1, 1)), translations=translations,
                    masses=np.asarray(chain.masses, dtype=float).copy(), coms=coms, end_parent=n - 1,
                    end_offset=np.array([lengths[-1], 0.0, 0.0]), gravity=np.array([0.0, -float(chain.gravity), 0.0]),
-                   task_rows=(0, 1), lower=np.full(n, -math.pi), upper=np.full(n, math.pi))
+                   task_rows=(0, 1), lower=np.full(n, -math.pi), upper=np.full(n, math.pi),
+                   rotational_inertias=np.einsum("a,jk->ajk", np.asarray(chain.inertias, dtype=float),
+                                                 np.diag([0.0, 0.0, 1.0])))
 
     @classmethod
     def from_pinocchio(cls, model, frame_id: int, task_rows, name: str) -> KinematicTree:
@@ -188,6 +196,8 @@ class KinematicTree:
             t[i] = Qp.T @ np.array(M.translation)
         masses = np.array([model.inertias[j].mass for j in range(1, model.njoints)], dtype=float)
         coms = np.array([Qs[j - 1].T @ np.array(model.inertias[j].lever) for j in range(1, model.njoints)])
+        inertias = np.array([Qs[j - 1].T @ np.array(model.inertias[j].inertia) @ Qs[j - 1]
+                             for j in range(1, model.njoints)])
         frame = model.frames[frame_id]
         parent = int(frame.parentJoint) - 1
         if parent < 0:
@@ -205,7 +215,7 @@ class KinematicTree:
                                  f"[{lo[i]}, {hi[i]}]: a bound over its travel needs them")
         return cls(name=name, parents=tuple(parents), kinds=tuple(kinds), rotations=R, translations=t, masses=masses,
                    coms=coms, end_parent=parent, end_offset=offset, gravity=np.array(model.gravity.linear, dtype=float),
-                   task_rows=tuple(int(r) for r in task_rows), lower=lo, upper=hi)
+                   task_rows=tuple(int(r) for r in task_rows), lower=lo, upper=hi, rotational_inertias=inertias)
 
     # -- point values --------------------------------------------------------------------
     def point_terms(self, q) -> tuple[np.ndarray, np.ndarray]:

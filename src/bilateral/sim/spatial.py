@@ -1,11 +1,13 @@
-"""The simulation path for URDF manipulators (2- or 3-D task space): Pinocchio per
-right-hand side, everything else compiled.
+"""The simulation path for URDF manipulators (2- or 3-D task space): the robots' terms and
+the closed loop compiled, the step loop in Python.
 
-Each right-hand side calls Pinocchio once per robot (:meth:`UrdfChain.raw_terms` with that
-robot's own ``pinocchio.Data``, made per run by :func:`run_spatial_plan`: ``crba``,
-``computeCoriolisMatrix``, ``computeGeneralizedGravity``, the frame Jacobian and its time
-variation) and then one compiled function, :func:`spatial_rhs`, that symmetrises ``M``, picks
-the task rows, evaluates the sub-task (quadratic family or the spatial manipulability of
+Each right-hand side is one compiled call, :func:`tree_rhs`: both robots' rigid-body terms
+from their kinematic trees (:func:`bilateral.robots.tree_dynamics.tree_terms_into`: ``M``,
+the Christoffel ``C``, ``g``, the end-effector frame's position, Jacobian and its time
+variation, equal to Pinocchio's ``crba``, ``computeCoriolisMatrix``,
+``computeGeneralizedGravity`` and frame Jacobians to round-off; Pinocchio itself only parses
+the URDF), then :func:`spatial_rhs`, which symmetrises ``M``, picks the task rows, evaluates
+the sub-task (quadratic family or the spatial manipulability of
 :func:`bilateral.subtask.spatial_manipulability_into`) and runs the same closed loop as the
 planar kernel (:func:`bilateral.sim.kernel.coupled_rhs`: delays with the cubic Hermite
 delay line, eq. 4; null-space terms, eqs. 5 and 45; the nP+D law, eq. 7; saturation, eq. 2;
@@ -13,8 +15,9 @@ operator and environment forces; the dynamics, eq. 1; the Lyapunov quadratures).
 step, the contact-event splitting and the recording follow :mod:`bilateral.sim.kernel`
 exactly; only the step loop itself runs in Python. The adaptive method (``"auto"``) follows
 :func:`bilateral.sim.rosenbrock.advance_adaptive` step for step, with the same compiled stiff
-terms, linear solves and error norm (:class:`_AdaptiveLoop`); its stages are combined in
-NumPy and its loop is Python, once per step (a step costs four Pinocchio right-hand sides).
+terms, linear solves and error norm (:class:`_AdaptiveLoop`); its loop is Python, once per
+step. :func:`spatial_rhs` also takes Pinocchio's buffers directly
+(:meth:`bilateral.robots.urdf.UrdfChain.raw_terms`), which the tests use as the reference.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import time
 import numpy as np
 
 from bilateral.jit import njit
+from bilateral.robots.tree_dynamics import pack_tree, tree_terms_into, tree_work_size
 from bilateral.sim import kernel as K
 from bilateral.sim import rosenbrock as R
 from bilateral.sim.layout import (
@@ -164,6 +168,46 @@ def spatial_rhs(t, y, dy, nstep, store, lMu, lCp, lGp, lX3, lJ6, lJd6, rMu, rCp,
     return pend
 
 
+def tree_terms_size(dof: int) -> int:
+    """Floats of one robot's block in the terms buffer of :func:`tree_rhs`: ``M``, ``C``
+    (``dof^2`` each), ``g`` (``dof``), ``X3`` (3), ``J6``, ``Jd6`` (``6 dof`` each) and the
+    scratch of :func:`bilateral.robots.tree_dynamics.tree_terms_into`."""
+    return 2 * dof * dof + 13 * dof + 3 + tree_work_size(dof)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _robot_terms(tf, ti, y, q_off, qd_off, buf):
+    """One robot's rigid-body terms at its joint state in ``y`` into its block ``buf`` of the
+    terms buffer (:func:`tree_terms_size`); returns the views ``(M, C, g, X3, J6, Jd6)``."""
+    d = ti[0]
+    M = buf[0:d * d].reshape((d, d))
+    C = buf[d * d:2 * d * d].reshape((d, d))
+    o = 2 * d * d
+    G = buf[o:o + d]
+    X3 = buf[o + d:o + d + 3]
+    o += d + 3
+    J6 = buf[o:o + 6 * d].reshape((6, d))
+    Jd6 = buf[o + 6 * d:o + 12 * d].reshape((6, d))
+    o += 12 * d
+    tree_terms_into(tf, ti, y[q_off:q_off + d], y[qd_off:qd_off + d], M, C, G, X3, J6, Jd6, buf[o:])
+    return M, C, G, X3, J6, Jd6
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def tree_rhs(t, y, dy, nstep, store, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val, hist_der, fconst, iconst,
+             work, aux, y_base, coef, y_next):
+    """:func:`spatial_rhs` with both robots' terms computed in compiled code from their packed
+    trees (:func:`bilateral.robots.tree_dynamics.pack_tree`) into the blocks ``lterms``,
+    ``rterms`` (:func:`tree_terms_size` floats each): one call per right-hand side, no
+    Pinocchio."""
+    at = kernel_index_view(iconst[iconst[_I_INDEX]:])
+    so = at.state
+    lM, lC, lG, lX3, lJ6, lJd6 = _robot_terms(ltf, lti, y, so[StateSlot.local_q], so[StateSlot.local_qd], lterms)
+    rM, rC, rG, rX3, rJ6, rJd6 = _robot_terms(rtf, rti, y, so[StateSlot.remote_q], so[StateSlot.remote_qd], rterms)
+    return spatial_rhs(t, y, dy, nstep, store, lM, lC, lG, lX3, lJ6, lJd6, rM, rC, rG, rX3, rJ6, rJd6, t_grid,
+                       hist_val, hist_der, fconst, iconst, work, aux, y_base, coef, y_next)
+
+
 @njit(cache=True, error_model="numpy", _nrt=False)
 def spatial_stiff_terms(work, iconst, fconst, mats_l, mats_r):
     """After a :func:`spatial_rhs`, the stiff part of both robots
@@ -277,11 +321,11 @@ class _Loop:
     def __init__(self, plan, local, remote):
         self.p = plan
         self.local, self.remote = local, remote
-        # one Pinocchio Data per robot and per loop: the robots may share one model (the same
-        # URDF on both sides), never their buffers (see bilateral.robots.urdf)
-        self.local_data, self.remote_data = local.create_data(), remote.create_data()
-        self.local_terms, self.remote_terms = local.raw_terms, remote.raw_terms
+        # both robots' rigid-body terms in compiled code (bilateral.robots.tree_dynamics), each
+        # with its own block of one buffer: the robots may share one model, never their buffers
+        self.trees = (*pack_tree(local.kinematic_tree()), *pack_tree(remote.kinematic_tree()))
         n, m, z = plan.n, plan.m, plan.z
+        self.terms = (np.zeros(tree_terms_size(n)), np.zeros(tree_terms_size(m)))
         self.n, self.m, self.z = n, m, z
         N = plan.t_grid.shape[0] - 1
         self.hist_val = np.zeros((N + 1, HISTORY.size(n, m, z)))
@@ -293,8 +337,6 @@ class _Loop:
         self.aux = np.zeros(AUX.size(n, m, z))
         self.pen_col = AUX.offset("penetration", n, m, z)
         self.rows = np.ascontiguousarray(plan.task_rows, dtype=np.int64)
-        self.sl = (STATE.slice("local_q", n, m, z), STATE.slice("local_qd", n, m, z))
-        self.sr = (STATE.slice("remote_q", n, m, z), STATE.slice("remote_qd", n, m, z))
         self.y_qdl, self.y_qdr = STATE.offset("local_qd", n, m, z), STATE.offset("remote_qd", n, m, z)
         self.nfev = 0
         fconst, iconst = pack_constants(plan)
@@ -303,11 +345,9 @@ class _Loop:
 
     def rhs(self, t, y, dy, i, store, y_base=None, coef=0.0, y_next=None):
         """One right-hand side (see :func:`spatial_rhs`); returns the penetration rate."""
-        lt = self.local_terms(self.local_data, y[self.sl[0]], y[self.sl[1]])
-        rt = self.remote_terms(self.remote_data, y[self.sr[0]], y[self.sr[1]])
         self.nfev += 1
-        return spatial_rhs(t, y, dy, i, store, *lt, *rt, *self.constants,
-                           y if y_base is None else y_base, coef, dy if y_next is None else y_next)
+        return tree_rhs(t, y, dy, i, store, *self.trees, *self.terms, *self.constants,
+                        y if y_base is None else y_base, coef, dy if y_next is None else y_next)
 
     def rk4(self, t, h, y, k1, i, out):
         """Classical RK4 from ``(t, y)`` with stage 1 ``k1`` given, into ``out``; returns
