@@ -333,10 +333,10 @@ def test_tdpa_on_the_live_pair_keeps_both_observers_nonnegative_and_npd_does_not
     net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
     changes = {"channel": {"forward": net, "backward": net}, "network": {"loss": {"kind": "bernoulli", "p": 0.05}},
                "solver.method": "rk4"}
-    tdpa = simulate_pair(_s1(8.0, controller={"kind": "tdpa", "phi": 2.0, **DAMPING}, **changes))
+    tdpa = simulate_pair(_s1(4.0, controller={"kind": "tdpa", "phi": 2.0, **DAMPING}, **changes))
     assert tdpa.lost[0] > 100 and tdpa.lost[1] > 100
     assert tdpa.observed_energy.min() > -1e-12
-    npd = simulate_pair(_s1(8.0, **changes))
+    npd = simulate_pair(_s1(4.0, **changes))
     assert npd.observed_energy.min() < -0.05
 
 

@@ -52,23 +52,58 @@ TENSORS = [(0.02, 0.001, -0.002, 0.03, 0.0015, 0.025), (0.011, -0.001, 0.0, 0.00
            (0.004, 0.0, 0.0005, 0.006, 0.0, 0.005), (0.003, 0.0002, 0.0001, 0.002, -0.0003, 0.0025)]
 
 
+def _inertial(mass, xyz, rpy, i):
+    return (f'<inertial><origin xyz="{xyz}" rpy="{rpy}"/><mass value="{mass}"/><inertia ixx="{i[0]}" ixy="{i[1]}" '
+            f'ixz="{i[2]}" iyy="{i[3]}" iyz="{i[4]}" izz="{i[5]}"/></inertial>')
+
+
+def _joint(name, kind, parent, child, xyz, rpy, axis="0 0 1"):
+    limit = '<limit lower="-2" upper="2" effort="10" velocity="2"/>' if kind != "fixed" else ""
+    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+            f'<origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="{axis}"/>{limit}</joint>')
+
+
+# a branching tree: a side branch (prismatic) off the first body, a massive link fixed in the
+# middle of the arm (merged into its parent body), rotated inertial frames, the tip two joints on
+BRANCHED = "".join([
+    '<robot name="branched"><link name="base"/>',
+    f'<link name="l0">{_inertial(1.5, "0.02 0 0.1", "0.1 0.2 0.3", TENSORS[0])}</link>',
+    f'<link name="l1">{_inertial(0.8, "0.15 0.01 0", "0 0.4 0", TENSORS[1])}</link>',
+    f'<link name="side">{_inertial(0.6, "0.05 0.02 0", "0.3 0 0", TENSORS[2])}</link>',
+    f'<link name="mid">{_inertial(0.7, "0.0 0.03 0.02", "0 0 0.5", TENSORS[3])}</link>',
+    f'<link name="l3">{_inertial(0.4, "0 0 0.08", "0 0 0", TENSORS[1])}</link>',
+    '<link name="tip"/>',
+    _joint("j0", "revolute", "base", "l0", "0 0 0.1", "0 0 0"),
+    _joint("j1", "revolute", "l0", "l1", "0 0 0.2", "0.3 -0.2 0.1", "0 1 0"),
+    _joint("j2", "prismatic", "l0", "side", "0.1 0 0.05", "0 0 0.4", "1 0 0"),
+    _joint("fix", "fixed", "l1", "mid", "0.3 0 0", "0 0.2 0"),
+    _joint("j3", "revolute", "mid", "l3", "0.05 0 0", "0 0 0", "0.6 0 0.8"),
+    _joint("tip_joint", "fixed", "l3", "tip", "0 0.02 0.15", "0 0 0"),
+    '</robot>'])
+
+
 @pytest.fixture(scope="module")
 def chains(tmp_path_factory):
-    path = tmp_path_factory.mktemp("urdf") / "odd_tensors.urdf"
+    folder = tmp_path_factory.mktemp("urdf")
+    path = folder / "odd_tensors.urdf"
     odd = chain_urdf(path, [(*j, t) for j, t in zip(ODD_JOINTS, TENSORS)])
+    (folder / "branched.urdf").write_text(BRANCHED)
     return {"panda": UrdfChain(f"{ROBOTS}/panda.urdf", "panda_hand"),
             "haptic": UrdfChain(f"{ROBOTS}/haptic3.urdf", "stylus_tip"),
             "odd": UrdfChain(odd, "tip", ("x", "y", "z")),
             "odd-xz": UrdfChain(odd, "tip", ("x", "z")),
-            "planar3r": UrdfChain("tests/data/planar3r.urdf", "end_effector", ("x", "y"), (0.0, -9.81, 0.0))}
+            "planar3r": UrdfChain("tests/data/planar3r.urdf", "end_effector", ("x", "y"), (0.0, -9.81, 0.0)),
+            "branched": UrdfChain(str(folder / "branched.urdf"), "tip", ("x", "y", "z"))}
 
 
-@pytest.mark.parametrize("which", ["panda", "haptic", "odd", "odd-xz", "planar3r"])
+@pytest.mark.parametrize("which", ["panda", "haptic", "odd", "odd-xz", "planar3r", "branched"])
 def test_tree_terms_equal_pinocchios_to_round_off(which, chains):
     # M (crba), C (computeCoriolisMatrix: the Christoffel-consistent factorisation, not merely one
     # with a skew Mdot - 2C), g, the frame's position, Jacobian and its time variation
     chain = chains[which]
     tree = chain.kinematic_tree()
+    if which == "branched":  # the side branch is its own subtree, off the end effector's path
+        assert tree.parents == (-1, 0, 1, 0) and tree.ancestors == (0, 1, 2)  # depth first: j0, j1, j3, j2
     data = chain.create_data()
     rng = np.random.default_rng(5)
     for _ in range(30):
@@ -85,7 +120,7 @@ def test_tree_terms_equal_pinocchios_to_round_off(which, chains):
         assert np.abs(J6 - J6p).max() < 1e-13 and np.abs(Jd6 - Jd6p).max() < 1e-12
 
 
-@pytest.mark.parametrize("which", ["panda", "odd"])
+@pytest.mark.parametrize("which", ["panda", "odd", "branched"])
 def test_jacobian_and_its_time_variation_are_the_derivatives_of_the_point(which, chains):
     # finite differences along qd, independent of Pinocchio: Xdot = J qd, d(J)/dt = Jdot,
     # Mdot = C + C^T
