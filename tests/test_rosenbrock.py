@@ -190,15 +190,37 @@ DATA = __import__("pathlib").Path(__file__).parent / "data"
 
 
 def test_the_urdf_driver_takes_the_compiled_drivers_steps():
-    # the same method through Pinocchio's terms of the 2R/3R URDF arms (a Python step loop)
-    # and through the closed-form planar model (the compiled loop): the same steps, the same run
+    # the same method through the 2R/3R URDF arms (their compiled tree terms, the URDF loop)
+    # and through the closed-form planar model (the planar loop): the same steps, the same run
     urdf = load_scenario(DATA / "paper-s1-urdf.toml").with_duration(20.0)
     planar = load_scenario("paper-s1").with_duration(20.0)
     a, b = simulate(urdf, progress=False), simulate(planar, progress=False)
     assert a.method == b.method == "auto"
     assert (a.steps, a.rejected_steps) == (b.steps, b.rejected_steps)
-    assert 0 <= b.nfev - a.nfev <= 49  # the compiled loop re-evaluates stage 1 at each of its 49 pauses
+    assert a.nfev == b.nfev  # both re-evaluate stage 1 at each of their 49 pauses
     assert np.nanmax(np.abs(a.trajectory.data - b.trajectory.data)) < 1e-9
+
+
+def test_urdf_loop_pauses_and_history_growth_change_nothing():
+    from bilateral.sim.kernel import STATUS_FINISHED
+    from bilateral.sim.spatial import run_spatial_adaptive_plan
+    from bilateral.sim.trajectory import trajectory_columns
+
+    sc = load_scenario("panda-wall").with_duration(3.0)
+    plan = compile_plan(sc)
+    runs = []
+    for chunks, capacity in ((1, None), (37, 16)):  # 16 -> 32 -> ... steps
+        out = np.full((plan.record_times.shape[0], len(trajectory_columns(plan.n, plan.m, sc.task_axes))), np.nan)
+        runs.append((run_spatial_adaptive_plan(plan, sc.local.chain(), sc.remote.chain(), out, chunks=chunks,
+                                               capacity=capacity), out))
+    (one, a), (many, b) = runs
+    assert one[0] == many[0] == STATUS_FINISHED and one[2] == many[2] == a.shape[0]  # every row
+    assert np.array_equal(a, b)
+    assert (one[1], one[3], one[6], one[7]) == (many[1], many[3], many[6], many[7])  # steps, events, rejected, t
+    steps = one[1] + one[6]  # accepted and rejected: the history holds the accepted ones
+    growths = int(np.ceil(np.log2((one[1] + 1) / 16)))
+    assert steps > 256 and growths >= 5
+    assert many[5] - one[5] == 36 + growths  # stage 1 again at each of 36 more pauses and each growth
 
 
 def test_panda_wall_agrees_with_fine_rk4():

@@ -258,6 +258,90 @@ def advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knot
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def step_to_try(t, h, max_step, knots, kp, tol_t):
+    """The step to try from ``t`` [s]: the proposed ``h`` capped by ``max_step``, then cut (or
+    stretched by up to :data:`KNOT_STRETCH`) to end on the next knot ``knots[kp]`` (``kp``
+    advanced past the knots already reached). Returns ``(kp, h, wanted, land, too_small)``:
+    ``wanted`` the error control's step before the landing, ``too_small`` whether the run
+    must stop (:data:`MIN_STEP_FRACTION`, or a landing step at round-off)."""
+    nk = knots.shape[0]
+    while kp < nk - 1 and knots[kp] <= t + tol_t:
+        kp += 1
+    h = min(h, max_step)
+    wanted = h
+    land = False
+    if t + KNOT_STRETCH * h >= knots[kp] - tol_t:
+        h = knots[kp] - t
+        land = True
+    too_small = wanted <= MIN_STEP_FRACTION * max(1.0, abs(t)) or h <= 1e-14 * max(1.0, abs(t))
+    return kp, h, wanted, land, too_small
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def retry_step(h, en):
+    """The step [s] to retry after one rejected with error norm ``en`` (NaN or inf: the
+    smallest factor)."""
+    return h * (SHRINK_MIN if not math.isfinite(en) else max(SHRINK_MIN, SAFETY * en ** (-1.0 / ERROR_ORDER)))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def next_step(en, hs, after_reject, land, split, wanted):
+    """The step [s] proposed after an accepted step ``hs`` with error norm ``en``: grown by
+    at most :data:`GROW_MAX`, not grown right after a rejection, and after a step that landed
+    on a knot at least the step the error control wanted before the landing."""
+    fac = GROW_MAX if en == 0.0 else min(GROW_MAX, max(SHRINK_MIN, SAFETY * en ** (-1.0 / ERROR_ORDER)))
+    if after_reject:
+        fac = min(fac, 1.0)
+    h_next = hs * fac
+    if land and not split:
+        h_next = max(h_next, min(wanted, hs * GROW_MAX))
+    return h_next
+
+
+def run_in_pauses(advance, fctl, T, chunks, history, limit, on_pause=None):
+    """Drive a resumable adaptive loop to its end: ``advance(t_grid, hist_val, hist_der,
+    t_pause) -> status`` is called with pauses every ``T / chunks`` of simulated time [s]
+    (``on_pause(t)`` after each, e.g. a progress bar), and with the step ``history`` (``t_grid,
+    hist_val, hist_der``) doubled whenever the loop returns
+    :data:`~bilateral.sim.kernel.STATUS_NEEDS_ROOM`, up to ``limit`` bytes for both histories
+    (beyond: :data:`~bilateral.sim.kernel.STATUS_STEP_TOO_SMALL`). Returns ``(status, history)``."""
+    t_grid, hist_val, hist_der = history
+    cols = hist_val.shape[1]
+    pause = 0.0
+    while True:
+        pause = min(T, pause + T / chunks) if fctl[0] >= pause else pause
+        status = advance(t_grid, hist_val, hist_der, pause)
+        if on_pause is not None:
+            on_pause(float(fctl[0]))
+        if status == K.STATUS_NEEDS_ROOM:
+            new = 2 * t_grid.shape[0]
+            if 2 * new * cols * 8 > limit:
+                return K.STATUS_STEP_TOO_SMALL, (t_grid, hist_val, hist_der)
+            t_grid = np.concatenate([t_grid, np.zeros(new - t_grid.shape[0])])
+            hist_val = np.concatenate([hist_val, np.zeros((new - hist_val.shape[0], cols))])
+            hist_der = np.concatenate([hist_der, np.zeros((new - hist_der.shape[0], cols))])
+            continue
+        if status != K.STATUS_RUNNING:
+            return status, (t_grid, hist_val, hist_der)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def save_counters(fctl, ictl, t, h, nstep, rec_ptr, kp, events, nfev, accepted, rejected, inside):
+    """Where an adaptive loop stopped, for the call that continues it: ``fctl = [t, h]``,
+    ``ictl`` the counters (see :func:`advance_adaptive`)."""
+    fctl[0] = t
+    fctl[1] = h
+    ictl[0] = nstep
+    ictl[1] = rec_ptr
+    ictl[2] = kp
+    ictl[3] = events
+    ictl[4] = nfev
+    ictl[5] = accepted
+    ictl[6] = rejected
+    ictl[7] = 1 if inside else 0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _finite(v):
     """Whether every entry of ``v`` is finite."""
     ok = True
@@ -353,15 +437,8 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
         if nstep + 1 >= cap:
             status = K.STATUS_NEEDS_ROOM
             break
-        while kp < nk - 1 and knots[kp] <= t + tol_t:
-            kp += 1
-        h = min(h, max_step)
-        wanted = h
-        land = False
-        if t + KNOT_STRETCH * h >= knots[kp] - tol_t:
-            h = knots[kp] - t
-            land = True
-        if wanted <= MIN_STEP_FRACTION * max(1.0, abs(t)) or h <= 1e-14 * max(1.0, abs(t)):
+        kp, h, wanted, land, too_small = step_to_try(t, h, max_step, knots, kp, tol_t)
+        if too_small:
             status = K.STATUS_STEP_TOO_SMALL
             break
         hg = h * gamma
@@ -399,8 +476,7 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
             err[a] = e
         en = error_norm(err, y, y1, rtol, atol, at, n, m)
         if not en <= 1.0:  # also NaN: a stage left the finite numbers
-            fac = SHRINK_MIN if not math.isfinite(en) else max(SHRINK_MIN, SAFETY * en ** (-1.0 / ERROR_ORDER))
-            h *= fac
+            h = retry_step(h, en)
             rejected += 1
             after_reject = True
             continue
@@ -471,12 +547,7 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
                          dmax_bwd, at, vbuf)
             rec_ptr += 1
         # the next step
-        fac = GROW_MAX if en == 0.0 else min(GROW_MAX, max(SHRINK_MIN, SAFETY * en ** (-1.0 / ERROR_ORDER)))
-        if after_reject:
-            fac = min(fac, 1.0)
-        h_next = hs * fac
-        if land and not split:
-            h_next = max(h_next, min(wanted, hs * GROW_MAX))
+        h_next = next_step(en, hs, after_reject, land, split, wanted)
         for a in range(ny):
             y[a] = y1[a]
             f0[a] = f1[a]
@@ -495,14 +566,5 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
         nstep += 1
         split = False
         after_reject = False
-    fctl[0] = t
-    fctl[1] = h
-    ictl[0] = nstep
-    ictl[1] = rec_ptr
-    ictl[2] = kp
-    ictl[3] = events
-    ictl[4] = nfev
-    ictl[5] = accepted
-    ictl[6] = rejected
-    ictl[7] = 1 if inside else 0
+    save_counters(fctl, ictl, t, h, nstep, rec_ptr, kp, events, nfev, accepted, rejected, inside)
     return status

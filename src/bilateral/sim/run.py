@@ -220,26 +220,18 @@ def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int =
         compile_seconds = time.perf_counter() - tc
         if bar is not None:
             bar.set_description("simulating")
+    def advance(t_grid, hist_val, hist_der, pause):
+        return R.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out, plan.knots,
+                                  pause, *consts)
+
+    def on_pause(t):
+        if bar is not None:
+            bar.update(int(1000 * t / T) - bar.n)
+
     t0 = time.perf_counter()
-    pause = 0.0
     try:
-        while True:
-            pause = min(T, pause + T / chunks) if fctl[0] >= pause else pause
-            status = R.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out,
-                                        plan.knots, pause, *consts)
-            if bar is not None:
-                bar.update(int(1000 * fctl[0] / T) - bar.n)
-            if status == K.STATUS_NEEDS_ROOM:
-                new = 2 * t_grid.shape[0]
-                if 2 * new * columns * 8 > limit:
-                    status = K.STATUS_STEP_TOO_SMALL
-                    break
-                t_grid = np.concatenate([t_grid, np.zeros(new - t_grid.shape[0])])
-                hist_val = np.concatenate([hist_val, np.zeros((new - hist_val.shape[0], columns))])
-                hist_der = np.concatenate([hist_der, np.zeros((new - hist_der.shape[0], columns))])
-                continue
-            if status != K.STATUS_RUNNING:
-                break
+        status, (t_grid, hist_val, hist_der) = R.run_in_pauses(advance, fctl, T, chunks, (t_grid, hist_val, hist_der),
+                                                               limit, on_pause)
     finally:
         if bar is not None:
             bar.close()

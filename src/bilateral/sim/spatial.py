@@ -13,11 +13,12 @@ planar kernel (:func:`bilateral.sim.kernel.coupled_rhs`: delays with the cubic H
 delay line, eq. 4; null-space terms, eqs. 5 and 45; the nP+D law, eq. 7; saturation, eq. 2;
 operator and environment forces; the dynamics, eq. 1; the Lyapunov quadratures). The RK4
 step, the contact-event splitting and the recording follow :mod:`bilateral.sim.kernel`
-exactly; only the step loop itself runs in Python. The adaptive method (``"auto"``) follows
-:func:`bilateral.sim.rosenbrock.advance_adaptive` step for step, with the same compiled stiff
-terms, linear solves and error norm (:class:`_AdaptiveLoop`); its loop is Python, once per
-step. :func:`spatial_rhs` also takes Pinocchio's buffers directly
-(:meth:`bilateral.robots.urdf.UrdfChain.raw_terms`), which the tests use as the reference.
+exactly; only that step loop runs in Python (``"rk4"``, kept for regression and teaching).
+The adaptive method (``"auto"``, the default) is a compiled loop, :func:`spatial_adaptive_loop`:
+the algorithm of :func:`bilateral.sim.rosenbrock.adaptive_loop` step for step, with the same
+compiled stiff terms, linear solves and error norm, and no Python per step. :func:`spatial_rhs`
+also takes Pinocchio's buffers directly (:meth:`bilateral.robots.urdf.UrdfChain.raw_terms`),
+which the benchmarks use as the baseline.
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ from bilateral.sim.layout import (
 )
 from bilateral.subtask import cost_gradient_hessian_into, spatial_manipulability_into, spatial_manipulability_work_size
 
-__all__ = ["pack_constants", "run_spatial_adaptive_plan", "run_spatial_plan", "seconds_per_rhs", "spatial_rhs",
-           "workspace_size", "workspace_views"]
+__all__ = ["pack_constants", "run_spatial_adaptive_plan", "run_spatial_plan", "seconds_per_rhs",
+           "spatial_adaptive_loop", "spatial_rhs", "tree_rhs", "tree_terms_size", "workspace_size", "workspace_views"]
 
 
 workspace_size = scratch_size  # floats of the flat scratch of one right-hand side (bilateral.sim.layout)
@@ -415,157 +416,204 @@ class _Loop:
         return K.STATUS_FINISHED, N, rec_ptr, events
 
 
-class _AdaptiveLoop(_Loop):
-    """The adaptive ROS34PW2 step loop over a plan of URDF robots: the algorithm of
-    :func:`bilateral.sim.rosenbrock.advance_adaptive` (stages, step control, knots, contact
-    events, dense outputs), with Pinocchio in every right-hand side."""
-
-    def __init__(self, plan, local, remote, capacity: int = 1024):
-        super().__init__(plan, local, remote)
-        self._allocate(max(capacity, 16))
-
-    def _allocate(self, cap: int) -> None:
-        cols = HISTORY.size(self.n, self.m, self.z)
-        old = getattr(self, "t_grid", None)
-        t_grid, hist_val, hist_der = np.zeros(cap), np.zeros((cap, cols)), np.zeros((cap, cols))
-        if old is not None:
-            k = old.shape[0]
-            t_grid[:k], hist_val[:k], hist_der[:k] = old, self.hist_val, self.hist_der
-        self.t_grid, self.hist_val, self.hist_der = t_grid, hist_val, hist_der
-        fconst, iconst = self.constants[3], self.constants[4]
-        self.constants = (t_grid, hist_val, hist_der, fconst, iconst, self.work, self.aux)
-
-    def stiff(self, mats_l, mats_r):
-        """The stiff terms at the last right-hand side; returns the penetration rate."""
-        return spatial_stiff_terms(self.work, self.constants[4], self.constants[3], mats_l, mats_r)
-
-    def run(self, out, bar=None):
-        p = self.p
-        n, m, ny = self.n, self.m, p.y0.shape[0]
-        c_t = R.C
-        knots, rec_t = p.knots, p.record_times
-        T = float(knots[-1])
-        tol_t = 1e-12 * max(1.0, abs(T))
-        fconst, iconst = self.constants[3], self.constants[4]
-        cur_l, cur_r = np.zeros((5, n, n)), np.zeros((5, m, m))
-        nxt_l, nxt_r = np.zeros((5, n, n)), np.zeros((5, m, m))
-        small = np.zeros((5, max(n, m, ny)))
-        y = p.y0.copy()
-        f0, f1, fs, ys, err = np.empty(ny), np.empty(ny), np.empty(ny), np.empty(ny), np.empty(ny)
-        y1, yo = np.empty(ny), np.empty(ny)  # the step's end, an output's state
-        u = np.zeros((R.STAGES, ny))
-        vbuf = np.zeros(2)
-        pen_col = self.pen_col
-        t, h = 0.0, min(1e-3, p.max_step, T)
-        nstep = rec_ptr = kp = events = accepted = rejected = 0
-        self.t_grid[0] = t
-        self.rhs(t, y, f0, 0, True)
-        pend0 = self.stiff(cur_l, cur_r)
-        pen0 = self.aux[pen_col]
-        inside = pen0 > 0.0
-        while rec_ptr < rec_t.shape[0] and rec_t[rec_ptr] <= t + tol_t:
-            K.record_row(t, 0, y, out[rec_ptr], self.aux, self.lX, self.rX, self.hist_val, self.hist_der,
-                         self.t_grid, p.dmax_fwd, p.dmax_bwd, self.at, vbuf)
+@njit(cache=True, error_model="numpy", _nrt=False)
+def spatial_adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, t_pause, ltf, lti, rtf, rti,
+                          lterms, rterms, fconst, iconst, work, aux, aux1, vec, u, cur_l, cur_r, nxt_l, nxt_r, small,
+                          vbuf, rtol, atol, max_step, rate_limit, dmax_fwd, dmax_bwd):
+    """The adaptive ROS34PW2 step loop over a plan of URDF robots, compiled: the algorithm of
+    :func:`bilateral.sim.rosenbrock.adaptive_loop` (stages, step control, knots, contact
+    events, dense outputs, pauses and growth of the history with the same ``fctl``/``ictl``
+    counters), with :func:`tree_rhs` as the right-hand side and the stage, error and
+    Lyapunov helpers of this module. Returns the kernel's status; a call that continues a
+    run goes on bit for bit as one call would."""
+    at = kernel_index_view(iconst[iconst[_I_INDEX]:])
+    local, remote, _ = scratch_views(work, at)
+    lX = local.X
+    rX = remote.X
+    n = iconst[_I_N]
+    m = iconst[_I_M]
+    z = iconst[_I_Z]
+    env_code = iconst[_I_ENV]
+    ny = y.shape[0]
+    na = aux.shape[0]
+    f0, f1, fs, ys, err, y1, yo, xcopy = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], vec[7]
+    lX1 = xcopy[0:z]
+    rX1 = xcopy[z:2 * z]
+    so = at.state
+    y_qdl = so[StateSlot.local_qd]
+    y_qdr = so[StateSlot.remote_qd]
+    pen_col = at.aux[AuxSlot.penetration]
+    nrec = rec_t.shape[0]
+    T = knots[knots.shape[0] - 1]
+    tol_t = 1e-12 * max(1.0, abs(T))
+    cap = t_grid.shape[0]
+    t = fctl[0]
+    h = fctl[1]
+    nstep, rec_ptr, kp, events, nfev, accepted, rejected = (ictl[0], ictl[1], ictl[2], ictl[3], ictl[4], ictl[5],
+                                                            ictl[6])
+    store = np.bool_(True)
+    no_store = np.bool_(False)
+    # stage 1 at (t, y), stored in the history at nstep (again, on a call that continues a run)
+    t_grid[nstep] = t
+    tree_rhs(t, y, f0, nstep, store, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val, hist_der, fconst, iconst,
+             work, aux, y, 0.0, f0)
+    nfev += 1
+    pend0 = spatial_stiff_terms(work, iconst, fconst, cur_l, cur_r)
+    pen0 = aux[pen_col]
+    inside = ictl[7] != 0 if ictl[7] >= 0 else pen0 > 0.0  # the contact regime (-1: not yet known)
+    while rec_ptr < nrec and rec_t[rec_ptr] <= t + tol_t:
+        K.record_row(t, nstep, y, out[rec_ptr], aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd, dmax_bwd, at,
+                     vbuf)
+        rec_ptr += 1
+    status = K.divergence_status(y, y_qdl, n, y_qdr, m, rate_limit)
+    if status == K.STATUS_RUNNING and not R._finite(f0):
+        status = K.STATUS_NONFINITE
+    split = False
+    after_reject = False
+    while status == K.STATUS_RUNNING:
+        if t >= T - tol_t:
+            status = K.STATUS_FINISHED
+            break
+        if t >= t_pause:
+            break
+        if nstep + 1 >= cap:
+            status = K.STATUS_NEEDS_ROOM
+            break
+        kp, h, wanted, land, too_small = R.step_to_try(t, h, max_step, knots, kp, tol_t)
+        if too_small:
+            status = K.STATUS_STEP_TOO_SMALL
+            break
+        if not spatial_stage(0, h, f0, y, u, ys, iconst, cur_l, cur_r, small):
+            h *= R.SHRINK_MIN
+            rejected += 1
+            after_reject = True
+            continue
+        for i in range(1, R.STAGES):
+            tree_rhs(t + R.C[i] * h, ys, fs, nstep, no_store, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val,
+                     hist_der, fconst, iconst, work, aux, ys, 0.0, fs)
+            nfev += 1
+            spatial_stage(i, h, fs, y, u, ys if i + 1 < R.STAGES else y1, iconst, cur_l, cur_r, small)
+        en = spatial_error_norm(u, y, y1, rtol, atol, iconst, err)
+        if not en <= 1.0:  # also NaN: a stage left the finite numbers
+            h = R.retry_step(h, en)
+            rejected += 1
+            after_reject = True
+            continue
+        t1 = knots[kp] if land else t + h
+        t_grid[nstep + 1] = t1
+        pend1 = tree_rhs(t1, y1, f1, nstep + 1, store, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val, hist_der,
+                         fconst, iconst, work, aux, y1, 0.0, f1)
+        nfev += 1
+        if env_code == 1 and not split:
+            # contact onset or release inside the step: retake it up to the located root
+            pen1 = aux[pen_col]
+            if (pen1 > 0.0) != inside and (pen0 > 0.0) == inside:
+                theta = K.hermite_root(pen0, pend0 * h, pen1, pend1 * h)
+                if 1e-9 < theta < 1.0 - 1e-9:
+                    h *= theta
+                    split = True
+                    continue
+        health = K.divergence_status(y1, y_qdl, n, y_qdr, m, rate_limit)
+        if health == K.STATUS_RUNNING and not R._finite(f1):
+            health = K.STATUS_NONFINITE
+        if health != K.STATUS_RUNNING:
+            for a in range(ny):
+                y[a] = y1[a]
+            t = t1
+            nstep += 1
+            status = health
+            break
+        accepted += 1
+        if split:
+            events += 1
+            inside = not inside
+        elif env_code == 1:
+            inside = aux[pen_col] > 0.0
+        # what the next step needs from the scratch at (t1, y1), before the rows overwrite it
+        pend0 = spatial_stiff_terms(work, iconst, fconst, nxt_l, nxt_r)
+        pen0 = aux[pen_col]
+        for a in range(na):
+            aux1[a] = aux[a]
+        for j in range(z):
+            lX1[j] = lX[j]
+            rX1[j] = rX[j]
+        # rows inside the step: the step's cubic Hermite interpolant, the right-hand side there
+        hs = t1 - t
+        while rec_ptr < nrec and rec_t[rec_ptr] < t1 - tol_t:
+            tau = rec_t[rec_ptr]
+            R.hermite_state(y, f0, y1, f1, (tau - t) / hs, hs, yo)
+            tree_rhs(tau, yo, fs, nstep + 1, no_store, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val,
+                     hist_der, fconst, iconst, work, aux, yo, 0.0, fs)
+            nfev += 1
+            spatial_lyapunov(work, iconst, fconst, aux, tau, yo, nstep + 1, t_grid, hist_val, hist_der)
+            K.record_row(tau, nstep + 1, yo, out[rec_ptr], aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd,
+                         dmax_bwd, at, vbuf)
             rec_ptr += 1
-        split = after_reject = False
-        status = K.divergence_status(y, self.y_qdl, n, self.y_qdr, m, p.rate_limit)
-        if status == K.STATUS_RUNNING and not np.all(np.isfinite(f0)):
-            status = K.STATUS_NONFINITE
-        tick = T / 200
-        while status == K.STATUS_RUNNING:
-            if t >= T - tol_t:
-                status = K.STATUS_FINISHED
-                break
-            if nstep + 1 >= self.t_grid.shape[0]:
-                self._allocate(2 * self.t_grid.shape[0])
-            while kp < knots.shape[0] - 1 and knots[kp] <= t + tol_t:
-                kp += 1
-            h = min(h, p.max_step)
-            wanted, land = h, False
-            if t + R.KNOT_STRETCH * h >= knots[kp] - tol_t:
-                h, land = knots[kp] - t, True
-            if wanted <= R.MIN_STEP_FRACTION * max(1.0, abs(t)) or h <= 1e-14 * max(1.0, abs(t)):
-                status = K.STATUS_STEP_TOO_SMALL
-                break
-            if not spatial_stage(0, h, f0, y, u, ys, iconst, cur_l, cur_r, small):
-                h *= R.SHRINK_MIN
-                rejected += 1
-                after_reject = True
-                continue
-            for i in range(1, R.STAGES):
-                self.rhs(t + c_t[i] * h, ys, fs, nstep, False)
-                spatial_stage(i, h, fs, y, u, ys if i + 1 < R.STAGES else y1, iconst, cur_l, cur_r, small)
-            en = spatial_error_norm(u, y, y1, p.rtol, p.atol, iconst, err)
-            if not en <= 1.0:
-                h *= R.SHRINK_MIN if not math.isfinite(en) else max(R.SHRINK_MIN, R.SAFETY * en ** (-1.0 / 3.0))
-                rejected += 1
-                after_reject = True
-                continue
-            t1 = float(knots[kp]) if land else t + h
-            self.t_grid[nstep + 1] = t1
-            pend1 = self.rhs(t1, y1, f1, nstep + 1, True)
-            if p.env_code == 1 and not split:
-                pen1 = self.aux[pen_col]
-                if (pen1 > 0.0) != inside and (pen0 > 0.0) == inside:
-                    theta = K.hermite_root(pen0, pend0 * h, pen1, pend1 * h)
-                    if 1e-9 < theta < 1.0 - 1e-9:
-                        h *= theta
-                        split = True
-                        continue
-            health = K.divergence_status(y1, self.y_qdl, n, self.y_qdr, m, p.rate_limit)
-            if health == K.STATUS_RUNNING and not np.all(np.isfinite(f1)):
-                health = K.STATUS_NONFINITE
-            if health != K.STATUS_RUNNING:
-                y, t, nstep, status = y1, t1, nstep + 1, health
-                break
-            accepted += 1
-            if split:
-                events += 1
-                inside = not inside
-            elif p.env_code == 1:
-                inside = self.aux[pen_col] > 0.0
-            pend0 = self.stiff(nxt_l, nxt_r)
-            pen0 = self.aux[pen_col]
-            aux1, lX1, rX1 = self.aux.copy(), self.lX.copy(), self.rX.copy()
-            hs = t1 - t
-            while rec_ptr < rec_t.shape[0] and rec_t[rec_ptr] < t1 - tol_t:
-                tau = float(rec_t[rec_ptr])
-                R.hermite_state(y, f0, y1, f1, (tau - t) / hs, hs, yo)
-                self.rhs(tau, yo, fs, nstep + 1, False)
-                spatial_lyapunov(self.work, iconst, fconst, self.aux, tau, yo, nstep + 1, self.t_grid, self.hist_val,
-                                 self.hist_der)
-                K.record_row(tau, nstep + 1, yo, out[rec_ptr], self.aux, self.lX, self.rX, self.hist_val,
-                             self.hist_der, self.t_grid, p.dmax_fwd, p.dmax_bwd, self.at, vbuf)
-                rec_ptr += 1
-            if rec_ptr < rec_t.shape[0] and rec_t[rec_ptr] <= t1 + tol_t:
-                K.record_row(t1, nstep + 1, y1, out[rec_ptr], aux1, lX1, rX1, self.hist_val, self.hist_der,
-                             self.t_grid, p.dmax_fwd, p.dmax_bwd, self.at, vbuf)
-                rec_ptr += 1
-            fac = R.GROW_MAX if en == 0.0 else min(R.GROW_MAX, max(R.SHRINK_MIN, R.SAFETY * en ** (-1.0 / 3.0)))
-            if after_reject:
-                fac = min(fac, 1.0)
-            h_next = hs * fac
-            if land and not split:
-                h_next = max(h_next, min(wanted, hs * R.GROW_MAX))
-            y, y1, f0, f1 = y1, y, f1, f0
-            cur_l, nxt_l, cur_r, nxt_r = nxt_l, cur_l, nxt_r, cur_r
-            t, h, nstep = t1, h_next, nstep + 1
-            split = after_reject = False
-            if bar is not None and t >= tick * (bar.n + 1) * 1.0:
-                bar.update(min(int(t / tick), 200) - bar.n)
-        self.steps, self.accepted, self.rejected, self.t_end, self.last_step = nstep, accepted, rejected, t, h
-        return status, nstep, rec_ptr, events
+        if rec_ptr < nrec and rec_t[rec_ptr] <= t1 + tol_t:
+            K.record_row(t1, nstep + 1, y1, out[rec_ptr], aux1, lX1, rX1, hist_val, hist_der, t_grid, dmax_fwd,
+                         dmax_bwd, at, vbuf)
+            rec_ptr += 1
+        h_next = R.next_step(en, hs, after_reject, land, split, wanted)
+        for a in range(ny):
+            y[a] = y1[a]
+            f0[a] = f1[a]
+        for k in range(3):  # M, D, K at the new state (the iteration matrices are refactored)
+            for i in range(n):
+                for c in range(n):
+                    cur_l[k, i, c] = nxt_l[k, i, c]
+            for i in range(m):
+                for c in range(m):
+                    cur_r[k, i, c] = nxt_r[k, i, c]
+        t = t1
+        h = h_next
+        nstep += 1
+        split = False
+        after_reject = False
+    R.save_counters(fctl, ictl, t, h, nstep, rec_ptr, kp, events, nfev, accepted, rejected, inside)
+    return status
 
 
-def run_spatial_adaptive_plan(plan, local, remote, out, bar=None, capacity: int = 1024) -> tuple:
+def run_spatial_adaptive_plan(plan, local, remote, out, bar=None, capacity: int | None = None, chunks: int = 50,
+                              max_memory: int | None = None) -> tuple:
     """Integrate a plan of URDF robots with the adaptive method into the preallocated rows
-    ``out`` (:class:`_AdaptiveLoop`). Returns ``(status, steps, rows_recorded, contact_events,
-    seconds, nfev, rejected, t_end, last_step)`` with the kernel's status codes."""
-    loop = _AdaptiveLoop(plan, local, remote, capacity)
+    ``out`` (:func:`spatial_adaptive_loop`), in ``chunks`` pauses of simulated time for the
+    progress ``bar`` (200 units); the step history starts with room for ``capacity`` steps
+    (default one per output interval) and doubles when full, up to ``max_memory`` bytes
+    (default :func:`bilateral.sim.budget.default_memory_limit`). Returns ``(status, steps,
+    rows_recorded, contact_events, seconds, nfev, rejected, t_end, last_step)`` with the
+    kernel's status codes."""
+    from bilateral.sim import budget
+
+    loop = _Loop(plan, local, remote)
+    n, m, z, ny = plan.n, plan.m, plan.z, plan.y0.shape[0]
+    T = float(plan.knots[-1])
+    cols = HISTORY.size(n, m, z)
+    cap = capacity if capacity is not None else max(1024, plan.record_times.shape[0] + 16)
+    t_grid, hist_val, hist_der = np.zeros(cap), np.zeros((cap, cols)), np.zeros((cap, cols))
+    y = plan.y0.copy()
+    fctl = np.array([0.0, min(1e-3, plan.max_step, T)])
+    ictl = np.zeros(8, dtype=np.int64)
+    ictl[7] = -1
+    ltf, lti, rtf, rti = loop.trees
+    fconst, iconst = loop.constants[3], loop.constants[4]
+    buffers = (loop.work, loop.aux, np.zeros(loop.aux.shape[0]), np.zeros((8, ny)), np.zeros((R.STAGES, ny)),
+               np.zeros((5, n, n)), np.zeros((5, m, m)), np.zeros((5, n, n)), np.zeros((5, m, m)),
+               np.zeros((5, max(n, m, ny))), np.zeros(2))
+    limit = budget.default_memory_limit() if max_memory is None else max_memory
+    def advance(t_grid, hist_val, hist_der, pause):
+        return spatial_adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out, plan.knots,
+                                     pause, ltf, lti, rtf, rti, *loop.terms, fconst, iconst, *buffers, plan.rtol,
+                                     plan.atol, plan.max_step, plan.rate_limit, plan.dmax_fwd, plan.dmax_bwd)
+
+    def progress(t):
+        if bar is not None:
+            bar.update(min(int(200 * t / T), 200) - bar.n)
+
     t0 = time.perf_counter()
-    status, _, rec_ptr, events = loop.run(out, bar)
-    return (status, loop.accepted, rec_ptr, events, time.perf_counter() - t0, loop.nfev, loop.rejected, loop.t_end,
-            loop.last_step)
+    status, _ = R.run_in_pauses(advance, fctl, T, chunks, (t_grid, hist_val, hist_der), limit, progress)
+    seconds = time.perf_counter() - t0
+    _, rec_ptr, _, events, nfev, accepted, rejected, _ = (int(v) for v in ictl)
+    return status, accepted, rec_ptr, events, seconds, nfev, rejected, float(fctl[0]), float(fctl[1])
 
 
 def run_spatial_plan(plan, local, remote, out, bar=None) -> tuple[int, int, int, int, float, int]:
