@@ -97,7 +97,7 @@ def main() -> None:
                 best = min(best, time.perf_counter() - t0)
             print(f"  {method}: {run.message}; {run.steps} steps, {run.nfev} RHS, contact events "
                   f"{run.contact_events}; whole simulate() {best:.3f} s (best of 3), "
-                  f"{best / run.nfev * 1e6:.1f} us per RHS in the whole run (rk4: its step loop is Python)")
+                  f"{best / run.nfev * 1e6:.1f} us per RHS in the whole run")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
-"""The simulation path for URDF manipulators (2- or 3-D task space): the robots' terms and
-the closed loop compiled, the step loop in Python.
+"""The simulation path for URDF manipulators (2- or 3-D task space): the robots' terms, the
+closed loop and the step loops compiled.
 
 Each right-hand side is one compiled call, :func:`tree_rhs`: both robots' rigid-body terms
 from their kinematic trees (:func:`bilateral.robots.tree_dynamics.tree_terms_into`: ``M``,
@@ -11,14 +11,14 @@ the sub-task (quadratic family or the spatial manipulability of
 :func:`bilateral.subtask.spatial_manipulability_into`) and runs the same closed loop as the
 planar kernel (:func:`bilateral.sim.kernel.coupled_rhs`: delays with the cubic Hermite
 delay line, eq. 4; null-space terms, eqs. 5 and 45; the nP+D law, eq. 7; saturation, eq. 2;
-operator and environment forces; the dynamics, eq. 1; the Lyapunov quadratures). The RK4
-step, the contact-event splitting and the recording follow :mod:`bilateral.sim.kernel`
-exactly; only that step loop runs in Python (``"rk4"``, kept for regression and teaching).
-The adaptive method (``"auto"``, the default) is a compiled loop, :func:`spatial_adaptive_loop`:
-the algorithm of :func:`bilateral.sim.rosenbrock.adaptive_loop` step for step, with the same
-compiled stiff terms, linear solves and error norm, and no Python per step. :func:`spatial_rhs`
-also takes Pinocchio's buffers directly (:meth:`bilateral.robots.urdf.UrdfChain.raw_terms`),
-which the benchmarks use as the baseline.
+operator and environment forces; the dynamics, eq. 1; the Lyapunov quadratures). Both step
+loops are compiled, with no Python per step: :func:`spatial_adaptive_loop` (``"auto"``, the
+default) is the algorithm of :func:`bilateral.sim.rosenbrock.adaptive_loop` step for step,
+with the same compiled stiff terms, linear solves and error norm; :func:`spatial_rk4_loop`
+(``"rk4"``) that of :func:`bilateral.sim.kernel.advance` (the RK4 stage states formed inside
+the right-hand side, stage 1 of the next step giving the table penetration for the
+contact-event split). :func:`spatial_rhs` also takes Pinocchio's buffers directly
+(:meth:`bilateral.robots.urdf.UrdfChain.raw_terms`), which the benchmarks use as the baseline.
 """
 
 from __future__ import annotations
@@ -35,7 +35,6 @@ from bilateral.sim import rosenbrock as R
 from bilateral.sim.layout import (
     AUX,
     HISTORY,
-    STATE,
     AuxSlot,
     StateSlot,
     flat_kernel_index,
@@ -47,7 +46,8 @@ from bilateral.sim.layout import (
 from bilateral.subtask import cost_gradient_hessian_into, spatial_manipulability_into, spatial_manipulability_work_size
 
 __all__ = ["pack_constants", "run_spatial_adaptive_plan", "run_spatial_plan", "seconds_per_rhs",
-           "spatial_adaptive_loop", "spatial_rhs", "tree_rhs", "tree_terms_size", "workspace_size", "workspace_views"]
+           "spatial_adaptive_loop", "spatial_rhs", "spatial_rk4_loop", "tree_rhs", "tree_terms_size", "workspace_size",
+           "workspace_views"]
 
 
 workspace_size = scratch_size  # floats of the flat scratch of one right-hand side (bilateral.sim.layout)
@@ -292,9 +292,63 @@ def spatial_error_norm(u, y0, y1, rtol, atol, iconst, err):
     return R.error_norm(err, y0, y1, rtol, atol, at, iconst[_I_N], iconst[_I_M])
 
 
-@njit(cache=True, error_model="numpy")
-def rk4_combine(y, k1, k2, k3, k4, h, out):
-    """``out = y + h/6 (k1 + 2 k2 + 2 k3 + k4)``; returns whether ``out`` is finite."""
+class _Loop:
+    """The buffers and constants of one run over a :class:`bilateral.sim.plan.Plan` of URDF
+    robots (the compiled loops' arguments that do not change during the run), and one
+    right-hand side from Python (:meth:`rhs`, for measurements and tests)."""
+
+    def __init__(self, plan, local, remote):
+        self.p = plan
+        # both robots' rigid-body terms in compiled code (bilateral.robots.tree_dynamics), each
+        # with its own block of one buffer: the robots may share one model, never their buffers
+        self.trees = (*pack_tree(local.kinematic_tree()), *pack_tree(remote.kinematic_tree()))
+        n, m, z = plan.n, plan.m, plan.z
+        self.terms = (np.zeros(tree_terms_size(n)), np.zeros(tree_terms_size(m)))
+        N = plan.t_grid.shape[0] - 1
+        self.hist_val = np.zeros((N + 1, HISTORY.size(n, m, z)))
+        self.hist_der = np.zeros((N + 1, HISTORY.size(n, m, z)))
+        self.work = np.zeros(scratch_size(n, m, z) + spatial_manipulability_work_size(m, z))
+        self.aux = np.zeros(AUX.size(n, m, z))
+        self.nfev = 0
+        fconst, iconst = pack_constants(plan)
+        # the arguments of tree_rhs that do not change during a run, in its order
+        self.constants = (plan.t_grid, self.hist_val, self.hist_der, fconst, iconst, self.work, self.aux)
+
+    def rhs(self, t, y, dy, i, store):
+        """One right-hand side (see :func:`tree_rhs`); returns the penetration rate."""
+        self.nfev += 1
+        return tree_rhs(t, y, dy, i, store, *self.trees, *self.terms, *self.constants, y, 0.0, dy)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _loop_layout(iconst, work):
+    """What a step loop reads from the packed layouts: ``(at, lX, rX, n, m, env_code, y_qdl,
+    y_qdr, pen_col)`` -- the KernelIndex, the views of both end-effector positions in
+    ``work``, the joint counts, the environment code, the offsets of the joint rates in the
+    state and of the penetration in the outputs."""
+    at = kernel_index_view(iconst[iconst[_I_INDEX]:])
+    local, remote, _ = scratch_views(work, at)
+    so = at.state
+    return (at, local.X, remote.X, iconst[_I_N], iconst[_I_M], iconst[_I_ENV], so[StateSlot.local_qd],
+            so[StateSlot.remote_qd], at.aux[AuxSlot.penetration])
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _rk4_step(t, h, y, k1, i, out, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val, hist_der, fconst, iconst,
+              work, aux, vec):
+    """Classical RK4 from ``(t, y)`` with stage 1 ``k1`` given, into ``out``; each stage's
+    state is formed inside the previous stage's :func:`tree_rhs`. Returns whether the new
+    state is finite."""
+    k2, k3, k4, ys, ys2 = vec[0], vec[1], vec[2], vec[3], vec[4]
+    for a in range(y.shape[0]):
+        ys[a] = y[a] + 0.5 * h * k1[a]
+    no_store = np.bool_(False)
+    tree_rhs(t + 0.5 * h, ys, k2, i, no_store, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val, hist_der, fconst,
+             iconst, work, aux, y, 0.5 * h, ys2)
+    tree_rhs(t + 0.5 * h, ys2, k3, i, no_store, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val, hist_der,
+             fconst, iconst, work, aux, y, h, ys)
+    tree_rhs(t + h, ys, k4, i, no_store, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val, hist_der, fconst,
+             iconst, work, aux, ys, 0.0, k4)
     ok = True
     for a in range(y.shape[0]):
         v = y[a] + h / 6.0 * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
@@ -304,116 +358,86 @@ def rk4_combine(y, k1, k2, k3, k4, h, out):
     return ok
 
 
-@njit(cache=True, error_model="numpy")
-def max_rate(y, y_qdl, n, y_qdr, m):
-    """Largest joint rate [rad/s] of the state ``y`` whose ``n`` local and ``m`` remote joint
-    rates start at ``y[y_qdl]`` and ``y[y_qdr]``."""
-    r = 0.0
-    for a in range(n):
-        r = max(r, abs(y[y_qdl + a]))
-    for a in range(m):
-        r = max(r, abs(y[y_qdr + a]))
-    return r
-
-
-class _Loop:
-    """The RK4 step loop over a :class:`bilateral.sim.plan.Plan` of URDF robots."""
-
-    def __init__(self, plan, local, remote):
-        self.p = plan
-        self.local, self.remote = local, remote
-        # both robots' rigid-body terms in compiled code (bilateral.robots.tree_dynamics), each
-        # with its own block of one buffer: the robots may share one model, never their buffers
-        self.trees = (*pack_tree(local.kinematic_tree()), *pack_tree(remote.kinematic_tree()))
-        n, m, z = plan.n, plan.m, plan.z
-        self.terms = (np.zeros(tree_terms_size(n)), np.zeros(tree_terms_size(m)))
-        self.n, self.m, self.z = n, m, z
-        N = plan.t_grid.shape[0] - 1
-        self.hist_val = np.zeros((N + 1, HISTORY.size(n, m, z)))
-        self.hist_der = np.zeros((N + 1, HISTORY.size(n, m, z)))
-        self.at = kernel_index(n, m, z)  # the layouts, evaluated once per run
-        self.work = np.zeros(scratch_size(n, m, z) + spatial_manipulability_work_size(m, z))
-        local, remote, _ = scratch_views(self.work, self.at)
-        self.lX, self.rX = local.X, remote.X  # views: written by every right-hand side
-        self.aux = np.zeros(AUX.size(n, m, z))
-        self.pen_col = AUX.offset("penetration", n, m, z)
-        self.rows = np.ascontiguousarray(plan.task_rows, dtype=np.int64)
-        self.y_qdl, self.y_qdr = STATE.offset("local_qd", n, m, z), STATE.offset("remote_qd", n, m, z)
-        self.nfev = 0
-        fconst, iconst = pack_constants(plan)
-        # the arguments of spatial_rhs that do not change during a run, in its order
-        self.constants = (plan.t_grid, self.hist_val, self.hist_der, fconst, iconst, self.work, self.aux)
-
-    def rhs(self, t, y, dy, i, store, y_base=None, coef=0.0, y_next=None):
-        """One right-hand side (see :func:`spatial_rhs`); returns the penetration rate."""
-        self.nfev += 1
-        return tree_rhs(t, y, dy, i, store, *self.trees, *self.terms, *self.constants,
-                        y if y_base is None else y_base, coef, dy if y_next is None else y_next)
-
-    def rk4(self, t, h, y, k1, i, out):
-        """Classical RK4 from ``(t, y)`` with stage 1 ``k1`` given, into ``out``; returns
-        whether the new state is finite. Each stage's state is formed inside the compiled
-        right-hand side of the previous one."""
-        k2, k3, k4, ys = self.k2, self.k3, self.k4, self.ys
-        np.multiply(k1, 0.5 * h, out=ys)
-        ys += y
-        self.rhs(t + 0.5 * h, ys, k2, i, False, y, 0.5 * h, self.ys2)
-        self.rhs(t + 0.5 * h, self.ys2, k3, i, False, y, h, ys)
-        self.rhs(t + h, ys, k4, i, False)
-        return rk4_combine(y, k1, k2, k3, k4, h, out)
-
-    def run(self, out, bar=None):
-        p = self.p
-        n, m = self.n, self.m
-        N = p.t_grid.shape[0] - 1
-        y = p.y0.copy()
-        y_new = np.empty_like(y)
-        k1, k1_new = np.empty_like(y), np.empty_like(y)
-        self.k2, self.k3, self.k4 = np.empty_like(y), np.empty_like(y), np.empty_like(y)
-        self.ys, self.ys2 = np.empty_like(y), np.empty_like(y)
-        y_mid, k1_mid = np.empty_like(y), np.empty_like(y)
-        vbuf = np.zeros(2)
-        rec_ptr = 0
-        events = 0
-        pen_col = self.pen_col
-        tick = max(1, N // 200)
-        pend = self.rhs(p.t_grid[0], y, k1, 0, True)
-        for i in range(N + 1):
-            t = p.t_grid[i]
-            if rec_ptr < p.record_index.shape[0] and p.record_index[rec_ptr] == i:
-                K.record_row(t, i, y, out[rec_ptr], self.aux, self.lX, self.rX, self.hist_val, self.hist_der,
-                             p.t_grid, p.dmax_fwd, p.dmax_bwd, self.at, vbuf)
-                rec_ptr += 1
-            if i == N:
-                break
-            h = p.t_grid[i + 1] - t
-            pen0, pend0 = self.aux[pen_col], pend
-            ok = self.rk4(t, h, y, k1, i, y_new)
-            if not ok:
-                return K.STATUS_NONFINITE, i + 1, rec_ptr, events
-            # stage 1 of the next step (stores the history at i + 1 and gives the penetration there)
-            pend = self.rhs(t + h, y_new, k1_new, i + 1, True)
-            if p.env_code == 1:
-                pen1 = self.aux[pen_col]
-                if (pen0 > 0.0) != (pen1 > 0.0):
-                    # contact onset/release inside the step: split it there, as the kernel does
-                    theta = K.hermite_root(pen0, pend0 * h, pen1, pend * h)
-                    if 1e-9 < theta < 1.0 - 1e-9:
-                        h1 = theta * h
-                        self.rk4(t, h1, y, k1, i, y_mid)
-                        self.rhs(t + h1, y_mid, k1_mid, i, False)
-                        ok = self.rk4(t + h1, h - h1, y_mid, k1_mid, i, y_new)
-                        if not ok:
-                            return K.STATUS_NONFINITE, i + 1, rec_ptr, events
-                        pend = self.rhs(t + h, y_new, k1_new, i + 1, True)
-                        events += 1
-            y, y_new = y_new, y
-            k1, k1_new = k1_new, k1
-            if max_rate(y, self.y_qdl, n, self.y_qdr, m) > p.rate_limit:
-                return K.STATUS_EXPLODED, i + 1, rec_ptr, events
-            if bar is not None and i % tick == 0:
-                bar.update(i - bar.n)
-        return K.STATUS_FINISHED, N, rec_ptr, events
+@njit(cache=True, error_model="numpy", _nrt=False)
+def spatial_rk4_loop(start, stop, y, k1, fctl, ictl, t_grid, hist_val, hist_der, rec_idx, out, ltf, lti, rtf, rti,
+                     lterms, rterms, fconst, iconst, work, aux, vec, vbuf, rate_limit, dmax_fwd, dmax_bwd):
+    """Classical RK4 over the grid steps ``start .. stop - 1`` of a plan of URDF robots,
+    compiled: the algorithm of :func:`bilateral.sim.kernel.advance` (rows at the recorded grid
+    indices, contact onset/release located by the Hermite root of the penetration and the
+    step split there, divergence statuses) with :func:`tree_rhs` as the right-hand side.
+    ``k1`` holds stage 1 at ``(t_grid[start], y)``, stored in the history, ``fctl[0]`` the
+    wall's penetration rate there; ``ictl = [rows recorded, contact events, right-hand
+    sides]``. The row at the last grid index is recorded when ``stop`` is it. Returns
+    ``(status, grid index)``: ``STATUS_RUNNING`` at ``stop`` before the end."""
+    at, lX, rX, n, m, env_code, y_qdl, y_qdr, pen_col = _loop_layout(iconst, work)
+    ny = y.shape[0]
+    N = t_grid.shape[0] - 1
+    nrec = rec_idx.shape[0]
+    y_new, k1_new, y_mid, k1_mid = vec[5], vec[6], vec[7], vec[8]
+    rec_ptr, events, nfev = ictl[0], ictl[1], ictl[2]
+    pend = fctl[0]
+    store = np.bool_(True)
+    no_store = np.bool_(False)
+    status = K.STATUS_RUNNING
+    where = stop
+    for i in range(start, stop + 1):
+        t = t_grid[i]
+        if i == stop:
+            if stop == N:
+                if rec_ptr < nrec and rec_idx[rec_ptr] == i:
+                    K.record_row(t, i, y, out[rec_ptr], aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd, dmax_bwd,
+                                 at, vbuf)
+                    rec_ptr += 1
+                status = K.STATUS_FINISHED
+            break
+        if rec_ptr < nrec and rec_idx[rec_ptr] == i:
+            K.record_row(t, i, y, out[rec_ptr], aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd, dmax_bwd, at, vbuf)
+            rec_ptr += 1
+        h = t_grid[i + 1] - t
+        pen0 = aux[pen_col]
+        pend0 = pend
+        ok = _rk4_step(t, h, y, k1, i, y_new, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val, hist_der, fconst,
+                       iconst, work, aux, vec)
+        nfev += 3
+        if not ok:
+            status, where = K.STATUS_NONFINITE, i + 1
+            break
+        # stage 1 of the next step (stores the history at i + 1 and gives the penetration there)
+        pend = tree_rhs(t + h, y_new, k1_new, i + 1, store, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val,
+                        hist_der, fconst, iconst, work, aux, y_new, 0.0, k1_new)
+        nfev += 1
+        if env_code == 1:
+            pen1 = aux[pen_col]
+            if (pen0 > 0.0) != (pen1 > 0.0):
+                # contact onset/release inside the step: split it there, as the planar kernel does
+                theta = K.hermite_root(pen0, pend0 * h, pen1, pend * h)
+                if 1e-9 < theta < 1.0 - 1e-9:
+                    h1 = theta * h
+                    _rk4_step(t, h1, y, k1, i, y_mid, ltf, lti, rtf, rti, lterms, rterms, t_grid, hist_val, hist_der,
+                              fconst, iconst, work, aux, vec)
+                    tree_rhs(t + h1, y_mid, k1_mid, i, no_store, ltf, lti, rtf, rti, lterms, rterms, t_grid,
+                             hist_val, hist_der, fconst, iconst, work, aux, y_mid, 0.0, k1_mid)
+                    ok = _rk4_step(t + h1, h - h1, y_mid, k1_mid, i, y_new, ltf, lti, rtf, rti, lterms, rterms,
+                                   t_grid, hist_val, hist_der, fconst, iconst, work, aux, vec)
+                    nfev += 7
+                    if not ok:
+                        status, where = K.STATUS_NONFINITE, i + 1
+                        break
+                    pend = tree_rhs(t + h, y_new, k1_new, i + 1, store, ltf, lti, rtf, rti, lterms, rterms, t_grid,
+                                    hist_val, hist_der, fconst, iconst, work, aux, y_new, 0.0, k1_new)
+                    nfev += 1
+                    events += 1
+        for a in range(ny):
+            y[a] = y_new[a]
+            k1[a] = k1_new[a]
+        if K.divergence_status(y, y_qdl, n, y_qdr, m, rate_limit) == K.STATUS_EXPLODED:
+            status, where = K.STATUS_EXPLODED, i + 1
+            break
+    fctl[0] = pend
+    ictl[0] = rec_ptr
+    ictl[1] = events
+    ictl[2] = nfev
+    return status, where
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -426,23 +450,13 @@ def spatial_adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out,
     counters), with :func:`tree_rhs` as the right-hand side and the stage, error and
     Lyapunov helpers of this module. Returns the kernel's status; a call that continues a
     run goes on bit for bit as one call would."""
-    at = kernel_index_view(iconst[iconst[_I_INDEX]:])
-    local, remote, _ = scratch_views(work, at)
-    lX = local.X
-    rX = remote.X
-    n = iconst[_I_N]
-    m = iconst[_I_M]
+    at, lX, rX, n, m, env_code, y_qdl, y_qdr, pen_col = _loop_layout(iconst, work)
     z = iconst[_I_Z]
-    env_code = iconst[_I_ENV]
     ny = y.shape[0]
     na = aux.shape[0]
     f0, f1, fs, ys, err, y1, yo, xcopy = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], vec[7]
     lX1 = xcopy[0:z]
     rX1 = xcopy[z:2 * z]
-    so = at.state
-    y_qdl = so[StateSlot.local_qd]
-    y_qdr = so[StateSlot.remote_qd]
-    pen_col = at.aux[AuxSlot.penetration]
     nrec = rec_t.shape[0]
     T = knots[knots.shape[0] - 1]
     tol_t = 1e-12 * max(1.0, abs(T))
@@ -616,27 +630,44 @@ def run_spatial_adaptive_plan(plan, local, remote, out, bar=None, capacity: int 
     return status, accepted, rec_ptr, events, seconds, nfev, rejected, float(fctl[0]), float(fctl[1])
 
 
-def run_spatial_plan(plan, local, remote, out, bar=None) -> tuple[int, int, int, int, float, int]:
-    """Integrate a plan of URDF robots into the preallocated rows ``out``.
+def run_spatial_plan(plan, local, remote, out, bar=None, chunks: int = 200) -> tuple[int, int, int, int, float, int]:
+    """Integrate a plan of URDF robots with RK4 into the preallocated rows ``out``
+    (:func:`spatial_rk4_loop`, in ``chunks`` calls for the progress ``bar``, whose total is the
+    number of grid steps).
 
     ``local`` and ``remote`` are :class:`bilateral.robots.urdf.UrdfChain` models (possibly the
-    same object: the same URDF on both sides); the run creates one ``pinocchio.Data`` per robot.
+    same object: the same URDF on both sides); each robot gets buffers of its own.
 
     Returns ``(status, step_index, rows_recorded, contact_events, seconds, nfev)`` with the
     kernel's status codes."""
     loop = _Loop(plan, local, remote)
+    N = plan.t_grid.shape[0] - 1
+    ny = plan.y0.shape[0]
+    y, k1 = plan.y0.copy(), np.zeros(ny)
+    t_grid, hist_val, hist_der, fconst, iconst, work, aux = loop.constants
+    fctl = np.array([loop.rhs(t_grid[0], y, k1, 0, True)])
+    ictl = np.array([0, 0, loop.nfev], dtype=np.int64)
+    vec, vbuf = np.zeros((9, ny)), np.zeros(2)
+    chunk = max(1, -(-N // chunks))
     t0 = time.perf_counter()
-    status, where, rec_ptr, events = loop.run(out, bar)
-    return status, where, rec_ptr, events, time.perf_counter() - t0, loop.nfev
+    start, status, where = 0, K.STATUS_RUNNING, 0
+    while status == K.STATUS_RUNNING:
+        stop = min(N, start + chunk)
+        status, where = spatial_rk4_loop(start, stop, y, k1, fctl, ictl, t_grid, hist_val, hist_der,
+                                         plan.record_index, out, *loop.trees, *loop.terms, fconst, iconst, work, aux,
+                                         vec, vbuf, plan.rate_limit, plan.dmax_fwd, plan.dmax_bwd)
+        if bar is not None:
+            bar.update(where - bar.n)
+        start = stop
+    return status, where, int(ictl[0]), int(ictl[1]), time.perf_counter() - t0, int(ictl[2])
 
 
 def seconds_per_rhs(plan, local, remote, repeats: int = 2000) -> float:
-    """Measured cost of one right-hand side [s] (both Pinocchio calls and the compiled part)
-    at the plan's initial state."""
+    """Measured cost of one right-hand side [s] (:func:`tree_rhs`: both robots' terms and the
+    closed loop, one call from Python) at the plan's initial state."""
     loop = _Loop(plan, local, remote)
     y = plan.y0.copy()
     dy = np.empty_like(y)
-    loop.k2 = loop.k3 = loop.k4 = loop.ys = loop.ys2 = np.empty_like(y)
     loop.rhs(0.0, y, dy, 0, True)
     best = math.inf
     for _ in range(5):
