@@ -10,7 +10,9 @@ smaller step than its default. Prints one JSON line per run:
      "ratio_to_rk4_default" (kernel seconds)}
 
 and writes the diagram (final-time error against kernel seconds: jitcdde returns the final
-state only, so the final error is what all three share) to ``benchmarks/work_precision.png``.
+state only, so the final error is what all share) to ``benchmarks/work_precision.png``. The
+``auto-final`` runs record only the first and last rows, jitcdde's work: the like-for-like
+comparison with it.
 
     .venv/bin/python benchmarks/work_precision.py [--scenarios paper-s1,paper-s3]
 """
@@ -77,6 +79,15 @@ def main() -> None:
                     "ratio_to_rk4_default": res.wall_seconds / base_seconds}
             print(json.dumps(line), flush=True)
             curves.setdefault(name, {}).setdefault(method, []).append((res.wall_seconds, float(dx[-1])))
+        # what jitcdde returns: the final state only (rows at 0 s and at the end), no dense outputs
+        for r in TOLERANCES:
+            final_only = {"solver.rtol": r, "solver.atol": r / 100, "solver.record_every": sc.duration}
+            res = best_of(sc.with_changes(final_only))
+            final = float(np.abs(positions(res)[-1] - ref[-1]).max())
+            print(json.dumps({"scenario": name, "method": "auto-final", "setting": f"rtol = {r:g}, final state only",
+                              "seconds": res.wall_seconds, "nfev": res.nfev, "steps": res.steps, "final_dx": final,
+                              "ratio_to_rk4_default": res.wall_seconds / base_seconds}), flush=True)
+            curves[name].setdefault("auto-final", []).append((res.wall_seconds, final))
         try:
             sys.path.insert(0, str(Path(__file__).parent))
             from jitcdde_loop import run_scenario
@@ -101,6 +112,7 @@ def main() -> None:
             for method, pts in by_method.items():
                 s, e = zip(*pts, strict=True)
                 ax.loglog(s, e, "o-", label={"auto": "auto (ROS34PW2), rtol 1e-4..1e-8",
+                                              "auto-final": "auto, final state only (as jitcdde)",
                                               "rk4": "rk4, h = 1.25, 0.625, 0.3125 ms",
                                               "jitcdde": "jitcdde, rtol = atol 1e-5..1e-10"}[method])
             ax.axhline(1e-6, color="0.6", lw=0.8, ls="--")

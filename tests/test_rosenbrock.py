@@ -144,6 +144,19 @@ def test_pauses_and_history_growth_change_nothing():
     assert (one.steps, one.rejected, one.events) == (many.steps, many.rejected, many.events)
 
 
+def test_a_few_nanosecond_steps_where_the_delay_touches_zero_are_taken_not_a_collapse():
+    # paper-s3 at rtol 1e-8: where d(t) touches 0 (t = 3 pi / 2) the step falls below a
+    # nanosecond for a few attempts and recovers; a floor on the step alone stopped this run
+    # there (the collapse rule counts such attempts, bilateral.sim.rosenbrock.MAX_TINY_STEPS)
+    sc = shortened("paper-s3", 6.0).with_changes({"solver.rtol": 1e-8, "solver.atol": 1e-10})
+    out = run_adaptive_plan(compile_plan(sc), progress=False)
+    assert out.status == "finished"
+    dt = np.diff(out.step_times)
+    at = np.argmin(dt)
+    assert dt[at] <= R.MIN_STEP_FRACTION * out.step_times[at] and abs(out.step_times[at] - 1.5 * np.pi) < 1e-3
+    assert np.count_nonzero(dt <= R.MIN_STEP_FRACTION * np.maximum(1.0, out.step_times[:-1])) < R.MAX_TINY_STEPS
+
+
 def test_steps_land_on_every_breakpoint():
     # paper-s2's operator pushes from t = 10 s; a piecewise-linear delay adds its knots
     sc = shortened("paper-s2", 30.0).with_changes({

@@ -59,7 +59,7 @@ STATUS_RUNNING = 0
 STATUS_FINISHED = 1
 STATUS_NONFINITE = 2
 STATUS_EXPLODED = 3
-STATUS_STEP_TOO_SMALL = 4  # the adaptive step collapsed (bilateral.sim.rosenbrock.MIN_STEP_FRACTION)
+STATUS_STEP_TOO_SMALL = 4  # the adaptive step collapsed (bilateral.sim.rosenbrock.MAX_TINY_STEPS)
 STATUS_NEEDS_ROOM = 5  # the adaptive step history is full: the driver enlarges it and continues
 
 

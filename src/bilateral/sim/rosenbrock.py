@@ -97,11 +97,16 @@ GROW_MAX = 5.0
 SHRINK_MIN = 0.2
 SAFETY = 0.9
 KNOT_STRETCH = 1.05  # a step that would end within 5 % before a knot is stretched onto it
-# the smallest step the error control may ask for, relative to max(1, t) [s]: a nanosecond, far
-# below any time scale of a teleoperator, so a run whose steps collapse (a stiff wave channel
-# where its delay touches 0) stops at once instead of taking millions of steps of 1e-13 s; a
-# step shortened to land on a knot is only held to round-off
+# a collapse of the error control: more than MAX_TINY_STEPS attempts whose step is at or below
+# MIN_STEP_FRACTION max(1, t) [s] (a nanosecond, far below any time scale of a teleoperator)
+# since the step was last above RECOVERED_FRACTION max(1, t) (a microsecond). A run whose steps
+# collapse for good (a stiff wave channel where its delay touches 0 took millions of steps of
+# 1e-12 s) stops soon with that status; the few such steps where the contact force switches on
+# at a tight tolerance (paper-s3 at rtol 1e-8 goes down to 3.5e-9 s at an impact, then recovers)
+# are taken. A step shortened to land on a knot is only held to round-off.
 MIN_STEP_FRACTION = 1e-9
+RECOVERED_FRACTION = 1e-6
+MAX_TINY_STEPS = 1000
 
 
 
@@ -258,12 +263,15 @@ def advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knot
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def step_to_try(t, h, max_step, knots, kp, tol_t):
+def step_to_try(t, h, max_step, knots, kp, tol_t, tiny_run):
     """The step to try from ``t`` [s]: the proposed ``h`` capped by ``max_step``, then cut (or
     stretched by up to :data:`KNOT_STRETCH`) to end on the next knot ``knots[kp]`` (``kp``
-    advanced past the knots already reached). Returns ``(kp, h, wanted, land, too_small)``:
-    ``wanted`` the error control's step before the landing, ``too_small`` whether the run
-    must stop (:data:`MIN_STEP_FRACTION`, or a landing step at round-off)."""
+    advanced past the knots already reached). Returns ``(kp, h, wanted, land, tiny_run,
+    too_small)``: ``wanted`` the error control's step before the landing; ``tiny_run`` the
+    count of attempts at or below :data:`MIN_STEP_FRACTION` ``max(1, t)`` since the step was
+    last above :data:`RECOVERED_FRACTION` ``max(1, t)``, updated from the caller's
+    ``tiny_run`` (the loop stops beyond :data:`MAX_TINY_STEPS`); ``too_small`` whether the
+    step is at round-off (the loop stops at once)."""
     nk = knots.shape[0]
     while kp < nk - 1 and knots[kp] <= t + tol_t:
         kp += 1
@@ -273,8 +281,13 @@ def step_to_try(t, h, max_step, knots, kp, tol_t):
     if t + KNOT_STRETCH * h >= knots[kp] - tol_t:
         h = knots[kp] - t
         land = True
-    too_small = wanted <= MIN_STEP_FRACTION * max(1.0, abs(t)) or h <= 1e-14 * max(1.0, abs(t))
-    return kp, h, wanted, land, too_small
+    scale = max(1.0, abs(t))
+    if wanted <= MIN_STEP_FRACTION * scale:
+        tiny_run += 1
+    elif wanted > RECOVERED_FRACTION * scale:
+        tiny_run = 0
+    too_small = h <= 1e-14 * scale or wanted <= 1e-14 * scale
+    return kp, h, wanted, land, tiny_run, too_small
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -428,6 +441,7 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
         status = K.STATUS_NONFINITE
     split = False
     after_reject = False
+    tiny_run = 0  # attempts with a tiny step since the step was last normal (counted within one call)
     while status == K.STATUS_RUNNING:
         if t >= t_end - tol_t:
             status = K.STATUS_FINISHED
@@ -437,8 +451,8 @@ def adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out, knots, 
         if nstep + 1 >= cap:
             status = K.STATUS_NEEDS_ROOM
             break
-        kp, h, wanted, land, too_small = step_to_try(t, h, max_step, knots, kp, tol_t)
-        if too_small:
+        kp, h, wanted, land, tiny_run, too_small = step_to_try(t, h, max_step, knots, kp, tol_t, tiny_run)
+        if too_small or tiny_run > MAX_TINY_STEPS:
             status = K.STATUS_STEP_TOO_SMALL
             break
         hg = h * gamma

@@ -29,8 +29,11 @@ def _divergence_cause(status: int, plan: Plan, step: float | None = None) -> str
         return "non-finite state"
     if status == K.STATUS_EXPLODED:
         return f"a joint rate exceeded {plan.rate_limit:g} rad/s"
-    return (f"the adaptive step fell to {step:.3g} s, below 1e-9 max(1, t) s: the error control collapsed "
-            f"(rtol = {plan.rtol:g}, atol = {plan.atol:g})")
+    from bilateral.sim.rosenbrock import MAX_TINY_STEPS, MIN_STEP_FRACTION, RECOVERED_FRACTION
+
+    return (f"the adaptive step fell to {step:.3g} s: more than {MAX_TINY_STEPS} attempts at or below "
+            f"{MIN_STEP_FRACTION:g} max(1, t) s without recovering above {RECOVERED_FRACTION:g} max(1, t) s (or a "
+            f"step at round-off): the error control collapsed (rtol = {plan.rtol:g}, atol = {plan.atol:g})")
 
 
 @dataclass(frozen=True)

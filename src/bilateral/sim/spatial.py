@@ -484,6 +484,7 @@ def spatial_adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out,
         status = K.STATUS_NONFINITE
     split = False
     after_reject = False
+    tiny_run = 0  # attempts with a tiny step since the step was last normal (counted within one call)
     while status == K.STATUS_RUNNING:
         if t >= T - tol_t:
             status = K.STATUS_FINISHED
@@ -493,8 +494,8 @@ def spatial_adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, rec_t, out,
         if nstep + 1 >= cap:
             status = K.STATUS_NEEDS_ROOM
             break
-        kp, h, wanted, land, too_small = R.step_to_try(t, h, max_step, knots, kp, tol_t)
-        if too_small:
+        kp, h, wanted, land, tiny_run, too_small = R.step_to_try(t, h, max_step, knots, kp, tol_t, tiny_run)
+        if too_small or tiny_run > R.MAX_TINY_STEPS:
             status = K.STATUS_STEP_TOO_SMALL
             break
         if not spatial_stage(0, h, f0, y, u, ys, iconst, cur_l, cur_r, small):
