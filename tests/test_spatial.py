@@ -171,3 +171,25 @@ def test_a_same_file_pair_runs_exactly_as_a_pair_of_byte_identical_copies(tmp_pa
     assert a.status == b.status == "finished"
     # same model values, same operations: bit for bit (NaN-free columns compared exactly)
     np.testing.assert_array_equal(a.trajectory.data, b.trajectory.data)
+
+
+def test_the_compiled_rk4_loop_runs_alike_in_one_call_and_in_many_chunks():
+    # the progress bar's chunks (calls of spatial_rk4_loop that carry y, stage 1, the wall's
+    # penetration rate and the counters) change nothing, through a located table contact
+    from bilateral import forces as fo
+    from bilateral.sim.plan import compile_plan
+    from bilateral.sim.spatial import run_spatial_plan
+    from bilateral.sim.trajectory import trajectory_columns
+
+    sc = load_scenario("panda-wall").with_changes({"solver.method": "rk4"})
+    sc = replace(sc, duration=1.0, environment=replace(sc.environment, position=0.585),
+                 operator_z=fo.ConstantForce(-2.0), operator_x=fo.ConstantForce(0.0), operator_y=fo.ConstantForce(0.0))
+    plan = compile_plan(sc)
+    runs = []
+    for chunks in (1, 37):
+        out = np.full((plan.record_index.shape[0], len(trajectory_columns(plan.n, plan.m, sc.task_axes))), np.nan)
+        runs.append((run_spatial_plan(plan, sc.local.chain(), sc.remote.chain(), out, chunks=chunks), out))
+    (one, a), (many, b) = runs
+    assert one[3] >= 1  # a contact event located
+    assert (one[0], one[1], one[2], one[3], one[5]) == (many[0], many[1], many[2], many[3], many[5])
+    assert one[2] == a.shape[0] and np.array_equal(a, b)
