@@ -81,9 +81,10 @@ def test_cli_help_works_when_the_requested_cache_folder_is_unwritable():
     assert "usage: bilateral" in out.stdout
 
 
-def test_compile_time_is_reported_apart_from_kernel_time():
+@pytest.mark.parametrize("name,method", [("paper-s1", "auto"), ("panda-wall", "auto"), ("panda-wall", "rk4")])
+def test_compile_time_is_reported_apart_from_kernel_time(name, method):
     code = ("from bilateral.scenario import load_scenario; from bilateral.sim.run import simulate\n"
-            "sc = load_scenario('paper-s1').with_duration(0.5)\n"
+            f"sc = load_scenario('{name}').with_duration(0.5).with_changes({{'solver.method': '{method}'}})\n"
             "a = simulate(sc, progress=False); b = simulate(sc, progress=False)\n"
             "print(a.compile_seconds, a.wall_seconds, b.compile_seconds, b.wall_seconds)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)

@@ -266,8 +266,8 @@ def run_urdf_adaptive_plan(sc: Scenario, plan: Plan, *, progress: bool | None = 
     out = np.full((plan.record_times.shape[0], len(cols)), np.nan)
     bar = _progress_bar(200, progress)
     try:
-        status, steps, rec_ptr, events, seconds, nfev, rejected, t_end, last = run_spatial_adaptive_plan(
-            plan, sc.local.chain(), sc.remote.chain(), out, bar)
+        status, steps, rec_ptr, events, seconds, nfev, rejected, t_end, last, compile_seconds = (
+            run_spatial_adaptive_plan(plan, sc.local.chain(), sc.remote.chain(), out, bar))
     finally:
         if bar is not None:
             bar.close()
@@ -275,13 +275,13 @@ def run_urdf_adaptive_plan(sc: Scenario, plan: Plan, *, progress: bool | None = 
         name, message = "finished", f"finished at t = {float(plan.knots[-1]):g} s"
     else:
         name, message = "diverged", f"diverged at t = {t_end:.6g} s: {_divergence_cause(status, plan, last)}"
-    return AdaptiveOutcome(name, message, out[:rec_ptr], steps, rejected, nfev, events, seconds, 0.0,
+    return AdaptiveOutcome(name, message, out[:rec_ptr], steps, rejected, nfev, events, seconds, compile_seconds,
                            np.zeros(0))
 
 
 def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
     """Integrate a plan of two URDF robots (:mod:`bilateral.sim.spatial`); returns
-    ``(status, message, rows, steps, seconds, contact_events, nfev)``."""
+    ``(status, message, rows, steps, seconds, contact_events, nfev, compile_seconds)``."""
     from bilateral.sim.spatial import run_spatial_plan
 
     N = plan.t_grid.shape[0] - 1
@@ -289,17 +289,17 @@ def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
     out = np.full((plan.record_index.shape[0], len(cols)), np.nan)
     bar = _progress_bar(N, progress)
     try:
-        status, where, rec_ptr, events, seconds, nfev = run_spatial_plan(plan, sc.local.chain(), sc.remote.chain(),
-                                                                         out, bar)
+        status, where, rec_ptr, events, seconds, nfev, compile_seconds = run_spatial_plan(
+            plan, sc.local.chain(), sc.remote.chain(), out, bar)
     finally:
         if bar is not None:
             bar.close()
     rows = out[:rec_ptr]
     if status == K.STATUS_FINISHED:
-        return "finished", f"finished at t = {plan.t_grid[-1]:g} s", rows, N, seconds, events, nfev
+        return "finished", f"finished at t = {plan.t_grid[-1]:g} s", rows, N, seconds, events, nfev, compile_seconds
     cause = _divergence_cause(status, plan)
     return ("diverged", f"diverged at t = {plan.t_grid[where]:.6g} s: {cause}", rows, where, seconds, events,
-            nfev)
+            nfev, compile_seconds)
 
 
 def _check_runnable(sc: Scenario) -> None:
@@ -345,8 +345,8 @@ def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = 
         return RunResult(res.status, res.message, traj, mean_step, res.steps, res.nfev, res.seconds, res.events, sc,
                          plan, res.compile_seconds, method="auto", rejected_steps=res.rejected)
     if sc.uses_urdf:
-        status, message, rows, steps, seconds, events, nfev = run_urdf_plan(sc, plan, progress=progress)
-        compile_seconds = 0.0
+        status, message, rows, steps, seconds, events, nfev, compile_seconds = run_urdf_plan(sc, plan,
+                                                                                          progress=progress)
     else:
         status, message, rows, steps, seconds, events, compile_seconds = run_plan(plan, progress=progress)
         nfev = 4 * steps + 5 * events + len(rows)

@@ -594,9 +594,10 @@ def run_spatial_adaptive_plan(plan, local, remote, out, bar=None, capacity: int 
     ``out`` (:func:`spatial_adaptive_loop`), in ``chunks`` pauses of simulated time for the
     progress ``bar`` (200 units); the step history starts with room for ``capacity`` steps
     (default one per output interval) and doubles when full, up to ``max_memory`` bytes
-    (default :func:`bilateral.sim.budget.default_memory_limit`). Returns ``(status, steps,
-    rows_recorded, contact_events, seconds, nfev, rejected, t_end, last_step)`` with the
-    kernel's status codes."""
+    (default :func:`bilateral.sim.budget.default_memory_limit`). The first call in a process
+    compiles the loop (or loads it from the disk cache) before the clock starts, with the
+    ``bar`` saying so. Returns ``(status, steps, rows_recorded, contact_events, seconds, nfev,
+    rejected, t_end, last_step, compile_seconds)`` with the kernel's status codes."""
     from bilateral.sim import budget
 
     loop = _Loop(plan, local, remote)
@@ -615,10 +616,20 @@ def run_spatial_adaptive_plan(plan, local, remote, out, bar=None, capacity: int 
                np.zeros((5, n, n)), np.zeros((5, m, m)), np.zeros((5, n, n)), np.zeros((5, m, m)),
                np.zeros((5, max(n, m, ny))), np.zeros(2))
     limit = budget.default_memory_limit() if max_memory is None else max_memory
-    def advance(t_grid, hist_val, hist_der, pause):
+    def advance(t_grid, hist_val, hist_der, pause, y=y, fctl=fctl, ictl=ictl, out=out):
         return spatial_adaptive_loop(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out, plan.knots,
                                      pause, ltf, lti, rtf, rti, *loop.terms, fconst, iconst, *buffers, plan.rtol,
                                      plan.atol, plan.max_step, plan.rate_limit, plan.dmax_fwd, plan.dmax_bwd)
+
+    compile_seconds = 0.0
+    if not spatial_adaptive_loop.signatures:  # first call in this process: compile (or load from the disk cache)
+        if bar is not None:
+            bar.set_description("compiling (once)")
+        tc = time.perf_counter()
+        advance(t_grid.copy(), hist_val.copy(), hist_der.copy(), -1.0, y.copy(), fctl.copy(), ictl.copy(), out.copy())
+        compile_seconds = time.perf_counter() - tc
+        if bar is not None:
+            bar.set_description("simulating")
 
     def progress(t):
         if bar is not None:
@@ -628,10 +639,11 @@ def run_spatial_adaptive_plan(plan, local, remote, out, bar=None, capacity: int 
     status, _ = R.run_in_pauses(advance, fctl, T, chunks, (t_grid, hist_val, hist_der), limit, progress)
     seconds = time.perf_counter() - t0
     _, rec_ptr, _, events, nfev, accepted, rejected, _ = (int(v) for v in ictl)
-    return status, accepted, rec_ptr, events, seconds, nfev, rejected, float(fctl[0]), float(fctl[1])
+    return (status, accepted, rec_ptr, events, seconds, nfev, rejected, float(fctl[0]), float(fctl[1]),
+            compile_seconds)
 
 
-def run_spatial_plan(plan, local, remote, out, bar=None, chunks: int = 200) -> tuple[int, int, int, int, float, int]:
+def run_spatial_plan(plan, local, remote, out, bar=None, chunks: int = 200) -> tuple:
     """Integrate a plan of URDF robots with RK4 into the preallocated rows ``out``
     (:func:`spatial_rk4_loop`, in ``chunks`` calls for the progress ``bar``, whose total is the
     number of grid steps).
@@ -639,18 +651,32 @@ def run_spatial_plan(plan, local, remote, out, bar=None, chunks: int = 200) -> t
     ``local`` and ``remote`` are :class:`bilateral.robots.urdf.UrdfChain` models (possibly the
     same object: the same URDF on both sides); each robot gets buffers of its own.
 
-    Returns ``(status, step_index, rows_recorded, contact_events, seconds, nfev)`` with the
-    kernel's status codes."""
+    The first call in a process compiles the loop (or loads it from the disk cache) before the
+    clock starts, with the ``bar`` saying so. Returns ``(status, step_index, rows_recorded,
+    contact_events, seconds, nfev, compile_seconds)`` with the kernel's status codes."""
     loop = _Loop(plan, local, remote)
     N = plan.t_grid.shape[0] - 1
     ny = plan.y0.shape[0]
     y, k1 = plan.y0.copy(), np.zeros(ny)
     t_grid, hist_val, hist_der, fconst, iconst, work, aux = loop.constants
-    fctl = np.array([loop.rhs(t_grid[0], y, k1, 0, True)])
-    ictl = np.array([0, 0, loop.nfev], dtype=np.int64)
+    fctl = np.zeros(1)
+    ictl = np.zeros(3, dtype=np.int64)
     vec, vbuf = np.zeros((9, ny)), np.zeros(2)
     chunk = max(1, -(-N // chunks))
+    compile_seconds = 0.0
+    if not spatial_rk4_loop.signatures:  # first call in this process: compile (or load from the disk cache)
+        if bar is not None:
+            bar.set_description("compiling (once)")
+        tc = time.perf_counter()
+        spatial_rk4_loop(0, 0, y.copy(), k1.copy(), fctl.copy(), ictl.copy(), t_grid, hist_val.copy(),
+                         hist_der.copy(), plan.record_index, out.copy(), *loop.trees, *loop.terms, fconst, iconst,
+                         work.copy(), aux.copy(), vec, vbuf, plan.rate_limit, plan.dmax_fwd, plan.dmax_bwd)
+        compile_seconds = time.perf_counter() - tc
+        if bar is not None:
+            bar.set_description("simulating")
     t0 = time.perf_counter()
+    fctl[0] = loop.rhs(t_grid[0], y, k1, 0, True)  # stage 1 of the first step, stored in the history
+    ictl[2] = loop.nfev
     start, status, where = 0, K.STATUS_RUNNING, 0
     while status == K.STATUS_RUNNING:
         stop = min(N, start + chunk)
@@ -660,7 +686,7 @@ def run_spatial_plan(plan, local, remote, out, bar=None, chunks: int = 200) -> t
         if bar is not None:
             bar.update(where - bar.n)
         start = stop
-    return status, where, int(ictl[0]), int(ictl[1]), time.perf_counter() - t0, int(ictl[2])
+    return status, where, int(ictl[0]), int(ictl[1]), time.perf_counter() - t0, int(ictl[2]), compile_seconds
 
 
 def seconds_per_rhs(plan, local, remote, repeats: int = 2000) -> float:
