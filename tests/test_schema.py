@@ -313,3 +313,14 @@ def test_list_json_is_the_schema_description(capsys):
     width = next(r for r in data["fields"] if r["kind"] == "hann" and r["key"] == "width")
     assert (width["type"], width["unit"], width["default"]) == ("number > 0", "s", "required")
 
+
+
+def test_an_integer_field_shows_a_string_with_its_control_characters_escaped():
+    # found by tests/test_fuzz_scenarios.py: seed = "\x1e" (a record separator, a line break for
+    # str.splitlines) split the message, whose last line no longer named the field
+    from bilateral.schema import integer
+
+    with pytest.raises(ScenarioError) as err:
+        integer("\x1e", "seed")
+    assert str(err.value) == "seed = '\\x1e': expected an integer in [0, 9223372036854775807]"
+    assert len(str(err.value).splitlines()) == 1

@@ -130,7 +130,9 @@ def number(raw: Any, path: str, *, lo: float | None = None, lo_open: bool = Fals
 def integer(raw: Any, path: str, *, lo: int = 0, hi: int = 2**63 - 1) -> int:
     """A TOML integer in ``[lo, hi]``."""
     if isinstance(raw, bool) or not isinstance(raw, int) or not lo <= raw <= hi:
-        shown = raw if not isinstance(raw, int) or abs(raw) < 10**30 else f"<an integer of {len(str(abs(raw)))} digits>"
+        # repr: a string's control characters shown escaped (a raw \x1e breaks the message's line)
+        shown = (repr(raw) if not isinstance(raw, int) or isinstance(raw, bool) or abs(raw) < 10**30
+                 else f"<an integer of {len(str(abs(raw)))} digits>")
         raise ScenarioError(f"{path} = {shown}: expected an integer in [{lo}, {hi}]")
     return int(raw)
 
