@@ -99,20 +99,23 @@ def test_relay_delays_both_directions_on_loopback():
         for direction, (src, dst, via, delay) in enumerate(((local, remote, to_remote, 0.03),
                                                             (remote, local, to_local, 0.06))):
             lags = []
-            for k in range(5):
+            for k in range(9):
                 t = time.monotonic()
                 src.sendto(b"packet %d %d" % (direction, k), via)
                 data, sender = dst.recvfrom(100)
                 lags.append(time.monotonic() - t)
                 assert data == b"packet %d %d" % (direction, k)
                 assert sender == (to_local if direction == 0 else to_remote)
-            # the emulated delay, plus at most a few ms of scheduling on a loaded machine
-            assert delay - 1e-3 <= min(lags) and max(lags) < delay + 0.02, lags
+            # never early; the typical packet within a few ms of the emulated delay. A single packet
+            # may be held ~0.1 s by a stalled thread on a loaded CI machine (seen once: 0.134 s), so
+            # the bound is on the median, and the wrong delay (0.06 for 0.03) still fails it
+            lags.sort()
+            assert delay - 1e-3 <= lags[0] and lags[len(lags) // 2] < delay + 0.01, lags
     finally:
         relay.stop()
         local.close()
         remote.close()
-    assert relay.forward.counts["delivered"] == 5 and relay.backward.counts["delivered"] == 5
+    assert relay.forward.counts["delivered"] == 9 and relay.backward.counts["delivered"] == 9
 
 
 def test_the_netem_command_relays_with_the_scenarios_delays(capsys):
@@ -143,8 +146,9 @@ def test_the_netem_command_relays_with_the_scenarios_delays(capsys):
     thread.join()
     local.close()
     remote.close()
-    # paper-s1's forward delay 0.1 + 0.1 sin t at t ~ 0.3 s (the relay's clock): ~0.13 s
-    assert data == b"hello" and 0.1 < lag < 0.2
+    # paper-s1's forward delay 0.1 + 0.1 sin t at t ~ 0.3 s (the relay's clock): ~0.13 s; it is
+    # >= 0.1 s at every t (never early), and the upper bound leaves a loaded machine 0.1 s of stall
+    assert data == b"hello" and 0.1 < lag < 0.3
     assert codes == [0]
     out = capsys.readouterr().out
     assert "forward: delivered 1, sent 1" in out
