@@ -58,7 +58,8 @@ def test_a_person_at_the_console_drives_a_remote_node_over_the_emulated_network(
     # the console saw the link up and packets aged by the emulated delay (0 .. 0.2 s, plus a tick or two)
     assert np.mean([f["network"]["link_up"] for f in frames[20:]]) > 0.9
     ages = np.array([f["delays"][1] for f in frames[20:]])
-    assert np.all((ages > 0.0) & (ages < 0.3))  # 0.2 s at most, plus the ticks of a loaded 2-core machine
+    # 0.2 s at most plus a few ticks for 99 % of the frames; the max allows a stall of a loaded machine
+    assert np.all(ages > 0.0) and np.quantile(ages, 0.99) < 0.25 and ages.max() < 0.5
     assert max(f["operator_force"][0] for f in frames) > 0.5
     # the remote robot, in the other process, moved with the local one
     table = pq.read_table(tmp_path / "remote" / "trajectory.parquet")

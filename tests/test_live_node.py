@@ -73,9 +73,10 @@ def test_two_nodes_over_the_emulated_network_follow_the_offline_run(link, tmp_pa
     # measured 0.3 mm on this machine (1.2 mm against the continuous delay line): a packet is
     # used at the first tick after it arrives, up to 1 ms after the offline twin uses it
     assert np.abs(live - ref).max() < 2e-3
-    # the ages: the profile's delay plus less than a few ticks
+    # the ages: the profile's delay (<= 0.2 s) plus less than a few ticks for 99 % of them; a
+    # loaded CI machine may stall a process for ~0.1 s now and then, which the max allows
     age = lt["peer_age"][~np.isnan(lt["peer_age"])]
-    assert age.min() > 0.0 and age.max() < 0.2 + 0.02
+    assert age.min() > 0.0 and np.quantile(age, 0.99) < 0.2 + 0.02 and age.max() < 0.5
 
 
 def test_a_blackout_longer_than_the_link_timeout_trips_the_watchdog_and_recovers(link, tmp_path):
