@@ -424,7 +424,7 @@ def observed_energies_into(t, y, nstep, t_grid, hist_val, hist_der, d_f, d_b, bu
     aux[ao[AuxSlot.observed_energy_remote]] = buf[0] - y[y_E + 4]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def closed_loop_rhs(t, y, dy, nstep, store, t_grid, hist_val, hist_der,
                     lgeom, lgrav, lB, lsigma, rgeom, rgrav, rB, rsigma, phi, shaping_code, b, ctrl,
                     sub_code, Q, cvec, sub_gain,
