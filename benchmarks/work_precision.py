@@ -30,7 +30,7 @@ from bilateral.channel import evaluate_delay
 from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
 
-TOLERANCES = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)  # rtol; atol = rtol / 100
+TOLERANCES = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)  # rtol; atol = rtol * --atol-ratio (default / 100)
 JITCDDE_TOLERANCES = (1e-5, 1e-6, 1e-8, 1e-10)  # rtol = atol
 RK4_DIVISORS = (1, 2, 4)
 RK4_DEFAULT_STEP = 1.25e-3  # s, the paper scenarios' default (benchmarks/RESULTS.md)
@@ -50,6 +50,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", default="paper-s1,paper-s3")
     ap.add_argument("--plot", default=str(Path(__file__).with_name("work_precision.png")))
+    ap.add_argument("--atol-ratio", type=float, default=0.01,
+                    help="atol = rtol * this for the auto runs (the default's 1e-8 / 1e-6; the joint rates "
+                         "start at 0, where atol sets the rates' scale)")
+    ap.add_argument("--no-rk4", action="store_true", help="skip the RK4 runs (keep its default step as the "
+                    "ratios' baseline only)")
     args = ap.parse_args()
     curves: dict[str, dict[str, list[tuple[float, float]]]] = {}
     for name in args.scenarios.split(","):
@@ -64,9 +69,11 @@ def main() -> None:
         for tz in t[d < 0.02]:
             small |= np.abs(t - tz) <= 0.3
         base_seconds = None
-        runs = [("rk4", f"h = {RK4_DEFAULT_STEP / k:.4g} s", sc.with_step(RK4_DEFAULT_STEP / k)) for k in RK4_DIVISORS]
-        runs += [("auto", f"rtol = {r:g}", sc.with_changes({"solver.rtol": r, "solver.atol": r / 100}))
-                 for r in TOLERANCES]
+        divisors = RK4_DIVISORS[:1] if args.no_rk4 else RK4_DIVISORS
+        runs = [("rk4", f"h = {RK4_DEFAULT_STEP / k:.4g} s", sc.with_step(RK4_DEFAULT_STEP / k)) for k in divisors]
+        ratio = args.atol_ratio
+        runs += [("auto", f"rtol = {r:g}, atol = {r * ratio:g}",
+                  sc.with_changes({"solver.rtol": r, "solver.atol": r * ratio})) for r in TOLERANCES]
         for method, setting, variant in runs:
             res = best_of(variant)
             dx = np.abs(positions(res) - ref).max(axis=1)
@@ -81,10 +88,11 @@ def main() -> None:
             curves.setdefault(name, {}).setdefault(method, []).append((res.wall_seconds, float(dx[-1])))
         # what jitcdde returns: the final state only (rows at 0 s and at the end), no dense outputs
         for r in TOLERANCES:
-            final_only = {"solver.rtol": r, "solver.atol": r / 100, "solver.record_every": sc.duration}
+            final_only = {"solver.rtol": r, "solver.atol": r * ratio, "solver.record_every": sc.duration}
             res = best_of(sc.with_changes(final_only))
             final = float(np.abs(positions(res)[-1] - ref[-1]).max())
-            print(json.dumps({"scenario": name, "method": "auto-final", "setting": f"rtol = {r:g}, final state only",
+            print(json.dumps({"scenario": name, "method": "auto-final",
+                              "setting": f"rtol = {r:g}, atol = {r * ratio:g}, final state only",
                               "seconds": res.wall_seconds, "nfev": res.nfev, "steps": res.steps, "final_dx": final,
                               "ratio_to_rk4_default": res.wall_seconds / base_seconds}), flush=True)
             curves[name].setdefault("auto-final", []).append((res.wall_seconds, final))
