@@ -16,7 +16,10 @@ simulated robot, integrated by classical RK4 over each tick with the torque held
 controller's zero-order hold) and the peer's position constant over the tick. Planar robots use
 the compiled closed-form terms; URDF robots the compiled rigid-body terms of their kinematic tree
 (:class:`bilateral.robots.tree_dynamics.TreeTerms`, buffers per side; equal to Pinocchio's to
-round-off) at every evaluation, then the same compiled law (:func:`spatial_side_rhs`).
+round-off) at every evaluation, then the same compiled law (:func:`spatial_side_rhs`). Either
+way a tick is a few compiled calls, none per RK4 stage: the law at the state
+(:func:`side_rhs`, :func:`spatial_side_outputs`) and the plant over the tick
+(:func:`plant_step`, :func:`spatial_plant_step`).
 
 Without a valid packet for the link timeout the node calls :meth:`Side.step` with
 ``coupled=False``: the coordination force is dropped (``e = 0``) and the side keeps only its
@@ -35,7 +38,7 @@ from bilateral.controllers.npd import npd_torque
 from bilateral.forces import force_value, wall_force
 from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
-from bilateral.robots.tree_dynamics import TreeTerms
+from bilateral.robots.tree_dynamics import TreeTerms, tree_terms_into
 from bilateral.sim.kernel import spd_solve
 from bilateral.sim.layout import kernel_index, scratch_size, scratch_views
 from bilateral.sim.spatial import load_terms
@@ -47,7 +50,7 @@ from bilateral.subtask import (
 )
 
 __all__ = ["LIVE_CONTROLLERS", "SIDES", "RobotDriver", "Side", "SimulatedRobot", "check_live_controller", "plant_rhs",
-           "plant_step", "side_rhs"]
+           "plant_step", "side_rhs", "spatial_plant_step", "spatial_side_outputs"]
 
 SIDES = ("local", "remote")
 LIVE_CONTROLLERS = ("npd", "pd", "tdpa")
@@ -209,6 +212,53 @@ def spatial_plant_rhs(y, dy, tau, t, is_remote, Mu, Cp, Gp, X3, J6, Jd6, rows, o
 
 
 @njit(cache=True, error_model="numpy")
+def spatial_plant_stage(t, y, dy, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops, env_code,
+                        env_params, robot, F):
+    """:func:`spatial_plant_rhs` at ``y`` with the robot's terms computed there by the compiled
+    tree (:func:`bilateral.robots.tree_dynamics.tree_terms_into`, buffers ``Mu .. Jd6`` and
+    ``twork`` of the side's own)."""
+    n = robot.M.shape[0]
+    tree_terms_into(tf, ti, y[:n], y[n:], Mu, Cp, Gp, X3, J6, Jd6, twork)
+    spatial_plant_rhs(y, dy, tau, t, is_remote, Mu, Cp, Gp, X3, J6, Jd6, rows, ops, env_code, env_params, robot, F)
+
+
+@njit(cache=True, error_model="numpy")
+def spatial_plant_step(t, h, y, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops, env_code,
+                       env_params, robot, F, k1, k2, k3, k4, ys):
+    """One classical RK4 step of ``h`` [s] of a URDF robot (:func:`spatial_plant_stage`) with
+    ``tau`` [N m] held, in one compiled call; ``y`` is updated."""
+    m = y.shape[0]
+    spatial_plant_stage(t, y, k1, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops, env_code,
+                        env_params, robot, F)
+    for a in range(m):
+        ys[a] = y[a] + 0.5 * h * k1[a]
+    spatial_plant_stage(t + 0.5 * h, ys, k2, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops,
+                        env_code, env_params, robot, F)
+    for a in range(m):
+        ys[a] = y[a] + 0.5 * h * k2[a]
+    spatial_plant_stage(t + 0.5 * h, ys, k3, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops,
+                        env_code, env_params, robot, F)
+    for a in range(m):
+        ys[a] = y[a] + h * k3[a]
+    spatial_plant_stage(t + h, ys, k4, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops, env_code,
+                        env_params, robot, F)
+    for a in range(m):
+        y[a] = y[a] + h / 6.0 * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
+
+
+@njit(cache=True, error_model="numpy")
+def spatial_side_outputs(t, y, dy, is_remote, peer_X, coupled, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, B,
+                         sigma, phi, shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, robot, F,
+                         zero, mwork):
+    """:func:`spatial_side_rhs` at ``y`` with the robot's terms computed there by the compiled
+    tree, in one compiled call (a live URDF side's law per tick)."""
+    n = robot.M.shape[0]
+    tree_terms_into(tf, ti, y[:n], y[n:], Mu, Cp, Gp, X3, J6, Jd6, twork)
+    spatial_side_rhs(t, y, dy, is_remote, peer_X, coupled, Mu, Cp, Gp, X3, J6, Jd6, rows, B, sigma, phi,
+                     shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, robot, F, zero, mwork)
+
+
+@njit(cache=True, error_model="numpy")
 def plant_step(t, h, y, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F, k1, k2, k3, k4, ys):
     """One classical RK4 step of ``h`` [s] of :func:`plant_rhs` with ``tau`` held; ``y`` is updated."""
     m = y.shape[0]
@@ -307,25 +357,13 @@ class SimulatedRobot:
         self.t += self.period
 
     def _spatial_step(self, tau: np.ndarray) -> None:
-        """Classical RK4 over the period for a URDF robot: its tree terms at each stage."""
+        """Classical RK4 over the period for a URDF robot, its tree terms at each stage: one
+        compiled call (:func:`spatial_plant_step`)."""
         terms_of, rows = self._urdf  # type: ignore[misc]
-        n, h, t, y = self.n, self.period, self.t, self.y
-        k1, k2, k3, k4, ys = self._bufs
         _, _, ops, env_code, env_params = self._args
-
-        def stage(state, k, at):
-            terms = terms_of.evaluate(state[:n], state[n:])
-            spatial_plant_rhs(state, k, tau, at, self.is_remote, *terms, rows, ops, env_code, env_params, self._robot,
-                              self._F)
-
-        stage(y, k1, t)
-        np.add(y, 0.5 * h * k1, out=ys)
-        stage(ys, k2, t + 0.5 * h)
-        np.add(y, 0.5 * h * k2, out=ys)
-        stage(ys, k3, t + 0.5 * h)
-        np.add(y, h * k3, out=ys)
-        stage(ys, k4, t + h)
-        y += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        spatial_plant_step(self.t, self.period, self.y, tau, self.is_remote, terms_of.tf, terms_of.ti,
+                           *terms_of.buffers, terms_of.work, rows, ops, env_code, env_params, self._robot, self._F,
+                           *self._bufs)
 
 
 class Side:
@@ -437,12 +475,10 @@ class Side:
                      self._zero)
             return
         terms_of, rows, mwork = self._urdf
-        n = self.n
-        terms = terms_of.evaluate(self.y[:n], self.y[n:])
         _, _, B, sigma, phi, shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params = self._args
-        spatial_side_rhs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, *terms, rows, B, sigma, phi,
-                         shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, self._robot, self.F,
-                         self._zero, mwork)
+        spatial_side_outputs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, terms_of.tf, terms_of.ti,
+                             *terms_of.buffers, terms_of.work, rows, B, sigma, phi, shaping_code, b, sub_code, Q, cvec,
+                             sub_gain, ops, env_code, env_params, self._robot, self.F, self._zero, mwork)
 
     def passivity_step(self, peer_energy_in: float | None) -> None:
         """The sampled time-domain passivity approach for this tick (Ryu, Artigas & Preusche 2010,
