@@ -95,6 +95,15 @@ class RunResult:
         return save_run(self, out, figures=figures)
 
 
+def _pauses(chunks: int | None, bar, shown: int) -> int:
+    """How many calls a driver splits its run into: ``chunks`` if given, else ``shown`` when a
+    progress bar is shown and one when not (a pause costs ~0.1 ms: the loop's scratch is
+    set up again and its arguments unboxed; 49 pauses made a 30 s sweep point 1.5x slower)."""
+    if chunks is not None:
+        return chunks
+    return shown if bar is not None else 1
+
+
 def _progress_bar(total: int, enabled: bool | None):
     if enabled is None:
         enabled = sys.stderr.isatty()
@@ -106,10 +115,11 @@ def _progress_bar(total: int, enabled: bool | None):
 
 
 def run_plan(plan: Plan, *, progress: bool | None = None,
-             chunks: int = 50) -> tuple[str, str, np.ndarray, int, float, int, float]:
+             chunks: int | None = None) -> tuple[str, str, np.ndarray, int, float, int, float]:
     """Integrate a plan; returns ``(status, message, rows, steps, seconds, contact_events,
     compile_seconds)``: ``seconds`` is the kernel's time, ``compile_seconds`` the time of
-    compiling (or loading from the disk cache) it on its first call in the process."""
+    compiling (or loading from the disk cache) it on its first call in the process. The kernel
+    runs in ``chunks`` calls (default: 50 when a progress bar is shown, else one)."""
     N = plan.t_grid.shape[0] - 1
     columns = HISTORY.size(plan.n, plan.m, 2)  # the planar kernel's task space is (x, y)
     hist_val = np.zeros((N + 1, columns))
@@ -117,8 +127,8 @@ def run_plan(plan: Plan, *, progress: bool | None = None,
     cols = trajectory_columns(plan.n, plan.m)
     out = np.full((plan.record_index.shape[0], len(cols)), np.nan)
     y = plan.y0.copy()
-    chunk = max(1, -(-N // chunks))
     bar = _progress_bar(N, progress)
+    chunk = max(1, -(-N // _pauses(chunks, bar, 50)))
     rec_ptr = 0
     start = 0
     status = K.STATUS_RUNNING
@@ -183,10 +193,11 @@ class AdaptiveOutcome:
 INITIAL_STEP = 1e-3  # s; the controller grows it by up to 5x per step
 
 
-def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int = 50,
+def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int | None = None,
                       max_memory: int | None = None, capacity: int | None = None) -> AdaptiveOutcome:
     """Integrate a planar plan with the adaptive method (:func:`bilateral.sim.rosenbrock.advance_adaptive`)
-    in ``chunks`` pauses of simulated time (for the progress bar); the step history starts
+    in ``chunks`` pauses of simulated time (default: 50 when the progress bar is shown, else
+    none); the step history starts
     with room for one step per output interval and doubles when full, up to ``max_memory``
     bytes (default :func:`bilateral.sim.budget.default_memory_limit`). ``capacity``: the
     history's first size in steps (tests)."""
@@ -233,7 +244,8 @@ def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int =
 
     t0 = time.perf_counter()
     try:
-        status, (t_grid, hist_val, hist_der) = R.run_in_pauses(advance, fctl, T, chunks, (t_grid, hist_val, hist_der),
+        status, (t_grid, hist_val, hist_der) = R.run_in_pauses(advance, fctl, T, _pauses(chunks, bar, 50),
+                                                               (t_grid, hist_val, hist_der),
                                                                limit, on_pause)
     finally:
         if bar is not None:
@@ -267,7 +279,8 @@ def run_urdf_adaptive_plan(sc: Scenario, plan: Plan, *, progress: bool | None = 
     bar = _progress_bar(200, progress)
     try:
         status, steps, rec_ptr, events, seconds, nfev, rejected, t_end, last, compile_seconds = (
-            run_spatial_adaptive_plan(plan, sc.local.chain(), sc.remote.chain(), out, bar))
+            run_spatial_adaptive_plan(plan, sc.local.chain(), sc.remote.chain(), out, bar,
+                                      chunks=_pauses(None, bar, 50)))
     finally:
         if bar is not None:
             bar.close()
@@ -290,7 +303,7 @@ def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
     bar = _progress_bar(N, progress)
     try:
         status, where, rec_ptr, events, seconds, nfev, compile_seconds = run_spatial_plan(
-            plan, sc.local.chain(), sc.remote.chain(), out, bar)
+            plan, sc.local.chain(), sc.remote.chain(), out, bar, chunks=_pauses(None, bar, 200))
     finally:
         if bar is not None:
             bar.close()
