@@ -36,6 +36,7 @@ measurable (the offsets are loaded once per right-hand side, outside its loops).
 
 from __future__ import annotations
 
+import functools
 from collections import namedtuple
 from dataclasses import dataclass
 from enum import IntEnum
@@ -386,7 +387,14 @@ def scratch_size(n: int, m: int, z: int) -> int:
 
 
 def kernel_index(n: int, m: int, z: int) -> KernelIndex:
-    """The tables evaluated for ``n`` local joints, ``m`` remote joints and task dimension ``z``."""
+    """The tables evaluated for ``n`` local joints, ``m`` remote joints and task dimension ``z``
+    (a copy of each table: the caller may keep or change them; evaluating the layouts once per
+    shape saves ~0.5 ms per run, a twentieth of a sweep point)."""
+    return KernelIndex(*(a.copy() for a in _evaluated_kernel_index(n, m, z)))
+
+
+@functools.lru_cache(maxsize=64)
+def _evaluated_kernel_index(n: int, m: int, z: int) -> KernelIndex:
     offsets = [np.array([lay.offset(k, n, m, z) for k in range(len(lay.slots))] + [lay.size(n, m, z)],
                         dtype=np.int64) for lay in INDEX_LAYOUTS]
     placements = []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +20,11 @@ def trajectory_columns(n: int, m: int, axes: tuple[str, ...] = ("x", "y")) -> tu
     ``*_manip_det`` ``det(J J^T)`` [m^4]; lyapunov and its parts V1..V4 [J] (eqs. 15-18).
     The names and their order are those of the slots of :data:`bilateral.sim.layout.ROW`.
     """
+    return _trajectory_columns(int(n), int(m), tuple(axes))  # evaluated once per shape (~70 us)
+
+
+@functools.lru_cache(maxsize=256)
+def _trajectory_columns(n: int, m: int, axes: tuple[str, ...]) -> tuple[str, ...]:
     # imported here: the layout module is compiled (numba), and reading a Trajectory needs none of it
     from bilateral.sim.layout import ROW
 
