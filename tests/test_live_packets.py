@@ -65,8 +65,9 @@ def test_replays_and_stale_packets_are_never_acted_on():
     assert rx.accept(d[3]) is None  # and now a replay
     assert rx.accept(d[6]) is not None
     assert rx.accept(d[150]) is not None  # a jump beyond the window
-    assert rx.accept(d[80]) is None  # older than the window: treated as a replay
-    assert rx.counts == {"accepted": 3, "replayed": 3, "stale": 1}
+    assert rx.accept(d[80]) is None  # older than the window: dropped unseen, counted as late
+    assert rx.accept(d[150]) is None  # replayed
+    assert rx.counts == {"accepted": 3, "replayed": 3, "stale": 1, "late": 1}
 
 
 @settings(max_examples=400, deadline=None)

@@ -30,8 +30,8 @@ def test_delay_follows_the_profile_at_the_send_time():
 
 def test_gamma_jitter_has_its_mean_and_variance():
     model = LinkModel(jitter_shift=0.002, jitter_shape=2.0, jitter_scale=0.005)
-    fates, _ = _fates(model)
-    jitter = np.array([f[0] for f in fates]) - np.arange(N) / 1000.0
+    fates, _ = _fates(model, rate=1.0)  # a packet a second: the FIFO never holds one behind another
+    jitter = np.array([f[0] for f in fates]) - np.arange(N) / 1.0
     assert jitter.min() >= 0.002
     # mean shift + k theta = 12 ms, variance k theta^2 = 5e-5 s^2; 4 standard errors
     assert abs(jitter.mean() - 0.012) < 4 * np.sqrt(5e-5 / N)
@@ -65,6 +65,23 @@ def test_duplication_and_reordering():
     overtaken = np.mean(np.diff(arrivals) < 0)
     assert 0.1 < overtaken < 0.25  # a held packet is overtaken by the next ones
     assert link.counts["reordered"] > 0.15 * N
+
+
+@pytest.mark.parametrize("delay", [SinusoidDelay(0.1, 0.1, 1.0), SinusoidDelay(0.1, 0.09, 9.0)])
+def test_without_reordering_nothing_arrives_out_of_order(delay):
+    # 1 kHz with 5 ms gamma jitter on a delay falling at up to 0.81 s/s: each packet's own draw
+    # would let ~40 % overtake an earlier one; the FIFO keeps the order and only delays them
+    model = LinkModel(delay=delay, jitter_shape=2.0, jitter_scale=0.0025, duplicate=0.05)
+    fates, link = _fates(model)
+    arrivals = np.concatenate([f for f in fates if f])
+    assert np.all(np.diff(arrivals) >= 0.0)
+    sent = np.arange(N) / 1000.0
+    first = np.array([f[0] for f in fates])
+    assert np.all(first >= sent + 0.1 - 0.1 - 1e-12)  # never before the profile's delay allows
+    raw = LinkEmulator(model, 1)
+    own = np.array([raw._jitter() for _ in range(N)])  # the draws alone, unordered
+    assert np.mean(np.diff(sent + np.array([delay.offset + delay.amplitude * np.sin(delay.frequency * t)
+                                            for t in sent]) + own) < 0) > 0.2
 
 
 def test_the_same_seed_gives_the_same_fates():

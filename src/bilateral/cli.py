@@ -256,9 +256,11 @@ def _cmd_netem(args) -> int:
 
 
 def _cmd_node(args) -> int:
+    from bilateral.live.link import LinkError
     from bilateral.live.netem import parse_address
     from bilateral.live.node import NodeConfig, run_node
     from bilateral.live.packets import read_key
+    from bilateral.live.preflight import TickRateError
 
     sc = _load(args.scenario)
     try:
@@ -267,23 +269,29 @@ def _cmd_node(args) -> int:
     except (ValueError, OSError) as exc:
         print(f"bilateral node: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    for name, value in (("--rate", args.rate), ("--duration", args.duration), ("--link-timeout", args.link_timeout)):
+    for name, value in (("--duration", args.duration), ("--link-timeout", args.link_timeout),
+                        ("--handshake-timeout", args.handshake_timeout),
+                        ("--max-age", 1.0 if args.max_age is None else args.max_age)):
         if not (math.isfinite(value) and value > 0):
             print(f"bilateral node: {name} {value!r}: expected a finite number > 0", file=sys.stderr)
             return EXIT_USAGE
     cfg = NodeConfig(args.side, bind, peer, key, Path(args.out), args.rate, args.duration, args.link_timeout,
-                     realtime=not args.no_realtime)
+                     args.handshake_timeout, realtime=not args.no_realtime, max_age=args.max_age)
     try:
         summary = run_node(sc, cfg)
-    except TimeoutError as exc:
+    except TickRateError as exc:
         print(f"bilateral node: {exc}", file=sys.stderr)
-        return EXIT_DIVERGED
+        return EXIT_USAGE
+    except LinkError as exc:
+        print(f"bilateral node: {exc}", file=sys.stderr)
+        return EXIT_LINK
     late = summary["lateness"]
-    print(f"{args.side} node: {summary['ticks']} ticks to t = {summary['t_final']:.3f} s, lateness p50 "
-          f"{late['p50'] * 1e6:.0f} us, p99 {late['p99'] * 1e6:.0f} us, max {late['max'] * 1e6:.0f} us, "
-          f"{summary['missed_deadlines']} missed deadlines, watchdog trips {summary['watchdog_trips']}; "
+    print(f"{args.side} node: {summary['message']}: {summary['ticks']} ticks to t = {summary['t_final']:.3f} s, "
+          f"lateness p50 {late['p50'] * 1e6:.0f} us, p99 {late['p99'] * 1e6:.0f} us, max {late['max'] * 1e6:.0f} us, "
+          f"{summary['missed_deadlines']} missed deadlines, watchdog trips {summary['watchdog_trips']}, "
+          f"{summary['too_old_ticks']} ticks with a packet older than {summary['max_age']:.4g} s; "
           f"packets {summary['packets']}; wrote {args.out}/")
-    return EXIT_OK
+    return {"diverged": EXIT_DIVERGED, "interrupted": EXIT_INTERRUPTED}.get(summary["status"], EXIT_OK)
 
 
 def _cmd_console(args) -> int:
@@ -292,7 +300,9 @@ def _cmd_console(args) -> int:
     except ImportError as exc:  # pragma: no cover - the console extra
         print(f"bilateral console: {exc}: pip install 'bilateral[console]'", file=sys.stderr)
         return EXIT_USAGE
+    from bilateral.live.link import LinkError
     from bilateral.live.netem import parse_address
+    from bilateral.live.preflight import TickRateError
     from bilateral.scenario import ScenarioError
 
     try:
@@ -333,9 +343,12 @@ def _cmd_console(args) -> int:
     except ScenarioError as exc:
         print(f"bilateral console: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except TimeoutError as exc:
+    except TickRateError as exc:
         print(f"bilateral console: {exc}", file=sys.stderr)
-        return EXIT_DIVERGED
+        return EXIT_USAGE
+    except LinkError as exc:
+        print(f"bilateral console: {exc}", file=sys.stderr)
+        return EXIT_LINK
 
     def ready(server):
         print(f"bilateral console: {sc.name} at {args.rate:g} Hz; open\n  http://{host}:{port}/?token={app.token}\n"
@@ -531,16 +544,22 @@ EXIT_INVALID = 2  # an invalid scenario or sweep specification (the message name
 EXIT_DIVERGED = 3
 EXIT_NOT_CERTIFIED = 4
 EXIT_CLAIM_DIFFERS = 5
+EXIT_REPLAY_DIFFERS = 6
+EXIT_LINK = 7
 EXIT_USAGE = 64  # a wrong command line: unknown option, bad option value, unusable --out
 EXIT_INTERNAL = 70  # a bug: the message says where the details were written
+EXIT_INTERRUPTED = 130  # SIGINT or SIGTERM
 EXIT_CODES = f"""exit codes:
   {EXIT_OK}   ok
   {EXIT_INVALID}   invalid scenario or sweep (the message names the field, the value and what was expected)
-  {EXIT_DIVERGED}   the run diverged (run, reproduce)
+  {EXIT_DIVERGED}   the run diverged (run, reproduce, node)
   {EXIT_NOT_CERTIFIED}   Theorem 1 not certified (stability) or no gains exist (tune)
   {EXIT_CLAIM_DIFFERS}   a paper claim differs (reproduce)
+  {EXIT_REPLAY_DIFFERS}   a replay differs from its record by more than --tolerance (replay)
+  {EXIT_LINK}   the live link failed: no answer, another key, or a peer with another scenario or rate (node, console)
   {EXIT_USAGE}  usage error (unknown option, bad option value, unusable --out folder)
-  {EXIT_INTERNAL}  internal error (please report it; the details are written to a file the message names)"""
+  {EXIT_INTERNAL}  internal error (please report it; the details are written to a file the message names)
+  {EXIT_INTERRUPTED} interrupted (Ctrl-C, SIGTERM)"""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -691,6 +710,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds without a valid packet before the watchdog drops the coordination force")
     nd.add_argument("--no-realtime", action="store_true",
                     help="do not ask for SCHED_FIFO scheduling of the loop (asked by default; granted to root)")
+    nd.add_argument("--handshake-timeout", type=float, default=30.0, metavar="S",
+                    help="seconds to wait for the other node at the start (default 30)")
+    nd.add_argument("--max-age", type=float, default=None, metavar="S",
+                    help="the oldest peer packet acted on [s] (default: the certified one-way delay plus a tick; "
+                         "older, the coordination force is dropped)")
     nd.set_defaults(func=_cmd_node)
 
     co = sub.add_parser("console", help="a person drives the local robot from a web page, live (server + page)",
@@ -829,7 +853,7 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_OK
     except KeyboardInterrupt:
         print("bilateral: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except MemoryError:
         print("bilateral: out of memory; shorten the run or raise solver.record_every", file=sys.stderr)
         return EXIT_INVALID

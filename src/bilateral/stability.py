@@ -112,7 +112,7 @@ class Certificate:
         return d
 
 
-def _certified_delay(profile, horizon: float):
+def certified_delay(profile, horizon: float):
     """The delay bounds a certificate uses: the profile's own, except for a packet-network
     channel (:class:`bilateral.live.netem.NetworkDelay`), whose largest delay seen by the
     controller (network delay plus the held packet's age) is bounded from its model, not from
@@ -192,8 +192,8 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: s
         sampled (faster; the verdict then says it is not a proof).
     """
     c = sc.controller
-    dl = _certified_delay(sc.forward, sc.duration)
-    dr = _certified_delay(sc.backward, sc.duration)
+    dl = certified_delay(sc.forward, sc.duration)
+    dr = certified_delay(sc.backward, sc.duration)
     T = dl.maximum + dr.maximum
     n_max = shaping_bound(c.shaping, c.b)
     n_unit = shaping_bound(c.shaping, 1.0)

@@ -18,6 +18,10 @@ and can drive an offline packet channel.
   after its own jitter.
 - **Reordering**: with probability ``reorder`` a packet is held ``reorder_delay`` [s] more, so
   packets sent after it overtake it.
+- **Order**: every other packet leaves in the order it was sent, as from a FIFO queue: its
+  arrival is at least the previous in-order packet's (jitter then delays the packets behind a
+  late one instead of letting them overtake it). Without ``reorder`` nothing arrives out of
+  order, whatever the delay profile and the jitter.
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from bilateral.channel import DELAY_PROFILES, ConstantDelay, evaluate_delay
-from bilateral.live.packets import MAGIC, PACKET_BYTES, SEND_TIME_OFFSET
+from bilateral.live.packets import BYE, DATA, MAGIC, PACKET_BYTES, SEND_TIME_OFFSET, START
 
 __all__ = ["Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "NetworkDelay", "UdpRelay", "free_udp_ports",
            "parse_address"]
@@ -105,6 +109,7 @@ class LinkEmulator:
         self.model = model
         self._rng = np.random.default_rng(seed)
         self._bad = False
+        self._last = -math.inf  # the latest arrival of an in-order packet [s]
         self.counts: Counter[str] = Counter()
 
     def _jitter(self) -> float:
@@ -119,22 +124,28 @@ class LinkEmulator:
             return bool(self._rng.random() < (loss.loss_bad if self._bad else loss.loss_good))
         return bool(self._rng.random() < loss.p)
 
-    def deliveries(self, send_time: float) -> list[float]:
+    def deliveries(self, send_time: float, in_order: bool = True) -> list[float]:
         """The times [s] at which a packet sent at ``send_time`` [s] arrives: none (lost), one,
-        or two (duplicated). The same seed and send times give the same fates."""
+        or two (duplicated). Packets are given in the order they were sent (``in_order``: the
+        packet keeps its place in the FIFO; False for one timed on another clock, which neither
+        waits for the queue nor moves it). The same seed and send times give the same fates."""
         m = self.model
         self.counts["sent"] += 1
         if self._lost():
             self.counts["lost"] += 1
             return []
         base = send_time + max(0.0, float(evaluate_delay(m.delay, send_time)[0]))
-        if m.reorder > 0 and self._rng.random() < m.reorder:
+        held = m.reorder > 0 and self._rng.random() < m.reorder
+        if held:
             base += m.reorder_delay
             self.counts["reordered"] += 1
         times = [base + self._jitter()]
         if m.duplicate > 0 and self._rng.random() < m.duplicate:
             times.append(base + self._jitter())
             self.counts["duplicated"] += 1
+        if in_order and not held:  # first in, first out (module docstring)
+            times = sorted(max(t, self._last) for t in times)
+            self._last = max(times)
         self.counts["delivered"] += len(times)
         return times
 
@@ -166,8 +177,12 @@ class UdpRelay:
     socket, and back the same way through ``backward``. The delay profile is evaluated at the
     packet's send time on the run's clock, read from the packet's plain header
     (:mod:`bilateral.live.packets`, no key needed: the relay verifies nothing and trusts the
-    field for nothing else); a datagram without that layout is timed by its arrival at the
-    relay. Either way the delay counts from the arrival at the relay."""
+    header for timing only). Once it has seen a start packet go by (whose send time is the
+    common start on the monotonic clock, shared by the processes of one host), a data packet
+    leaves at ``start + send time + d + jitter``: the delay counts from the moment the packet
+    was sent, so the hop to the relay and the relay's own wake-ups are inside it, not added to
+    it (never earlier than its arrival). Before that, and for a datagram without the layout,
+    the delay counts from the arrival at the relay."""
 
     def __init__(self, local: tuple[str, int], remote: tuple[str, int], bind_local: tuple[str, int],
                  bind_remote: tuple[str, int], forward: LinkModel, backward: LinkModel, seed: int = 0) -> None:
@@ -182,6 +197,7 @@ class UdpRelay:
         self.backward = LinkEmulator(backward, seed + 1_000_003)
         self._queue: list[tuple[float, int, socket.socket, tuple[str, int], bytes]] = []
         self._order = 0
+        self._common_start: float | None = None  # the run's start on the relay's clock, from a start packet
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.t0 = time.monotonic()
@@ -192,13 +208,25 @@ class UdpRelay:
         return self.sock_local.getsockname(), self.sock_remote.getsockname()
 
     def _schedule(self, link: LinkEmulator, now: float, out: socket.socket, dest: tuple[str, int], data: bytes):
-        clock = now
+        """Queue ``data``, arrived at ``now`` [s on the relay's clock], for its deliveries."""
+        clock, origin = now, now  # the profile's time of the packet and where its delay counts from
+        in_order = False  # a run's signal keeps the FIFO order; handshakes and foreign datagrams are timed apart
         if len(data) == PACKET_BYTES and data[:4] == MAGIC:
             sent = struct.unpack_from("!d", data, SEND_TIME_OFFSET)[0]
+            kind = data[7]
+            if kind == START and math.isfinite(sent) and abs(sent - self.t0 - now) < 60.0:
+                self._common_start = sent - self.t0
             if math.isfinite(sent):
-                clock = sent
-        for at in link.deliveries(clock):
-            heapq.heappush(self._queue, (now + (at - clock), self._order, out, dest, data))
+                clock = origin = sent
+                in_order = kind in (DATA, BYE)
+                if kind == DATA and self._common_start is not None:
+                    origin = self._common_start + sent
+                    if not -1.0 < now - origin < 60.0:  # not this run's clock: time it by its arrival
+                        origin = now
+                else:
+                    origin = now
+        for at in link.deliveries(clock, in_order):
+            heapq.heappush(self._queue, (max(now, origin + (at - clock)), self._order, out, dest, data))
             self._order += 1
 
     def run(self, duration: float | None = None) -> None:

@@ -1,18 +1,25 @@
 """A live node: one :class:`bilateral.live.side.Side` in a real-time loop, exchanging
 authenticated packets (:mod:`bilateral.live.packets`) with the other node over UDP.
 
-Start: the local node picks a run id and sends ``hello`` until the remote node answers
-``ready``; it then sends ``start`` carrying the common start time, 0.5 s ahead, on the
-monotonic clock (``CLOCK_MONOTONIC`` is shared by the processes of one host and by network
-namespaces; two machines would need their clocks synchronised, e.g. PTP, for the ages to mean
-what they say). Each tick (``1 / rate``): read every pending datagram and keep the newest valid
-data packet, step the side against its position (none for ``link_timeout``: the watchdog drops
-the coordination force, the side keeps damping and gravity compensation, and resumes when
-packets return), send the new position, sleep to the next tick. Nothing in the loop blocks: the
-socket is non-blocking and the record is written at the end. ``bye`` from the peer, the
-duration or SIGINT/SIGTERM stop the loop. Where the kernel grants it (root or
-``CAP_SYS_NICE``) the loop runs under ``SCHED_FIFO`` (priority 20), so that other processes do
-not delay a tick; the summary records the scheduling it got.
+Before it moves, a node checks its tick rate against the scenario's gains and robots and the
+memory its record needs (:mod:`bilateral.live.preflight`), then binds its address. Start: the
+fresh handshake of :mod:`bilateral.live.handshake` (a challenge from the remote node, the
+scenario's digest and the rate compared, a common start shortly in the future on the monotonic
+clock: ``CLOCK_MONOTONIC`` is shared by the processes of one host and by network namespaces; two
+machines would need their clocks synchronised, e.g. PTP, for the ages to mean what they say).
+Each tick (``1 / rate``): read every pending datagram and keep the newest valid data packet
+(:class:`bilateral.live.link.PeerLink`), step the side against its position -- none when no
+valid packet came for ``link_timeout`` or the newest is older than ``max_age`` (by default the
+certified one-way delay plus a tick): the watchdog drops the coordination force, the side keeps
+damping and gravity compensation, and resumes when fresh packets return -- send the new
+position, sleep to the next tick. Nothing in the loop blocks: the socket is non-blocking and the
+record is written at the end. The loop stops at the duration, on ``bye`` from the peer, on
+SIGINT/SIGTERM, or when the state stops being finite (status ``diverged``); the summary says
+which (``status``, ``message``). Where the kernel grants it (root or ``CAP_SYS_NICE``) the loop
+runs under ``SCHED_FIFO`` (priority 20), so that other processes do not delay a tick; the
+summary records the scheduling it got. A loop that falls more than :data:`MAX_BEHIND` behind
+its schedule (a stalled machine) sleeps 1 ms every 8 ticks while it catches up, so that a
+real-time process never takes a core from the emulator or the peer for long.
 
 The node writes ``trajectory.parquet`` (per tick: time, joint state, position and rate,
 commanded and applied torques, the force, the peer position the step used (NaN: none, the
@@ -20,8 +27,9 @@ watchdog's safe mode) with its packet's sequence number and age, whether the lin
 tick's lateness, and the passivity observer's: the peer's input energy the step used (NaN: none
 received), this side's input and output energies, the observed energy and the damper of the
 time-domain passivity approach, which acts with ``controller.kind = "tdpa"``), ``scenario.toml``
-and ``summary.json`` (tick lateness p50 / p99 / max, missed deadlines, packets sent and received
-by outcome, watchdog trips).
+and ``summary.json`` (status, tick lateness p50 / p99 / max, missed deadlines, packets sent and
+received by outcome and the handshake's, watchdog trips, ticks with a too old packet, the ages
+of the packets used, the run id and the scenario's digest).
 """
 
 from __future__ import annotations
@@ -29,9 +37,8 @@ from __future__ import annotations
 import gc
 import json
 import os
-import secrets
 import signal
-import socket
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,20 +46,26 @@ from pathlib import Path
 import numpy as np
 
 from bilateral.live import packets as pk
+from bilateral.live.handshake import handshake, scenario_digest
+from bilateral.live.link import LinkSettings, PeerLink
+from bilateral.live.preflight import check_record_memory, check_tick_rate
 from bilateral.live.side import Side
+from bilateral.stability import certified_delay
 
-__all__ = ["NodeConfig", "NodeLink", "handshake", "release_realtime", "request_realtime", "run_node"]
+__all__ = ["NodeConfig", "incoming_delay", "node_columns", "release_realtime", "request_realtime", "run_node"]
 
-START_LEAD = 0.5  # s between the start packet and the common start
-HANDSHAKE_PERIOD = 0.05  # s between handshake packets
 SPIN = 2e-4  # s before a tick spent spinning instead of sleeping (the sleep's granularity)
+MAX_BEHIND = 0.02  # s behind schedule after which the loop yields the core now and then as it catches up
+YIELD = 1e-3  # s slept every YIELD_EVERY ticks while behind (at most 1/8 of the core at 1 kHz)
+YIELD_EVERY = 8
 
 
 @dataclass(frozen=True)
 class NodeConfig:
     """One node's settings: its side, addresses, key, output folder, tick rate [Hz],
-    duration [s], link timeout [s], the longest wait for the peer at the start [s], and whether
-    to ask the kernel for real-time scheduling (``SCHED_FIFO``) during the loop."""
+    duration [s], link timeout [s], the longest wait for the peer at the start [s], whether to
+    ask the kernel for real-time scheduling (``SCHED_FIFO``) during the loop, and the largest
+    packet age acted on [s] (None: the certified one-way delay plus one tick)."""
 
     which: str
     bind: tuple[str, int]
@@ -64,82 +77,32 @@ class NodeConfig:
     link_timeout: float = 0.1
     handshake_timeout: float = 30.0
     realtime: bool = True  # ask for SCHED_FIFO during the loop (granted to root / CAP_SYS_NICE)
+    max_age: float | None = None
+
+    def link_settings(self, sc) -> LinkSettings:
+        """The link's settings, ``max_age`` resolved for scenario ``sc``."""
+        max_age = self.max_age if self.max_age is not None else incoming_delay(sc, self.which) + 1.0 / self.rate
+        return LinkSettings(self.which, self.bind, self.peer, self.key, self.link_timeout, max_age)
 
 
-class NodeLink:
-    """A node's socket, sender and receiver (also the console's, attached to a remote node)."""
-
-    def __init__(self, cfg: NodeConfig, run_id: bytes | None) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(cfg.bind)
-        self.sock.setblocking(False)
-        self.cfg = cfg
-        self.side = pk.LOCAL if cfg.which == "local" else pk.REMOTE
-        self.run_id = run_id
-        self.rx = pk.PacketReceiver(cfg.key, self.side, run_id)
-        self.seq = 0
-        self.sent = 0
-
-    def send(self, kind: int, send_time: float, X=(0.0, 0.0), Xdot=(0.0, 0.0), energy_in: float = 0.0) -> None:
-        assert self.run_id is not None
-        self.seq += 1
-        data = pk.encode(pk.Packet(self.seq, send_time, self.side, self.run_id, tuple(X), tuple(Xdot), kind,
-                                   energy_in), self.cfg.key)
-        try:
-            self.sock.sendto(data, self.cfg.peer)
-            self.sent += 1
-        except OSError:
-            self.rx.counts["send_errors"] += 1
-
-    def pending(self):
-        """Every valid packet waiting in the socket, oldest first."""
-        out = []
-        while True:
-            try:
-                data, _ = self.sock.recvfrom(2048)
-            except (BlockingIOError, InterruptedError):
-                return out
-            except OSError:
-                self.rx.counts["receive_errors"] += 1
-                return out
-            p = self.rx.accept(data)
-            if p is not None:
-                out.append(p)
+def incoming_delay(sc, which: str) -> float:
+    """The largest delay [s] the certificate covers on the direction into side ``which`` (the
+    remote side receives through the forward channel, the local through the backward one)."""
+    return certified_delay(sc.forward if which == "remote" else sc.backward, sc.duration).maximum
 
 
-def handshake(link: NodeLink, cfg: NodeConfig) -> float:
-    """The common start time on the monotonic clock [s]; raises TimeoutError if the peer
-    does not answer within ``cfg.handshake_timeout``."""
-    deadline = time.monotonic() + cfg.handshake_timeout
-    next_send = 0.0
-    start = None
-    while time.monotonic() < deadline:
-        now = time.monotonic()
-        for p in link.pending():
-            if cfg.which == "local" and p.kind == pk.READY and start is None:
-                start = now + START_LEAD
-            elif cfg.which == "remote" and p.kind == pk.HELLO:
-                link.run_id = link.rx._run_id  # adopted from the local node's hello
-            elif cfg.which == "remote" and p.kind == pk.START:
-                return p.send_time
-        if now >= next_send:
-            next_send = now + HANDSHAKE_PERIOD
-            if cfg.which == "local":
-                if start is None:
-                    link.send(pk.HELLO, now)
-                else:
-                    for _ in range(3):
-                        link.send(pk.START, start)
-                    return start
-            elif link.run_id is not None:
-                link.send(pk.READY, now)
-        time.sleep(0.002)
-    raise TimeoutError(f"no answer from the {('remote' if cfg.which == 'local' else 'local')} node at "
-                       f"{cfg.peer[0]}:{cfg.peer[1]} within {cfg.handshake_timeout:g} s")
+def node_columns(n: int) -> list[str]:
+    """The columns of a node's ``trajectory.parquet`` for a robot of ``n`` joints."""
+    return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["x", "y", "xd", "yd"]
+            + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)] + ["fx", "fy"]
+            + ["peer_x", "peer_y", "peer_seq", "peer_age", "link_up", "lateness"]
+            + ["peer_energy_in", "energy_in", "energy_out", "observed_energy", "damper"])
 
 
 def run_node(sc, cfg: NodeConfig) -> dict:
-    """Run one node to the end; returns its summary (also written to ``cfg.out``)."""
+    """Run one node to the end; returns its summary (also written to ``cfg.out``). Raises
+    :class:`bilateral.live.preflight.TickRateError` (rate, duration), :class:`LinkError`
+    (address, peer) before moving, KeyboardInterrupt when stopped during the handshake."""
     from bilateral.results import check_output_dir
 
     check_output_dir(Path(cfg.out))  # refused before the run, not after it
@@ -148,36 +111,42 @@ def run_node(sc, cfg: NodeConfig) -> dict:
 
         raise ScenarioError(f"task_axes = {list(sc.task_axes)}: a live node records a planar task space (x, y); "
                             "3-D task spaces run in the console (bilateral console) and offline")
+    warnings_ = check_tick_rate(sc, cfg.rate)
+    ticks = round(cfg.duration * cfg.rate)
     side = Side(sc, cfg.which, cfg.rate)
+    check_record_memory(ticks, len(node_columns(side.n)), cfg.duration, cfg.rate)
+    for w in warnings_:
+        print(f"bilateral node: warning: {w}", file=sys.stderr, flush=True)
     # until the first packet arrives the peer holds its initial position, as offline (every
     # signal holds its initial value before t = 0); the watchdog waits for the longest delay
     peer_start = Side(sc, "remote" if cfg.which == "local" else "local", cfg.rate).robot.X.copy()
-    delay = (sc.forward if cfg.which == "remote" else sc.backward).bounds(sc.duration).maximum
-    link = NodeLink(cfg, secrets.token_bytes(16) if cfg.which == "local" else None)
+    settings = cfg.link_settings(sc)
     stop = {"now": False}
 
     def _stop(signum, frame):
         stop["now"] = True
 
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    link = PeerLink(settings)
     try:
-        t_start = handshake(link, cfg)
+        started = handshake(link, sc, cfg.rate, cfg.handshake_timeout, lambda: stop["now"])
+        link.begin(started.run_id, started.hello_id, started.start, started.start + incoming_delay(sc, cfg.which))
         # no garbage collection inside the real-time loop (a full collection of the loaded
         # modules stalls a tick by tens of ms); the loop allocates little and it runs after
         gc.freeze()
         gc.disable()
         scheduling = request_realtime(cfg.realtime)
         try:
-            rows, columns, trips, peer_gone = _loop(side, link, cfg, t_start, stop, peer_start, delay)
+            rows, columns, status, message = _loop(side, link, cfg, started.start, stop, peer_start)
         finally:
             gc.enable()
             release_realtime(scheduling)
-        summary = _write(sc, cfg, columns, rows, link, trips, peer_gone, 1.0 / cfg.rate)
+        summary = _write(sc, cfg, columns, rows, link, 1.0 / cfg.rate, status, message, warnings_)
         summary["scheduling"] = scheduling[0]
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
-        link.sock.close()
+        link.close()
     return summary
 
 
@@ -204,21 +173,14 @@ def release_realtime(scheduling: tuple[str, tuple[int, os.sched_param] | None]) 
         os.sched_setscheduler(0, policy, param)
 
 
-def _loop(side: Side, link: NodeLink, cfg: NodeConfig, t_start: float, stop: dict, peer_start: np.ndarray,
-          delay: float) -> tuple:
+def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dict,
+          peer_start: np.ndarray) -> tuple:
     h = 1.0 / cfg.rate
     ticks = round(cfg.duration * cfg.rate)
     n = side.n
-    columns = (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["x", "y", "xd", "yd"]
-               + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)] + ["fx", "fy"]
-               + ["peer_x", "peer_y", "peer_seq", "peer_age", "link_up", "lateness"]
-               + ["peer_energy_in", "energy_in", "energy_out", "observed_energy", "damper"])
+    columns = node_columns(n)
     rows = np.full((ticks + 1, len(columns)), np.nan)
-    newest: pk.Packet | None = None
-    last_valid = t_start + delay  # the first packet is due after the longest delay
-    trips = 0
-    up = False
-    peer_gone = False
+    status, message = "finished", f"ran {cfg.duration:g} s"
     k = 0
     while time.monotonic() < t_start - SPIN:
         time.sleep(min(0.01, max(0.0, t_start - SPIN - time.monotonic())))
@@ -228,17 +190,11 @@ def _loop(side: Side, link: NodeLink, cfg: NodeConfig, t_start: float, stop: dic
             if target - now > SPIN:
                 time.sleep(target - now - SPIN)
         lateness = now - target
-        for p in link.pending():
-            if p.kind == pk.DATA and (newest is None or p.seq > newest.seq):
-                newest = p
-                last_valid = now
-            elif p.kind == pk.BYE:
-                peer_gone = True
-        link_ok = now - last_valid <= cfg.link_timeout
-        if up and not link_ok:
-            trips += 1
-        up = link_ok
-        peer = None if not link_ok else (peer_start if newest is None else np.array(newest.X))
+        if lateness > MAX_BEHIND and k % YIELD_EVERY == 0:
+            time.sleep(YIELD)  # behind: leave the core to the others now and then while catching up
+        link_ok = link.poll(now)
+        peer = link.peer_position(peer_start)
+        newest = link.newest
         r = side.robot
         row = rows[k]
         row[0] = side.t
@@ -252,24 +208,34 @@ def _loop(side: Side, link: NodeLink, cfg: NodeConfig, t_start: float, stop: dic
             row[7 + 4 * n:9 + 4 * n] = peer  # the position the step uses (bilateral replay reads it)
         if newest is not None and link_ok:
             row[9 + 4 * n] = newest.seq
-            row[10 + 4 * n] = (now - t_start) - newest.send_time
+            row[10 + 4 * n] = link.age
         row[11 + 4 * n] = 1.0 if link_ok else 0.0
         row[12 + 4 * n] = lateness
-        peer_energy = None if newest is None else newest.energy_in
+        peer_energy = link.peer_energy()
         # the passivity observer (TDPA): the peer's input energy the step uses (NaN: its initial
         # one, nothing received), then this side's energies and damper after the previous tick
         row[13 + 4 * n] = np.nan if peer_energy is None else peer_energy
         row[14 + 4 * n:18 + 4 * n] = (side.energy_in, side.energy_out, side.observed_energy, side.damper)
+        if not np.all(np.isfinite(side.y)):
+            status, message = "diverged", f"the state stopped being finite at t = {side.t:.6g} s"
+            break
         link.send(pk.DATA, side.t, r.X, r.Xdot, side.energy_in)
-        if k == ticks or stop["now"]:
+        if k == ticks:
+            break
+        if stop["now"]:
+            status, message = "interrupted", f"stopped by a signal at t = {side.t:.6g} s"
+            break
+        if link.peer_gone:
+            status, message = "peer_stopped", f"the peer said bye at t = {side.t:.6g} s"
             break
         side.step(peer, peer_energy)
     for _ in range(3):
         link.send(pk.BYE, side.t)
-    return rows[:k + 1], columns, trips, peer_gone
+    return rows[:k + 1], columns, status, message
 
 
-def _write(sc, cfg: NodeConfig, columns, rows, link: NodeLink, trips: int, peer_gone: bool, h: float) -> dict:
+def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status: str, message: str,
+           warnings_: list[str]) -> dict:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -277,18 +243,24 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: NodeLink, trips: int, peer_
     from bilateral.writers import write_scenario
 
     late = rows[:, columns.index("lateness")]
+    ages = rows[:, columns.index("peer_age")]
+    ages = ages[np.isfinite(ages)]
     summary = {
-        "side": cfg.which, "scenario": sc.name, "rate": cfg.rate, "ticks": int(rows.shape[0]),
-        "t_final": float(rows[-1, 0]),
+        "side": cfg.which, "scenario": sc.name, "status": status, "message": message, "rate": cfg.rate,
+        "ticks": int(rows.shape[0]), "t_final": float(rows[-1, 0]),
         "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
                      "max": float(late.max())},
         "missed_deadlines": int(np.sum(late > h)),
-        "packets": {"sent": link.sent, "received": dict(link.rx.counts)},
-        "watchdog_trips": trips, "link_up_fraction": float(np.mean(rows[:, columns.index("link_up")])),
-        "peer_said_bye": peer_gone, "run_id": link.run_id.hex() if link.run_id else None,
+        "packets": link.counts(),
+        "watchdog_trips": link.trips, "link_up_fraction": float(np.mean(rows[:, columns.index("link_up")])),
+        "link_timeout": cfg.link_timeout, "max_age": link.settings.max_age, "too_old_ticks": link.too_old_ticks,
+        "peer_age": ({"p50": float(np.percentile(ages, 50)), "p99": float(np.percentile(ages, 99)),
+                      "max": float(ages.max())} if ages.size else None),
+        "peer_said_bye": link.peer_gone, "run_id": link.run_id.hex() if link.run_id else None,
+        "scenario_digest": scenario_digest(sc).hex(), "warnings": warnings_,
     }
     with atomic_folder(cfg.out) as folder:
         pq.write_table(pa.table({c: rows[:, i] for i, c in enumerate(columns)}), folder / "trajectory.parquet")
-        (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (folder / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         write_scenario(sc, folder / "scenario.toml")
     return summary
