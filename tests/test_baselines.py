@@ -268,8 +268,9 @@ def test_a_sweep_point_of_a_baseline_scheme_has_its_metrics():
     row = evaluate_point(base_table(_s1(3.0, controller={"kind": "wave", **DAMPING})))
     assert row["status"] == "bounded", row["message"]
     assert math.isnan(row["margin_31_local"]) and math.isnan(row["margin_38_per_joint"])  # Theorem 1's, not its
-    assert row["rms_tracking_error"] > 0 and row["energy_generated"] > 0
-    assert row["theorem1_verdict"].startswith("wave channel passive")
+    # the default wave channel is passive: energy_generated is the integration's error at most
+    assert row["rms_tracking_error"] > 0 and 0 <= row["energy_generated"] < 1e-6
+    assert row["theorem1_verdict"] == "wave channel passive"
 
 
 def _wave_file(tmp_path):

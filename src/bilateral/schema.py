@@ -1211,12 +1211,15 @@ _declare(
                   "joint damping Sigma_r of the remote robot"),
         ), build=_scenario_class("ControllerSpec"), fixed={"shaping": LINEAR, "b": 1.0}),
         Kind("wave", "wave variables in the task space (Niemeyer & Slotine 1991) with the time-varying-delay "
-             "scaling (Lozano, Chopra & Spong 2002), a remote PD on the velocity command and the drift correction "
-             "of Chopra, Spong & Lozano (2006)", (
+             "scaling (Lozano, Chopra & Spong 2002) and a remote PD on the velocity command: a passive channel; "
+             "the drift correction of Chopra, Spong & Lozano (2006) is an opt-in outside that", (
             Field("impedance", Number(lo=0.0, lo_open=True, unit="N s/m"), "wave impedance b",
                   attr="wave_impedance", default=2.0),
             Field("drift_gain", Number(lo=0.0, unit="1/s"),
-                  "rate at which the remote command is drawn to X_l(t - d_l) (0: no drift correction)", default=1.0),
+                  "rate lambda of the drift correction d/dt X_rd = Xd_rd + lambda (X_l(t - d_l) - X_rd). 0 (the "
+                  "default): none, the channel is passive and the remote keeps an initial offset and drifts. > 0: "
+                  "removes the drift but injects energy without bound: NOT passive (the certificate says so)",
+                  default=0.0),
             Field("remote_kp", Number(lo=0.0, lo_open=True, unit="N/m"), "remote PD: stiffness tracking X_rd",
                   default=20.0),
             Field("remote_kd", Number(lo=0.0, unit="N s/m"), "remote PD: damping tracking Xd_rd", default=2.0),

@@ -320,8 +320,9 @@ def _certify_baseline(sc, T, dl, dr, robots, conditions, gravity_fail) -> Certif
     * ``"wave"``: the scattering channel is passive for any constant delay (Anderson & Spong
       1989) and, with the ``sqrt(1 - d')`` scaling, for any delay with ``d' < 1`` (Lozano, Chopra &
       Spong 2002): ``max |d_k'| < 1``; without the scaling only constant delays (``max |d'| = 0``).
-      The drift correction (``drift_gain > 0``) feeds positions around the channel and is outside
-      that argument: stated, not certified.
+      The default has no drift correction (``drift_gain = 0``). The opt-in drift correction
+      (``drift_gain > 0``, Chopra, Spong & Lozano 2006) feeds positions around the channel and
+      injects energy without bound: outside that argument, stated in the verdict, not certified.
     * ``"tdpa"``: passive by construction for any bounded delay (Ryu, Artigas & Preusche 2010):
       the passivity controllers keep both observed energies >= 0; no condition on the gains.
     * ``"pd-joint"``: ``4 B_l B_r > (T_l^2 + T_r^2) K^2`` with ``B_k`` the smallest joint
@@ -345,8 +346,8 @@ def _certify_baseline(sc, T, dl, dr, robots, conditions, gravity_fail) -> Certif
                                             "without the sqrt(1 - d') scaling the channel is passive for constant "
                                             "delays only"))
         if c.drift_gain > 0:
-            drift_note = (f"; the drift correction (drift_gain = {c.drift_gain:g} 1/s) is outside the passivity "
-                          "argument")
+            drift_note = (f"; the drift correction (drift_gain = {c.drift_gain:g} 1/s) injects energy without bound "
+                          "and is outside the passivity argument")
         scheme = "wave channel passive"
     elif c.kind == "tdpa":
         scheme = "passive by construction (the observers' energies are kept >= 0 for any bounded delay)"

@@ -19,13 +19,29 @@ it into the velocity command ``Xd_rd = (sqrt(2 b) u_r - F_r) / b`` and sends
 that tracks the command (its algebraic loop with ``Xd_rd`` solved in closed form,
 :func:`wave_remote`). ``s_k = sqrt(1 - d_k'(t))`` is the time-varying-delay scaling of Lozano,
 Chopra & Spong (2002), which keeps the channel passive for ``d' < 1``; without it (``scaling =
-false``) the received waves are those of a constant-delay channel. The position-drift
-correction (Chopra, Spong & Lozano 2006: the delayed master position fed forward to the slave)
-draws the remote command to the delayed local position,
-``d/dt X_rd = Xd_rd + lambda (X_l(t - d_l) - X_rd)`` with ``lambda = drift_gain`` [1/s]: with
-``drift_gain = 0`` the scheme keeps any initial offset and drifts under time-varying delay,
-which is measured, not hidden. The channel's remote port is ``(d/dt X_rd, F_r)``, so the energy
-the correction injects is counted as the channel's.
+"none"``) the received waves are those of a constant-delay channel.
+
+The channel's remote port is ``(d/dt X_rd, F_r)``: the power into the channel is
+``p_l + p_r = Xd_l^T F_l - (d/dt X_rd)^T F_r`` [W] and its energy ``E_ch = int (p_l + p_r) dt``
+[J] (``channel_energy``). With ``d/dt X_rd = Xd_rd`` (the default, ``drift_gain = 0``) ``E_ch(t)``
+is the energy of the waves in transit, ``int_{t-d_l}^t u_l^2 / 2 + int_{t-d_r}^t v_r^2 / 2 >= 0``
+(with the scaling, by the substitution ``s = t - d(t)``; Niemeyer & Slotine 1991, Lozano et al.
+2002): the passivity the scheme is chosen for. Its price is position drift: waves carry
+velocities (``d/dt (X_l(t - d_l) - X_rd) = (F_r - F_l(t - d_l)) / b`` under a constant delay), so
+the remote keeps any initial offset (paper-s1's 1.48 m) and drifts under damping and
+time-varying delay; the drift is measured, not hidden.
+
+The position-drift correction is an explicit opt-in, ``drift_gain = lambda > 0`` [1/s]: the
+delayed master position fed forward to the slave (Chopra, Spong & Lozano 2006),
+``d/dt X_rd = Xd_rd + lambda (X_l(t - d_l) - X_rd)``. It removes the offset and the drift, but
+moves the command without waves: its power ``-lambda (X_l(t - d_l) - X_rd)^T F_r`` enters
+``E_ch`` unbounded, and of either sign (paper-s1 under a constant 0.5 s delay each way with
+``lambda = 1`` 1/s: ``E_ch`` falls steadily to -6.9 J over 40 s). It is outside the passivity
+argument, and the certificate says so. A correction restricted to its dissipative part (applied
+only while ``(X_l(t - d_l) - X_rd)^T F_r < 0``) keeps ``E_ch >= 0`` but is no remedy, so it is
+not offered: in damped motion the remote PD's force points along the drift, so it rarely acts,
+and where it acts it breaks the drift's own cancellation over back-and-forth motion (tried:
+the final drift grew from 8 to 18 mm on paper-s1's local arm on both sides).
 
 ``"tdpa"``: the time-domain passivity approach (Hannaford & Ryu 2002; Ryu, Artigas & Preusche
 2010) around the task-space coupling ``f_k = -Phi P(e_k)`` of eq. (7). Each port's power into
