@@ -6,7 +6,9 @@ same scenarios with a homogeneous pair (the local 2-link arm on both sides, no s
 P+d needs the same joints). Part 2 sweeps the delay amplitude: paper-s1 with
 ``d(t) = A + A sin t`` on both channels for ``A`` in 0..0.5 s, through the packet network of the
 live work (1 kHz packets, 5 % Bernoulli loss per direction, the newest packet held), for every
-task-space scheme.
+task-space scheme. Beside the wave scheme's passive default (no drift correction) each table has
+``wave+drift``: the same scheme with the opt-in drift correction of Chopra, Spong & Lozano (2006)
+at ``drift_gain = 1`` 1/s, which removes the drift and generates energy (not passive).
 
     python studies/baselines.py --out studies/out/baselines            # the README's tables
     python studies/baselines.py --duration 30 --amplitudes 0,0.25,0.5  # shorter
@@ -23,14 +25,16 @@ import json
 import time
 from pathlib import Path
 
-from bilateral.compare import compare
+from bilateral.compare import compare, controller_variant
 from bilateral.metrics import run_metrics
 from bilateral.scenario import load_scenario
+from bilateral.sim.run import simulate
 
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3")
 PAPER_PAIR = ("npd", "pd", "wave", "tdpa")
 HOMOGENEOUS = ("npd", "pd", "wave", "tdpa", "pd-joint")
 LOSS = 0.05
+DRIFT_GAIN = 1.0  # 1/s: the wave+drift rows' opt-in drift correction (not passive)
 
 
 def homogeneous(sc):
@@ -52,6 +56,19 @@ def with_network_delay(sc, amplitude: float):
     channel = {"forward": {"kind": "network", "delay": delay}, "backward": {"kind": "network", "delay": delay}}
     return sc.with_changes({"channel": channel, "network": {"rate": 1000.0, "loss": {"kind": "bernoulli",
                                                                                       "p": LOSS}}})
+
+
+def with_wave_drift(sc, results: dict) -> dict:
+    """``results`` with ``"wave+drift"`` after ``"wave"``: the wave variant of ``sc`` with the
+    drift correction at :data:`DRIFT_GAIN` (outside the passivity argument, as its certificate
+    says)."""
+    out = {}
+    for name, res in results.items():
+        out[name] = res
+        if name == "wave":
+            out["wave+drift"] = simulate(controller_variant(sc, "wave").with_changes(
+                {"controller.drift_gain": DRIFT_GAIN}))
+    return out
 
 
 def row(group: str, scenario: str, name: str, result, **extra) -> dict:
@@ -102,15 +119,15 @@ def main(argv=None) -> int:
 
     for name in SCENARIOS:
         sc = load(name)
-        for ctrl, res in compare(sc, PAPER_PAIR).items():
+        for ctrl, res in with_wave_drift(sc, compare(sc, PAPER_PAIR)).items():
             rows.append(row("paper pair", name, ctrl, res))
         hom = homogeneous(sc)
-        for ctrl, res in compare(hom, HOMOGENEOUS).items():
+        for ctrl, res in with_wave_drift(hom, compare(hom, HOMOGENEOUS)).items():
             rows.append(row("homogeneous pair", name, ctrl, res))
     base = load("paper-s1")
     for amp in (float(a) for a in args.amplitudes.split(",")):
         sc = with_network_delay(base, amp)
-        for ctrl, res in compare(sc, PAPER_PAIR).items():
+        for ctrl, res in with_wave_drift(sc, compare(sc, PAPER_PAIR)).items():
             rows.append(row("delay sweep", "paper-s1", ctrl, res, amplitude=amp, loss=LOSS))
     seconds = time.perf_counter() - t0
     parts = []

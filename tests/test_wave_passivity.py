@@ -17,8 +17,8 @@ from bilateral.stability import certify
 DAMPING = {"sigma_local": 1.86, "sigma_remote": 6.24}  # paper-s1's
 HALF_SECOND = {"forward": {"kind": "constant", "value": 0.5}, "backward": {"kind": "constant", "value": 0.5}}
 # J: the adaptive integrator's error on E_ch (a quadrature outside its error control) measured on
-# the uncorrected channel is 1.5e-7 J on paper-s1 (rtol 1e-6), 10^-4 of the 8e-3 J that flows
-# through it; the generated energy this guards against is 6.9 J
+# the uncorrected channel is 1.5e-7 J under paper-s1's delay (rtol 1e-6; 2e-3 J flows through it)
+# and at most 8.5e-7 J in the runs tried; the generated energy this guards against is 6.9 J
 TOLERANCE = 1e-6
 
 
