@@ -142,8 +142,8 @@ def test_replayed_hellos_before_a_genuine_local_do_not_block_its_handshake(sc):
         t, out = _in_thread(handshake, remote, sc, 1000.0, 10.0)
         for _ in range(20):  # a flood of one earlier run's hello, before and while the genuine one runs
             attacker.sendto(old, remote.settings.bind)
-        flood, flood_out = _in_thread(lambda: [attacker.sendto(old, remote.settings.bind) or time.sleep(0.001)
-                                               for _ in range(300)])
+        flood, _ = _in_thread(lambda: [attacker.sendto(old, remote.settings.bind) or time.sleep(0.001)
+                                       for _ in range(300)])
         started = handshake(local, sc, 1000.0, 10.0)
         t.join(10)
         flood.join(10)
@@ -176,7 +176,7 @@ def test_a_wrong_key_is_reported_as_such_not_as_silence(sc):
     local, remote = _links(key_remote=bytes(32))
     try:
         t, out = _in_thread(handshake, remote, sc, 1000.0, 1.0)
-        with pytest.raises(LinkError, match="no answer .* and the same --key file"):
+        with pytest.raises(LinkError, match=r"no answer .* and the same --key file"):
             handshake(local, sc, 1000.0, 1.0)  # the remote never answers what it cannot verify
         t.join(5)
         assert "none verified under this key" in str(out["error"])

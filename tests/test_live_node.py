@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections import Counter
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -19,6 +20,7 @@ from bilateral.live.netem import LinkEmulator, LinkModel, UdpRelay, free_udp_por
 from bilateral.live.packets import keygen
 from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
+from udp_ports import wait_until_bound
 
 
 def _node(side, bind, peer, key, out, duration, *extra):
@@ -26,21 +28,6 @@ def _node(side, bind, peer, key, out, duration, *extra):
     return subprocess.Popen([sys.executable, "-c", code, "node", side, "paper-s1", "--bind", f"127.0.0.1:{bind}",
                              "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out), "--duration",
                              str(duration), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _wait_until_bound(port, timeout=120.0):
-    """Wait until a process has bound the UDP ``port`` on loopback."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            probe.bind(("127.0.0.1", port))
-        except OSError:
-            return
-        finally:
-            probe.close()
-        time.sleep(0.05)
-    raise TimeoutError(f"nothing bound 127.0.0.1:{port}")
 
 
 def _table(folder):
@@ -61,7 +48,10 @@ def test_two_nodes_over_the_emulated_network_follow_the_offline_run(link, tmp_pa
     for s in summaries.values():
         assert s["ticks"] == 4001 and s["watchdog_trips"] == 0
         assert s["packets"]["received"]["accepted"] > 3500  # 4000 sent, the first ~0.1-0.2 s in flight
-        assert set(s["packets"]["received"]) <= {"accepted", "stale"}
+        # in order: nothing stale or late without reordering; the start packets sent until the
+        # start and arriving after it are counted as the handshake's, apart
+        assert set(s["packets"]["received"]) <= {"accepted", "handshake"}
+        assert s["status"] == "finished" and s["run_id"] is not None
     lt, rt = _table(tmp_path / "local"), _table(tmp_path / "remote")
     # the offline twin: the same network as a packet channel (1 kHz, the newest packet held)
     net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
@@ -85,11 +75,11 @@ def test_a_blackout_longer_than_the_link_timeout_trips_the_watchdog_and_recovers
     class Blackout(LinkEmulator):
         """The remote node's packets sent in [1.0, 1.4) s of the run are all lost."""
 
-        def deliveries(self, send_time):
-            if 1.0 <= send_time < 1.4:
+        def deliveries(self, send_time, in_order=True):
+            if in_order and 1.0 <= send_time < 1.4:
                 self.counts["lost"] += 1
                 return []
-            return super().deliveries(send_time)
+            return super().deliveries(send_time, in_order)
 
     relay.backward = Blackout(LinkModel(load_scenario("paper-s1").backward), 1)
     remote = _node("remote", remote_port, relay_r, key, tmp_path / "remote", 3.0)
@@ -167,7 +157,7 @@ def test_hostile_datagrams_during_a_run_are_rejected_and_counted(link, tmp_path)
     local_port, remote_port, relay_l, relay_r, key, _ = link
     remote = _node("remote", remote_port, relay_r, key, tmp_path / "remote", 3.0)
     local = _node("local", local_port, relay_l, key, tmp_path / "local", 3.0)
-    _wait_until_bound(local_port)
+    wait_until_bound(local_port)
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     right_key = pk.read_key(key)
     hostile = [_secrets.token_bytes(pk.PACKET_BYTES) for _ in range(20)]  # forged
@@ -182,9 +172,10 @@ def test_hostile_datagrams_during_a_run_are_rejected_and_counted(link, tmp_path)
         _, err = p.communicate(timeout=120)
         assert p.returncode == 0, err
     s = json.loads((tmp_path / "local" / "summary.json").read_text())
-    received = s["packets"]["received"]
+    # they arrive during the handshake or the run: counted by the receiver of either phase
+    received = Counter(s["packets"]["received"]) + Counter(s["packets"]["handshake"])
     assert received["forged"] == 21 and received["malformed"] == 5
-    assert received["reflected"] == 1 and received["wrong_run"] == 1
+    assert received["reflected"] == 1 and received["wrong_run"] + received["early"] == 1
     assert s["watchdog_trips"] == 0
     lt = _table(tmp_path / "local")
     assert np.nanmax(np.abs(lt["peer_x"])) < 2.0  # the forged (9, 9) was never used

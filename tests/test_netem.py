@@ -73,6 +73,7 @@ def test_without_reordering_nothing_arrives_out_of_order(delay):
     # would let ~40 % overtake an earlier one; the FIFO keeps the order and only delays them
     model = LinkModel(delay=delay, jitter_shape=2.0, jitter_scale=0.0025, duplicate=0.05)
     fates, link = _fates(model)
+    assert link.counts["reordered"] == 0
     arrivals = np.concatenate([f for f in fates if f])
     assert np.all(np.diff(arrivals) >= 0.0)
     sent = np.arange(N) / 1000.0

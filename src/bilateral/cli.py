@@ -203,6 +203,9 @@ def _cmd_tune(args) -> int:
         from bilateral.writers import retuned_toml, write_text_atomic
 
         target = Path(args.write)
+        if problem := _unwritable_file(target, args.force, "--write"):
+            print(f"bilateral tune: {problem}", file=sys.stderr)
+            return EXIT_USAGE
         text, folder = _scenario_text(args.scenario)
         new_text = retuned_toml(text, c, source_dir=folder, target_dir=target.resolve().parent)
         write_text_atomic(target, new_text)
@@ -210,6 +213,19 @@ def _cmd_tune(args) -> int:
             raise RuntimeError(f"{target}: the written scenario does not give the tuned gains back")
         print(f"  wrote {target} (only the controller gains changed)")
     return EXIT_OK
+
+
+def _unwritable_file(target: Path, force: bool, option: str) -> str:
+    """Why the file ``target`` cannot be written ("" if it can): its folder missing, or the file
+    there already without ``--force``."""
+    if not target.parent.is_dir():
+        return (f"{option} {target}: the folder {target.parent} does not exist; create it first or choose a file in "
+                "an existing folder")
+    if target.is_dir():
+        return f"{option} {target}: is a folder; expected a file name"
+    if target.exists() and not force:
+        return f"{option} {target}: exists; choose another name or pass --force to overwrite it"
+    return ""
 
 
 def _cmd_keygen(args) -> int:
@@ -235,6 +251,10 @@ def _cmd_netem(args) -> int:
         print(f"bilateral netem: {exc}", file=sys.stderr)
         return EXIT_USAGE
     seed = sc.seed if args.seed is None else args.seed
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        print(f"bilateral netem: --duration {args.duration!r}: expected a finite number of seconds > 0 (or none: "
+              "until Ctrl-C)", file=sys.stderr)
+        return EXIT_USAGE
     try:
         relay = UdpRelay(local, remote, bind_local, bind_remote, sc.network.link_model(sc.forward),
                          sc.network.link_model(sc.backward), seed)
@@ -256,7 +276,7 @@ def _cmd_netem(args) -> int:
 
 
 def _cmd_node(args) -> int:
-    from bilateral.live.link import LinkError
+    from bilateral.live.link import BindError, LinkError
     from bilateral.live.netem import parse_address
     from bilateral.live.node import NodeConfig, run_node
     from bilateral.live.packets import read_key
@@ -279,7 +299,7 @@ def _cmd_node(args) -> int:
                      args.handshake_timeout, realtime=not args.no_realtime, max_age=args.max_age)
     try:
         summary = run_node(sc, cfg)
-    except TickRateError as exc:
+    except (TickRateError, BindError) as exc:
         print(f"bilateral node: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except LinkError as exc:
@@ -289,7 +309,8 @@ def _cmd_node(args) -> int:
     print(f"{args.side} node: {summary['message']}: {summary['ticks']} ticks to t = {summary['t_final']:.3f} s, "
           f"lateness p50 {late['p50'] * 1e6:.0f} us, p99 {late['p99'] * 1e6:.0f} us, max {late['max'] * 1e6:.0f} us, "
           f"{summary['missed_deadlines']} missed deadlines, watchdog trips {summary['watchdog_trips']}, "
-          f"{summary['too_old_ticks']} ticks with a packet older than {summary['max_age']:.4g} s; "
+          f"{summary['too_old_ticks']} ticks with a packet older than {summary['max_age']:.4g} s (dropped), "
+          f"{summary['beyond_certified_ticks']} beyond the certified {summary['certified_delay']:.4g} s (used); "
           f"packets {summary['packets']}; wrote {args.out}/")
     return {"diverged": EXIT_DIVERGED, "interrupted": EXIT_INTERRUPTED}.get(summary["status"], EXIT_OK)
 
@@ -300,7 +321,7 @@ def _cmd_console(args) -> int:
     except ImportError as exc:  # pragma: no cover - the console extra
         print(f"bilateral console: {exc}: pip install 'bilateral[console]'", file=sys.stderr)
         return EXIT_USAGE
-    from bilateral.live.link import LinkError
+    from bilateral.live.link import BindError, LinkError
     from bilateral.live.netem import parse_address
     from bilateral.live.preflight import TickRateError
     from bilateral.scenario import ScenarioError
@@ -343,7 +364,7 @@ def _cmd_console(args) -> int:
     except ScenarioError as exc:
         print(f"bilateral console: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except TickRateError as exc:
+    except (TickRateError, BindError) as exc:
         print(f"bilateral console: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except LinkError as exc:
@@ -360,16 +381,30 @@ def _cmd_console(args) -> int:
     return EXIT_OK
 
 
+def _read_pair(command: str, args):
+    """The two records of ``args.local`` and ``args.remote``, checked to be one run and apart
+    from ``args.out``; None (the message printed) otherwise."""
+    from bilateral.live.replay import RecordError, check_pair, check_separate_output, read_node
+
+    folders = (Path(args.local), Path(args.remote))
+    try:
+        check_separate_output(Path(args.out), folders)
+        records = [read_node(f) for f in folders]
+        check_pair((folders[0], records[0][0]), (folders[1], records[1][0]))
+    except RecordError as exc:
+        print(f"bilateral {command}: {exc}", file=sys.stderr)
+        return None
+    return records
+
+
 def _cmd_live_report(args) -> int:
-    from bilateral.live.replay import read_node
     from bilateral.plots.live import draw_live_report
     from bilateral.results import atomic_folder
 
-    (ls, lc), (rs, rc) = read_node(Path(args.local)), read_node(Path(args.remote))
-    if (ls["side"], rs["side"]) != ("local", "remote"):
-        print(f"bilateral report: expected the local then the remote node's folder, got {ls['side']} and "
-              f"{rs['side']}", file=sys.stderr)
+    records = _read_pair("report", args)
+    if records is None:
         return EXIT_USAGE
+    (ls, lc), (rs, rc) = records
     out = Path(args.out)
     with atomic_folder(out) as tmp:
         paths = draw_live_report(lc, rc, {"scenario": ls.get("scenario", "")}, tmp)
@@ -380,33 +415,44 @@ def _cmd_live_report(args) -> int:
 
 def _cmd_replay(args) -> int:
     import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
     from bilateral.live.replay import replay_node
     from bilateral.results import atomic_folder
 
+    if not (math.isfinite(args.tolerance) and args.tolerance >= 0):
+        print(f"bilateral replay: --tolerance {args.tolerance!r}: expected a finite number >= 0 (rad, rad/s)",
+              file=sys.stderr)
+        return EXIT_USAGE
+    if _read_pair("replay", args) is None:
+        return EXIT_USAGE
     worst = 0.0
     out = Path(args.out)
     for folder, name in ((args.local, "local"), (args.remote, "remote")):
-        summary, cols, states = replay_node(Path(folder))
-        if summary["side"] != name:
-            print(f"bilateral replay: {folder} holds the {summary['side']} node, expected the {name} one",
-                  file=sys.stderr)
-            return EXIT_USAGE
+        _, cols, states = replay_node(Path(folder))
         n = states.shape[1] // 2
-        recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
-        diff = float(np.abs(states - recorded).max())
+        names = [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)]
+        recorded = np.stack([cols[c] for c in names], axis=1)
+        gap = np.abs(states - recorded)
+        finite = bool(np.all(np.isfinite(gap)))
+        diff = float(gap.max()) if finite else math.inf
+        where = np.unravel_index(np.argmax(np.where(np.isfinite(gap), gap, np.inf)), gap.shape)
         worst = max(worst, diff)
         with atomic_folder(out / name) as tmp:
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-
-            names = [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)]
             table = {"t": cols["t"]} | {c: states[:, i] for i, c in enumerate(names)}
             pq.write_table(pa.table(table), tmp / "trajectory.parquet")
             (tmp / "summary.json").write_text(json.dumps({"side": name, "replayed_from": str(folder),
-                                                          "max_joint_difference": diff}, indent=2) + "\n")
-        print(f"{name}: replayed {states.shape[0]} ticks; largest joint difference from the live record {diff:.3g}")
+                                                          "max_joint_difference": diff if finite else None,
+                                                          "tolerance": args.tolerance}, indent=2) + "\n")
+        at = f" ({names[where[1]]} at t = {cols['t'][where[0]]:.6g} s)" if diff > 0 else ""
+        print(f"{name}: replayed {states.shape[0]} ticks; largest joint difference from the live record "
+              f"{'non-finite' if not finite else f'{diff:.3g}'}{at}")
     print(f"wrote {out}/local and {out}/remote")
+    if not worst <= args.tolerance:
+        print(f"bilateral replay: the replay differs from the record by {worst:.3g} (rad, rad/s), above --tolerance "
+              f"{args.tolerance:g}: the record does not reproduce", file=sys.stderr)
+        return EXIT_REPLAY_DIFFERS
     return EXIT_OK
 
 
@@ -415,8 +461,8 @@ def _cmd_init(args) -> int:
 
     name = Path(args.name).name.removesuffix(".toml")
     target = Path(args.name if args.name.endswith(".toml") else f"{args.name}.toml")
-    if target.exists() and not args.force:
-        print(f"bilateral init: {target} exists; choose another name or pass --force", file=sys.stderr)
+    if problem := _unwritable_file(target, args.force, "NAME"):
+        print(f"bilateral init: {problem}", file=sys.stderr)
         return EXIT_USAGE
     text = resources.files("bilateral.templates").joinpath("scenario.toml").read_text().replace("__NAME__", name)
     from bilateral.writers import write_text_atomic
@@ -574,14 +620,21 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: usage error: {message}\n")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
-    return value
+def _integer_at_least(low: int):
+    """An argparse type: an integer >= ``low``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= {low}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= {low}")
+        return value
+    return parse
+
+
+_positive_int = _integer_at_least(1)
+_seed = _integer_at_least(0)
 
 
 def _fraction(text: str) -> float:
@@ -642,6 +695,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(the file as written, only the gains changed)")
     t.add_argument("--bounds", choices=("proven", "sampled"), default="proven",
                    help="a URDF robot's model bounds: proven (default) or sampled (not a proof)")
+    t.add_argument("--force", action="store_true", help="with --write: overwrite an existing file")
     t.set_defaults(func=_cmd_tune)
 
     sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask, resumable",
@@ -713,8 +767,8 @@ def build_parser() -> argparse.ArgumentParser:
     nd.add_argument("--handshake-timeout", type=float, default=30.0, metavar="S",
                     help="seconds to wait for the other node at the start (default 30)")
     nd.add_argument("--max-age", type=float, default=None, metavar="S",
-                    help="the oldest peer packet acted on [s] (default: the certified one-way delay plus a tick; "
-                         "older, the coordination force is dropped)")
+                    help="the oldest peer packet acted on [s] (default: the certified one-way delay plus a tick "
+                         "and --link-timeout; older, the coordination force is dropped)")
     nd.set_defaults(func=_cmd_node)
 
     co = sub.add_parser("console", help="a person drives the local robot from a web page, live (server + page)",
@@ -741,14 +795,19 @@ def build_parser() -> argparse.ArgumentParser:
                         epilog=_examples("bilateral report runs/live-l runs/live-r --out runs/live-report"))
     lr.add_argument("local", help="the local node's --out folder")
     lr.add_argument("remote", help="the remote node's --out folder")
-    lr.add_argument("--out", required=True, help="folder for the figures and the merged summary")
+    lr.add_argument("--out", required=True, help="folder for the figures and the merged summary (apart from the "
+                    "records)")
     lr.set_defaults(func=_cmd_live_report)
 
     rp2 = sub.add_parser("replay", help="re-run a live pair offline from its records (to round-off)",
                          epilog=_examples("bilateral replay runs/live-l runs/live-r --out runs/replayed"))
     rp2.add_argument("local", help="the local node's --out folder")
     rp2.add_argument("remote", help="the remote node's --out folder")
-    rp2.add_argument("--out", required=True, help="folder for local/ and remote/ of the replay")
+    rp2.add_argument("--out", required=True,
+                     help="folder for local/ and remote/ of the replay (apart from the records)")
+    rp2.add_argument("--tolerance", type=float, default=1e-9, metavar="TOL",
+                     help="the largest joint difference from the record accepted [rad, rad/s] (default 1e-9; "
+                          "above it the exit code is 6)")
     rp2.set_defaults(func=_cmd_replay)
 
     ne = sub.add_parser("netem", help="emulate the scenario's network between two live nodes (a UDP relay)",
@@ -763,7 +822,8 @@ def build_parser() -> argparse.ArgumentParser:
     ne.add_argument("--bind-remote", default="127.0.0.1:9102", metavar="ADDR:PORT",
                     help="where the remote node sends (default 127.0.0.1:9102)")
     ne.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
-    ne.add_argument("--seed", type=int, default=None, help="seed of the link's randomness (default: the scenario's)")
+    ne.add_argument("--seed", type=_seed, default=None,
+                    help="seed of the link's randomness, an integer >= 0 (default: the scenario's)")
     ne.set_defaults(func=_cmd_netem)
 
     it = sub.add_parser("init", help="write a commented scenario template to start from",

@@ -93,12 +93,18 @@ def controller_variant(sc: Scenario, name: str) -> Scenario:
     ------
     ValueError
         If ``name`` is not one of :data:`CONTROLLER_VARIANTS` (the message names it and
-        lists them).
+        lists them), or needs the gain ``phi`` of an nP+D or P+D scenario that ``sc`` (a baseline
+        scheme's) does not have.
     """
     if name not in CONTROLLER_VARIANTS:
         raise ValueError(f"unknown controller variant {name!r}; expected one of "
                          f"{', '.join(repr(v) for v in CONTROLLER_VARIANTS)}")
     c = sc.controller
+    if c.kind not in ("npd", "pd") and name in ("npd", "pd", "npd-nosubtask", "tdpa"):
+        raise ValueError(f"controller.kind = {c.kind!r}: the {name!r} variant takes its gain phi from an \"npd\" or "
+                         f"\"pd\" scenario, and a {c.kind!r} controller has none; compare from the scenario with "
+                         "kind = \"npd\" (its wave, tdpa and pd-joint variants are derived from it), or choose only "
+                         "the wave and pd-joint variants here")
     npd = c if c.kind == "npd" else replace(c, kind="npd", shaping="atan", b=1.0)
     if name == "npd":
         return replace(sc, controller=npd)

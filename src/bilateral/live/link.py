@@ -29,13 +29,17 @@ import numpy as np
 
 from bilateral.live import packets as pk
 
-__all__ = ["LinkError", "LinkSettings", "PeerLink"]
+__all__ = ["BindError", "LinkError", "LinkSettings", "PeerLink"]
 
 
 class LinkError(Exception):
     """A live link that cannot be set up or used: an address that cannot be bound or resolved, a
     peer that does not answer, answers under another key, runs another scenario or rate. The
     message says which and what to do."""
+
+
+class BindError(LinkError):
+    """This side's own address cannot be bound: in use, not of this machine, not resolvable."""
 
 
 @dataclass(frozen=True)
@@ -64,13 +68,13 @@ class PeerLink:
             self.sock.bind(settings.bind)
         except socket.gaierror as exc:
             self.sock.close()
-            raise LinkError(f"--bind {settings.bind[0]}:{settings.bind[1]}: the host cannot be resolved "
+            raise BindError(f"--bind {settings.bind[0]}:{settings.bind[1]}: the host cannot be resolved "
                             f"({exc.strerror}); expected an address of this machine, e.g. 127.0.0.1") from None
         except OSError as exc:
             self.sock.close()
             hint = (" (another node or program uses it: stop it or choose another port)"
                     if exc.errno == 98 else "")
-            raise LinkError(f"--bind {settings.bind[0]}:{settings.bind[1]}: cannot bind: {exc.strerror}{hint}") \
+            raise BindError(f"--bind {settings.bind[0]}:{settings.bind[1]}: cannot bind: {exc.strerror}{hint}") \
                 from None
         self.sock.setblocking(False)
         self.run_id: bytes | None = None

@@ -189,8 +189,13 @@ class UdpRelay:
         self.local, self.remote = local, remote
         self.sock_local = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock_remote = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock_local.bind(bind_local)
-        self.sock_remote.bind(bind_remote)
+        try:
+            self.sock_local.bind(bind_local)
+            self.sock_remote.bind(bind_remote)
+        except OSError:
+            self.sock_local.close()
+            self.sock_remote.close()
+            raise
         for s in (self.sock_local, self.sock_remote):
             s.setblocking(False)
         self.forward = LinkEmulator(forward, seed)

@@ -10,7 +10,9 @@ machines would need their clocks synchronised, e.g. PTP, for the ages to mean wh
 Each tick (``1 / rate``): read every pending datagram and keep the newest valid data packet
 (:class:`bilateral.live.link.PeerLink`), step the side against its position -- none when no
 valid packet came for ``link_timeout`` or the newest is older than ``max_age`` (by default the
-certified one-way delay plus a tick): the watchdog drops the coordination force, the side keeps
+certified one-way delay, plus a tick for the hold and ``link_timeout``: the same tolerance the
+watchdog grants a gap between packets, granted to their age): the watchdog drops the
+coordination force, the side keeps
 damping and gravity compensation, and resumes when fresh packets return -- send the new
 position, sleep to the next tick. Nothing in the loop blocks: the socket is non-blocking and the
 record is written at the end. The loop stops at the duration, on ``bye`` from the peer, on
@@ -52,7 +54,8 @@ from bilateral.live.preflight import check_record_memory, check_tick_rate
 from bilateral.live.side import Side
 from bilateral.stability import certified_delay
 
-__all__ = ["NodeConfig", "incoming_delay", "node_columns", "release_realtime", "request_realtime", "run_node"]
+__all__ = ["NodeConfig", "incoming_delay", "node_columns", "release_realtime", "request_realtime",
+           "run_node"]
 
 SPIN = 2e-4  # s before a tick spent spinning instead of sleeping (the sleep's granularity)
 MAX_BEHIND = 0.02  # s behind schedule after which the loop yields the core now and then as it catches up
@@ -65,7 +68,13 @@ class NodeConfig:
     """One node's settings: its side, addresses, key, output folder, tick rate [Hz],
     duration [s], link timeout [s], the longest wait for the peer at the start [s], whether to
     ask the kernel for real-time scheduling (``SCHED_FIFO``) during the loop, and the largest
-    packet age acted on [s] (None: the certified one-way delay plus one tick)."""
+    packet age acted on [s] (None: the certified one-way delay, plus one tick and
+    ``link_timeout``: on loopback with the emulator on two loaded cores packets arrive 1.1 ms
+    older than the profile's delay at p50, 2.3-6 ms at p99, so a limit of one tick above the
+    certified delay drops the coupling on every delay peak and the tracking is lost (72 mm off
+    the offline twin in 4 s of paper-s1). The tolerance is outside the certificate: the summary
+    counts the ticks that used a packet older than the certified delay, and ``max_age`` sets the
+    limit itself, e.g. to the certified delay exactly)."""
 
     which: str
     bind: tuple[str, int]
@@ -81,7 +90,8 @@ class NodeConfig:
 
     def link_settings(self, sc) -> LinkSettings:
         """The link's settings, ``max_age`` resolved for scenario ``sc``."""
-        max_age = self.max_age if self.max_age is not None else incoming_delay(sc, self.which) + 1.0 / self.rate
+        max_age = (self.max_age if self.max_age is not None
+                   else incoming_delay(sc, self.which) + 1.0 / self.rate + self.link_timeout)
         return LinkSettings(self.which, self.bind, self.peer, self.key, self.link_timeout, max_age)
 
 
@@ -245,6 +255,7 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
     late = rows[:, columns.index("lateness")]
     ages = rows[:, columns.index("peer_age")]
     ages = ages[np.isfinite(ages)]
+    certified = incoming_delay(sc, cfg.which)
     summary = {
         "side": cfg.which, "scenario": sc.name, "status": status, "message": message, "rate": cfg.rate,
         "ticks": int(rows.shape[0]), "t_final": float(rows[-1, 0]),
@@ -254,6 +265,7 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
         "packets": link.counts(),
         "watchdog_trips": link.trips, "link_up_fraction": float(np.mean(rows[:, columns.index("link_up")])),
         "link_timeout": cfg.link_timeout, "max_age": link.settings.max_age, "too_old_ticks": link.too_old_ticks,
+        "certified_delay": certified, "beyond_certified_ticks": int(np.sum(ages > certified)),
         "peer_age": ({"p50": float(np.percentile(ages, 50)), "p99": float(np.percentile(ages, 99)),
                       "max": float(ages.max())} if ages.size else None),
         "peer_said_bye": link.peer_gone, "run_id": link.run_id.hex() if link.run_id else None,

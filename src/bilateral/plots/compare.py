@@ -219,7 +219,7 @@ def _plot_energy(ctx: FigureContext, runs: list[_Run], path: Path) -> Path:
             observed = np.minimum(run.column("observed_energy_local"), run.column("observed_energy_remote"))
         run.plot(axs[1], None, y=observed)
     for ax in axs:
-        ax.axhline(0.0, color="black", lw=0.8)
+        ax.axhline(0.0, color="black", lw=0.8, zorder=1)  # under the curves: a passive wave channel's E_ch lies on it
         st.grid(ax)
     axs[0].set(ylabel="$E_{ch}$ [J]", title=_title(ctx, "energy in the two-port between the robots"))
     axs[1].set(xlabel=st.TIME_LABEL, ylabel="min observed [J]",
