@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import contextlib
 import json
+import socket
+import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +17,7 @@ from hypothesis import strategies as st
 
 from bilateral.console.loop import ConsoleLoop, ConsoleSettings, VirtualCoupling, console_scenario
 from bilateral.console.messages import MAX_MESSAGE_BYTES, MessageError, parse_message
+from bilateral.console.realtime import RealTimeConsole
 from bilateral.live.replay import replay_node
 from bilateral.scenario import load_scenario
 
@@ -117,12 +121,12 @@ def test_a_urdf_console_run_in_3d_replays_to_round_off(tmp_path):
         assert np.max(np.abs(states - recorded)) <= 1e-12
     with pytest.raises(ValueError, match="3 coordinates"):
         loop.tick([0.1, 0.2])
-    # the Panda's wrist damping is faster than a 1 kHz tick: the console says so, and a lower
-    # sigma set live clears it
-    assert loop.warnings and "remote: the fastest damping mode" in loop.warnings[0]
-    s = loop.settings
-    loop.apply(ConsoleSettings(s.delay_offset, s.delay_amplitude, s.delay_frequency, s.phi, s.sigma_local, 0.5))
+    # the scenario's own per-joint gains: the Panda's wrist damping is slower than a 1 kHz tick
+    # (h lambda = 0.16), no warning; the same sigma on every joint (20) would ring (3.07)
     assert loop.warnings == []
+    s = loop.settings
+    loop.apply(ConsoleSettings(s.delay_offset, s.delay_amplitude, s.delay_frequency, s.phi, s.sigma_local, 200.0))
+    assert loop.warnings and "remote: the fastest damping mode" in loop.warnings[0]
 
 
 # ----------------------------------------------------------------------------- messages
@@ -196,7 +200,7 @@ pytest.importorskip("httpx2")
 from starlette.testclient import TestClient  # noqa: E402
 from starlette.websockets import WebSocketDisconnect  # noqa: E402
 
-from bilateral.console.server import build_console, is_loopback, make_app  # noqa: E402
+from bilateral.console.server import build_console, is_loopback, make_app, serve  # noqa: E402
 
 
 @pytest.fixture()
@@ -344,3 +348,194 @@ def test_bilateral_report_draws_a_console_recording(tmp_path):
     assert main(["report", str(out / "local"), str(out / "remote"), "--out", str(tmp_path / "report")]) == 0
     assert (tmp_path / "report" / "summary.json").exists()
     assert len(list((tmp_path / "report").glob("*.png"))) >= 2
+
+
+# ------------------------------------------------------------- the loop thread and the server under hostile use
+def _wait(predicate, timeout: float = 10.0, what: str = "the condition"):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.01)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_a_failing_tick_is_reported_counted_and_the_loop_goes_on(capfd):
+    console = RealTimeConsole(ConsoleLoop(load_scenario("paper-s1"), 500.0))
+    console.start()
+    try:
+        _wait(lambda: console.latest_frame()[1] is not None, what="a first frame")
+        console.set_input([0.3], 7)  # past the page's validation: the tick raises
+        frame = _wait(lambda: (f := console.latest_frame()[1]) is not None and f["loop_errors"] and f,
+                      what="a frame counting the error")
+        t_error = frame["t"]
+        assert "ValueError" in frame["last_error"] and "expected 2 coordinates" in frame["last_error"]
+        later = _wait(lambda: (f := console.latest_frame()[1])["t"] > t_error + 0.3 and f, what="the loop going on")
+        assert console._thread.is_alive()
+        assert later["loop_errors"] == 1  # the bad input was released: tried once, not every tick
+        assert later["target"] is None and later["operator_force"] == [0.0, 0.0]
+        console.set_input(np.array(later["local"]["X"]) + np.array([0.1, 0.0]), 8)  # a good drag works again
+        pushed = _wait(lambda: (f := console.latest_frame()[1])["operator_force"][0] > 0.1 and f, what="a push")
+        assert pushed["loop_errors"] == 1
+    finally:
+        console.stop()
+    err = capfd.readouterr().err
+    assert "the real-time loop's tick" in err and "expected 2 coordinates" in err and "input released" in err
+
+
+def _receive(ws, predicate, count: int = 600, what: str = "a message"):
+    for _ in range(count):
+        m = json.loads(ws.receive_text())
+        if predicate(m):
+            return m
+    raise AssertionError(f"no {what} in {count} messages")
+
+
+def test_a_drag_of_the_wrong_dimension_is_refused_to_that_page_and_the_loop_goes_on(served):
+    app, client = served
+    with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as ws:
+        ws.receive_text()
+        ws.send_text(json.dumps({"type": "drag", "id": 1, "target": [0.3, 0.1, 0.2]}))
+        error = _receive(ws, lambda m: m["type"] == "error", what="an error")
+        assert "target = [0.3, 0.1, 0.2]: expected 2 coordinates [x, y]" in error["text"]
+        first = _receive(ws, lambda m: m["type"] == "frame", what="a frame")
+        x0 = first["local"]["X"]
+        for i in range(30):  # the same connection still drives
+            ws.send_text(json.dumps({"type": "drag", "id": 2 + i, "target": [x0[0] + 0.15, x0[1]]}))
+            time.sleep(0.01)
+        pushed = _receive(ws, lambda m: m["type"] == "frame" and m["operator_force"][0] > 0.1, what="a push")
+        assert pushed["loop_errors"] == 0 and pushed["t"] > first["t"]
+
+
+def test_switching_to_a_3d_scene_while_dragging_keeps_the_loop_alive(served):
+    pytest.importorskip("pinocchio")
+    app, client = served
+    with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as ws:
+        ws.receive_text()
+        x0 = _receive(ws, lambda m: m["type"] == "frame")["local"]["X"]
+        ws.send_text(json.dumps({"type": "drag", "id": 1, "target": [x0[0] + 0.1, x0[1]]}))
+        _receive(ws, lambda m: m["type"] == "frame" and m["target"] is not None, what="a held drag")
+        ws.send_text(json.dumps({"type": "scenario", "name": "panda-wall"}))  # the drag still held
+        ws.send_text(json.dumps({"type": "drag", "id": 2, "target": [x0[0] + 0.1, x0[1]]}))  # a stale 2-D drag
+        # (read from the loop, not the socket: a dead loop sends nothing, and the test must fail, not wait)
+        in_3d = _wait(lambda: (f := app.console.latest_frame()[1])["dim"] == 3 and f, timeout=240.0,
+                      what="a 3-D frame")
+        later = _wait(lambda: (f := app.console.latest_frame()[1])["t"] > in_3d["t"] + 0.3 and f,
+                      what="the 3-D loop going on")
+        assert later["loop_errors"] == 0 and later["target"] is None and later["operator_force"] == [0.0, 0.0, 0.0]
+        assert app.console._thread.is_alive()
+
+
+def test_an_unwritable_record_folder_keeps_the_rows_and_the_connection(tmp_path):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a file where the record folder's parent should be\n")
+    app = build_console(load_scenario("paper-s1"), 500.0, blocker / "records")
+    app.console.start()
+    try:
+        with TestClient(make_app(app)) as client, client.websocket_connect(f"/ws?token={app.token}",
+                                                                           headers=ORIGIN) as ws:
+            ws.receive_text()
+            ws.send_text(json.dumps({"type": "record", "action": "start"}))
+            _receive(ws, lambda m: m["type"] == "frame" and m["recording"], what="a recording frame")
+            time.sleep(0.3)
+            ws.send_text(json.dumps({"type": "record", "action": "stop"}))
+            error = _receive(ws, lambda m: m["type"] == "error", what="the write error")
+            assert str(blocker / "records") in error["text"] and "NotADirectoryError" in error["text"]
+            assert len(app.unsaved) == 1
+            ticks = app.unsaved[0][0].shape[0]
+            assert ticks > 50 and f"its {ticks} recorded ticks are kept" in error["text"]
+            frame = _receive(ws, lambda m: m["type"] == "frame" and not m["recording"], what="a frame after the error")
+            assert frame["loop_errors"] == 0
+            blocker.unlink()  # the folder made writable: the next stop writes the kept rows
+            ws.send_text(json.dumps({"type": "record", "action": "stop"}))
+            done = _receive(ws, lambda m: m["type"] == "recorded", what="the written recording")
+            assert done["ticks"] == ticks and app.unsaved == []
+            assert (Path(done["folder"]) / "local" / "trajectory.parquet").exists()
+    finally:
+        app.console.stop()
+
+
+def test_a_viewer_becomes_the_operator_when_the_operator_leaves(served):
+    app, client = served
+    # the operator first, two viewers; the operator leaves: the longest-connected viewer drives
+    with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as op:
+        assert json.loads(op.receive_text())["role"] == "operator"
+        with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as viewer:
+            assert json.loads(viewer.receive_text())["role"] == "viewer"
+            with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as third:
+                assert json.loads(third.receive_text())["role"] == "viewer"
+                op.close()
+                told = _receive(viewer, lambda m: m["type"] == "role", what="the role message")
+                assert told == {"type": "role", "role": "operator"}
+                x0 = _receive(viewer, lambda m: m["type"] == "frame")["local"]["X"]
+                for i in range(30):
+                    viewer.send_text(json.dumps({"type": "drag", "id": 1 + i, "target": [x0[0] + 0.15, x0[1]]}))
+                    time.sleep(0.01)
+                pushed = _receive(viewer, lambda m: m["type"] == "frame" and m["operator_force"][0] > 0.1,
+                                  what="the new operator's push")
+                assert pushed["role"] == "operator"
+                assert _receive(third, lambda m: m["type"] == "frame")["role"] == "viewer"
+
+
+def test_the_script_needs_the_token_and_the_page_loads_it_with_it(served):
+    app, client = served
+    assert client.get("/console.js").status_code == 403
+    assert client.get("/console.js?token=wrong").status_code == 403
+    script = client.get(f"/console.js?token={app.token}")
+    assert script.status_code == 200 and script.headers["content-type"].startswith("application/javascript")
+    page = client.get(f"/?token={app.token}")
+    assert f'<script src="/console.js?token={app.token}"></script>' in page.text
+    policy = page.headers["content-security-policy"]
+    assert "default-src 'self'" in policy and "script-src" not in policy  # 'self' matches the query too
+
+
+def test_the_sliders_do_not_quantise_the_gains():
+    from html.parser import HTMLParser
+    from importlib import resources
+
+    ranges: dict[str, dict] = {}
+
+    class Sliders(HTMLParser):
+        def handle_starttag(self, tag, attrs):
+            a = dict(attrs)
+            if tag == "input" and a.get("type") == "range":
+                ranges[a["id"]] = a
+
+    Sliders().feed(resources.files("bilateral.console").joinpath("static/console.html").read_text())
+    assert set(ranges) == {"delay_offset", "delay_amplitude", "phi", "sigma_local", "sigma_remote"}
+    assert all(a["step"] == "any" for a in ranges.values()), {k: a["step"] for k, a in ranges.items()}
+    script = resources.files("bilateral.console").joinpath("static/console.js").read_text()
+    assert "toFixed(3)" not in script  # the value shown is not rounded to three decimals
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_serve_calls_ready_once_the_server_listens(tmp_path):
+    pytest.importorskip("uvicorn")
+    app = build_console(load_scenario("paper-s1"), 200.0, tmp_path / "records")
+    port = _free_port()
+    seen: dict = {}
+
+    def ready(server):
+        try:  # what a person or a script does with the printed URL: open it at once
+            socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
+            seen["connected"] = True
+        except OSError as exc:
+            seen["connected"] = exc
+        seen["server"] = server
+
+    thread = threading.Thread(target=serve, args=(app, "127.0.0.1", port, ready), daemon=True)
+    thread.start()
+    try:
+        _wait(lambda: "server" in seen, what="ready()")
+        assert seen["connected"] is True
+    finally:
+        if "server" in seen:
+            seen["server"].should_exit = True
+        thread.join(timeout=10.0)
+    assert not thread.is_alive()

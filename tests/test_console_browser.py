@@ -173,6 +173,41 @@ def test_a_second_page_is_a_viewer(console, page):
     context.close()
 
 
+def test_the_operator_leaving_makes_the_waiting_viewer_the_operator(console, page):
+    url = console[1]
+    context = page.context.browser.new_context(bypass_csp=True)
+    other = context.new_page()
+    try:
+        other.goto(url)
+        other.wait_for_function("document.body.dataset.role === 'viewer'", timeout=10_000)
+        page.goto("about:blank")  # the operator leaves
+        other.wait_for_function("document.body.dataset.role === 'operator'", timeout=10_000)
+        assert other.locator("#role").inner_text() == "you drive the local robot"
+        page.goto(url)  # back, as a viewer; then the other page leaves and this one drives again
+        page.wait_for_function("document.body.dataset.role === 'viewer'", timeout=10_000)
+    finally:
+        context.close()
+    page.wait_for_function("document.body.dataset.role === 'operator' && +document.body.dataset.t > 0.3",
+                           timeout=10_000)
+    assert page.locator("#role").inner_text() == "you drive the local robot"
+
+
+def test_the_sliders_send_the_gains_back_unrounded(console, page):
+    """paper-s1's sigma_local is 1.86 N m s/rad: a slider stepped by 0.05 held 1.85 and sent it
+    back with every settings change (the delay and phi sliders moved above)."""
+    app, _ = console
+    assert page.evaluate("document.getElementById('sigma_local').value") == "1.86"
+    _set_slider(page, "phi", 2.5)
+    page.wait_for_function("document.getElementById('phi').nextElementSibling.textContent === '2.5'", timeout=5_000)
+    end = time.monotonic() + 5.0
+    while app.console.loop.settings.phi != 2.5 and time.monotonic() < end:
+        time.sleep(0.02)
+    s = app.console.loop.settings
+    assert (s.phi, s.sigma_local, s.sigma_remote) == (2.5, 1.86, 6.24)
+    assert page.locator("#sigma_local + span").inner_text() == "1.86"
+    _set_slider(page, "phi", 2.0)
+
+
 def test_a_urdf_scene_is_drawn_in_3d_and_the_panda_follows_a_drag(page):
     pytest.importorskip("pinocchio")
     page.select_option("#scenario", "panda-wall")

@@ -21,13 +21,16 @@ paces it):
 writes the recorded ticks as a pair of live-node records (``local/`` and ``remote/``, each with
 ``trajectory.parquet``, ``summary.json`` and ``scenario.toml``), which ``bilateral report`` and
 ``bilateral replay`` read (the local record carries the operator force of every tick,
-``op_fx``/``op_fy``, so a replay reproduces the run to round-off).
+``op_fx``/``op_fy``, each record the peer positions its side used and a ``scenario.toml`` that
+starts its robot in the state of the first recorded tick, so a replay reproduces the run to
+round-off however late the recording began).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import secrets
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -37,7 +40,8 @@ from bilateral.live.side import Side
 from bilateral.scenario import Scenario
 from bilateral.shaping import ALL_SHAPING_CODES, shape, shape_integral
 
-__all__ = ["HISTORY", "ConsoleLoop", "ConsoleSettings", "VirtualCoupling", "console_scenario"]
+__all__ = ["HISTORY", "ConsoleLoop", "ConsoleSettings", "VirtualCoupling", "console_scenario", "scaled_gains",
+           "starting_from"]
 
 #: seconds of past ticks kept by the delay line (the largest delay the console allows is less)
 HISTORY = 2.5
@@ -67,8 +71,13 @@ class VirtualCoupling:
 @dataclass(frozen=True)
 class ConsoleSettings:
     """What the page may change while the loop runs: both delays' ``offset`` and ``amplitude``
-    [s] (``frequency`` [rad/s] stays the scenario's), the gain ``phi`` [N/m] (all task axes) and
-    the damping ``sigma_local``, ``sigma_remote`` [N m s/rad] (all joints of each robot)."""
+    [s] (``frequency`` [rad/s] stays the scenario's), the gain ``phi`` [N/m] and the damping
+    ``sigma_local``, ``sigma_remote`` [N m s/rad].
+
+    Each gain is the *largest* entry of its vector: the scenario's per-axis ``phi`` and per-joint
+    ``sigma`` keep their ratios and scale with it (:func:`scaled_gains`). A slider showing
+    ``sigma_remote = 20`` on panda-wall runs its ``[20, 20, 15, 15, 2, 2, 1]``; moved to 10, it
+    runs ``[10, 10, 7.5, 7.5, 1, 1, 0.5]``."""
 
     delay_offset: float
     delay_amplitude: float
@@ -76,6 +85,21 @@ class ConsoleSettings:
     phi: float
     sigma_local: float
     sigma_remote: float
+
+
+def starting_from(sc: Scenario, states: dict[str, np.ndarray]) -> Scenario:
+    """``sc`` with the initial state of each robot in ``states`` (``{"local": [q, qd], ...}``
+    [rad, rad/s]) as its ``q0``, ``qd0``: the scenario a record that began in that state replays
+    (``bilateral replay`` starts each side from its scenario's initial state)."""
+    changes: dict = {}
+    for which, y in states.items():
+        n = getattr(sc, which).dof
+        y = np.asarray(y, dtype=float)
+        if y.shape != (2 * n,):
+            raise ValueError(f"{which} state of {y.size} values: expected q and qd, {2 * n} values")
+        changes[f"{which}.q0"] = y[:n].tolist()
+        changes[f"{which}.qd0"] = y[n:].tolist()
+    return sc.with_changes(changes)
 
 
 def _sinusoid_of(profile, horizon: float) -> tuple[float, float, float]:
@@ -89,10 +113,21 @@ def _sinusoid_of(profile, horizon: float) -> tuple[float, float, float]:
     return 0.5 * (b.minimum + b.maximum), 0.5 * (b.maximum - b.minimum), 1.0
 
 
+def scaled_gains(base, largest: float) -> list[float]:
+    """The gain vector ``base`` scaled so that its largest entry is ``largest`` (the entries keep
+    their ratios); ``base`` itself when ``largest`` is already its largest entry."""
+    top = max(base)
+    if largest == top:
+        return [float(g) for g in base]
+    return [float(g) * (largest / top) for g in base]
+
+
 def console_scenario(sc: Scenario, settings: ConsoleSettings | None = None) -> Scenario:
     """The scenario the console runs: its operator profiles replaced by constants (the console
     sets their value every tick), its delays by the console's sinusoids and, with ``settings``,
-    its gains by theirs. Planar or URDF robots (a 2-D or 3-D task space), the nP+D or P+D law."""
+    its gains scaled to theirs (:func:`scaled_gains`: per-axis ``phi`` and per-joint ``sigma``
+    keep the scenario's ratios; without ``settings`` they are the scenario's own). Planar or URDF
+    robots (a 2-D or 3-D task space), the nP+D or P+D law."""
     from bilateral.live.side import check_live_controller
 
     check_live_controller(sc, ("npd", "pd"), "the console's delay line carries positions only; TDPA runs on two "
@@ -107,14 +142,16 @@ def console_scenario(sc: Scenario, settings: ConsoleSettings | None = None) -> S
         changes[f"channel.{direction}"] = {"kind": "sinusoid", "offset": settings.delay_offset,
                                            "amplitude": settings.delay_amplitude,
                                            "frequency": settings.delay_frequency}
-    changes["controller.phi"] = [settings.phi] * sc.task_dim
-    changes["controller.sigma_local"] = [settings.sigma_local] * sc.local.dof
-    changes["controller.sigma_remote"] = [settings.sigma_remote] * sc.remote.dof
+    c = sc.controller
+    changes["controller.phi"] = scaled_gains(c.phi, settings.phi)
+    changes["controller.sigma_local"] = scaled_gains(c.sigma_local, settings.sigma_local)
+    changes["controller.sigma_remote"] = scaled_gains(c.sigma_remote, settings.sigma_remote)
     return sc.with_changes(changes)
 
 
 def settings_of(sc: Scenario) -> ConsoleSettings:
-    """The console settings a console scenario (:func:`console_scenario`) runs with."""
+    """The console settings a console scenario (:func:`console_scenario`) runs with: its delays
+    and the largest entry of each gain vector."""
     f = sc.forward
     return ConsoleSettings(f.offset, abs(f.amplitude), f.frequency, max(sc.controller.phi),
                            max(sc.controller.sigma_local), max(sc.controller.sigma_remote))
@@ -233,33 +270,44 @@ class ConsoleLoop:
                              f"expected 0 <= amplitude <= offset and offset + amplitude <= {MAX_DELAY} s")
         sc = console_scenario(self.original, settings)  # validated like a scenario file
         self.settings, self.sc = settings, sc
-        for side, sigma in ((self.local, settings.sigma_local), (self.remote, settings.sigma_remote)):
-            side.set_gains(phi=settings.phi, sigma=sigma)
+        c = sc.controller
+        for side, sigma in ((self.local, c.sigma_local), (self.remote, c.sigma_remote)):
+            side.set_gains(phi=c.phi, sigma=sigma)
         self.warnings = self.damping_warnings()
         return sc
 
     # -- one tick ---------------------------------------------------------------------
     def tick(self, target=None) -> None:
-        """Advance one tick with the person dragging towards ``target`` [m] (None: not dragging)."""
+        """Advance one tick with the person dragging towards ``target`` [m] (None: not dragging).
+
+        Raises
+        ------
+        ValueError
+            If ``target`` does not have one coordinate per task axis; nothing has changed then.
+        """
+        z = self.z
+        if target is not None:
+            target = np.asarray(target, dtype=float)
+            if target.shape != (z,):
+                raise ValueError(f"target {target.tolist()}: expected {z} coordinates [m] (the scene's task space "
+                                 f"is {z}-D)")
         t = self.t
         L, R = self.local.robot, self.remote.robot
         self._hist_l.push(np.r_[L.X, L.Xdot])
         self._hist_r.push(np.r_[R.X, R.Xdot, self.remote.y[:self.remote.n]])
         d = self.delay(t)  # the same profile both ways
         self.delays = (d, d)
-        z = self.z
         peer_for_local = self._hist_r.at(t - d)[:z]
         peer_for_remote = self._hist_l.at(t - d)[:z]
-        self.target = None if target is None else np.asarray(target, dtype=float)[:z]
-        if self.target is not None and self.target.shape != (z,):
-            raise ValueError(f"target {self.target.tolist()}: expected {z} coordinates [m]")
+        self.target = target
         F = np.zeros(z) if self.target is None else self.coupling.force(self.target, L.X, L.Xdot)
         self.operator_force = F
         self.local.set_operator_force(F)
         # V's integrals, by the rectangle rule over the tick (eqs. 16, 18)
-        kind, b, phi = self.sc.controller.shaping, self.sc.controller.b, self.settings.phi
+        kind, b, phi = self.sc.controller.shaping, self.sc.controller.b, np.asarray(self.sc.controller.phi)
         self.v2 -= (float(L.Xdot @ F) + float(R.Xdot @ self.remote.F)) * self.h
-        self._power.push([phi * float(L.Xdot @ shape(kind, b, L.Xdot)), phi * float(R.Xdot @ shape(kind, b, R.Xdot))])
+        self._power.push([float(L.Xdot @ (phi * shape(kind, b, L.Xdot))),
+                          float(R.Xdot @ (phi * shape(kind, b, R.Xdot)))])
         if self._record is not None and len(self._record) < MAX_RECORD_TICKS:
             self._record.append(self._row(peer_for_local, peer_for_remote))
         self.last_peers = (peer_for_local, peer_for_remote)
@@ -271,8 +319,9 @@ class ConsoleLoop:
     def lyapunov(self) -> float:
         """V = V1 + V2 + V3 + V4 (eqs. 15-18) now [J]: V1 from the sides' mass matrices and
         ``phi = qdot - zeta``, V2 and V4 by the rectangle rule over the ticks (V4 with the
-        current ``d_max = offset + amplitude``), V3 in closed form."""
-        code, b, phi = ALL_SHAPING_CODES[self.sc.controller.shaping], self.sc.controller.b, self.settings.phi
+        current ``d_max = offset + amplitude``), V3 in closed form; V3 and V4 with the per-axis
+        gains ``Phi`` the loop runs."""
+        code, b, phi = ALL_SHAPING_CODES[self.sc.controller.shaping], self.sc.controller.b, self.sc.controller.phi
         v1 = 0.0
         for side in (self.local, self.remote):
             r = side.robot
@@ -280,7 +329,7 @@ class ConsoleLoop:
             vphi = qd - (r.zeta if side.is_remote else 0.0)
             v1 += 0.5 * float(vphi @ r.M @ vphi)
         e = self.local.robot.X - self.remote.robot.X
-        v3 = sum(phi * shape_integral(code, b, float(x)) for x in e)
+        v3 = sum(p * shape_integral(code, b, float(x)) for p, x in zip(phi, e, strict=True))
         dmax = self.settings.delay_offset + self.settings.delay_amplitude
         ticks = round(dmax * self.rate)
         v4 = 0.0
@@ -351,7 +400,11 @@ class ConsoleLoop:
     def record_to(self, rows: np.ndarray, out: Path, lateness: np.ndarray | None = None) -> Path:
         """Write recorded ``rows`` as a pair of live-node records under ``out`` (``local/``,
         ``remote/``: ``trajectory.parquet``, ``summary.json``, ``scenario.toml``) and a
-        ``console.json``; returns ``out``."""
+        ``console.json``; returns ``out``. Both summaries carry one fresh ``run_id`` (32 hex
+        digits), by which ``bilateral report`` and ``bilateral replay`` know them for one run.
+        Each side's ``scenario.toml`` is the console scenario with that robot's ``q0``, ``qd0``
+        the state of the first recorded tick (:func:`starting_from`), so a record begun at any
+        time replays from its own start."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
@@ -360,6 +413,7 @@ class ConsoleLoop:
 
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
+        run_id = secrets.token_hex(16)  # the pair's two records are one run (bilateral report/replay check it)
         ticks = rows.shape[0]
         late = np.zeros(ticks) if lateness is None else np.asarray(lateness, dtype=float)[:ticks]
         pos = 1
@@ -388,12 +442,15 @@ class ConsoleLoop:
                        "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
                                     "max": float(late.max())},
                        "missed_deadlines": int(np.sum(late > self.h)), "watchdog_trips": 0, "link_up_fraction": 1.0,
-                       "packets": None, "peer_said_bye": False, "run_id": None}
+                       "packets": None, "peer_said_bye": False, "run_id": run_id}
+            y0 = np.r_[[blocks[side.which][f"q{i + 1}"][0] for i in range(side.n)],
+                       [blocks[side.which][f"qd{i + 1}"][0] for i in range(side.n)]]
             with atomic_folder(out / side.which) as folder:
                 pq.write_table(pa.table(cols), folder / "trajectory.parquet")
                 (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-                write_scenario(self.sc, folder / "scenario.toml")
+                write_scenario(starting_from(self.sc, {side.which: y0}), folder / "scenario.toml")
         (out / "console.json").write_text(json.dumps({"scenario": self.original.name, "rate": self.rate,
+                                                       "run_id": run_id,
                                                        "ticks": int(ticks), "settings": self.settings.__dict__,
                                                        "coupling": self.coupling.__dict__}, indent=2) + "\n")
         return out

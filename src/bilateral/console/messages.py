@@ -9,11 +9,15 @@ in a message is executed or used as a path: a scenario is chosen by a name from 
 Types (SI units):
 
 * ``{"type": "drag", "id": int, "target": [x, y] | [x, y, z] | null, "sent": number?}`` -- the point the
-  person drags the local end effector towards [m] (``null``: released); ``id`` increases, ``sent``
-  is the page's clock [ms], echoed for latency measurements;
+  person drags the local end effector towards [m] (``null``: released), one coordinate per task
+  axis of the scene running (a :class:`TargetDimensionError` otherwise, when the caller gives the
+  scene's ``task_dim``); ``id`` increases, ``sent`` is the page's clock [ms], echoed for latency
+  measurements;
 * ``{"type": "pause"}``, ``{"type": "resume"}``, ``{"type": "reset"}``;
 * ``{"type": "settings", "delay_offset", "delay_amplitude", "phi", "sigma_local",
-  "sigma_remote"}`` -- [s], [s], [N/m], [N m s/rad], [N m s/rad];
+  "sigma_remote"}`` -- [s], [s], [N/m], [N m s/rad], [N m s/rad]; each gain is the largest entry
+  of its vector, the scenario's per-axis and per-joint ratios kept
+  (:class:`bilateral.console.loop.ConsoleSettings`);
 * ``{"type": "scenario", "name": str}`` -- one of the console's scenarios;
 * ``{"type": "record", "action": "start" | "stop"}``.
 """
@@ -25,7 +29,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["MAX_MESSAGE_BYTES", "RANGES", "Message", "MessageError", "parse_message"]
+__all__ = ["MAX_MESSAGE_BYTES", "RANGES", "Message", "MessageError", "TargetDimensionError", "parse_message"]
 
 #: the largest message accepted [bytes]
 MAX_MESSAGE_BYTES = 4096
@@ -54,6 +58,12 @@ class MessageError(ValueError):
     """A message refused; the text says which field and why."""
 
 
+class TargetDimensionError(MessageError):
+    """A well-formed drag whose target has the wrong number of coordinates for the scene running
+    (e.g. a page still sending 2-D targets just after a switch to a 3-D scene): refused, but not
+    hostile."""
+
+
 @dataclass(frozen=True)
 class Message:
     """A validated message: ``type`` and its checked ``fields``."""
@@ -77,7 +87,7 @@ def _number(name: str, value, low: float | None = None, high: float | None = Non
     return x
 
 
-def parse_message(text, scenarios: tuple[str, ...] = ()) -> Message:
+def parse_message(text, scenarios: tuple[str, ...] = (), task_dim: int | None = None) -> Message:
     """Validate one message from a page.
 
     Parameters
@@ -86,11 +96,16 @@ def parse_message(text, scenarios: tuple[str, ...] = ()) -> Message:
         The message as received.
     scenarios : tuple of str
         The names a ``scenario`` message may choose.
+    task_dim : int, optional
+        The task-space dimension of the scene running (2 or 3): a drag target must have that many
+        coordinates. None: 2 or 3 accepted.
 
     Raises
     ------
+    TargetDimensionError
+        On a drag target of another dimension than ``task_dim``.
     MessageError
-        On anything but a well-formed message of a known type.
+        On anything else but a well-formed message of a known type.
     """
     if isinstance(text, bytes):
         if len(text) > MAX_MESSAGE_BYTES:
@@ -131,6 +146,10 @@ def parse_message(text, scenarios: tuple[str, ...] = ()) -> Message:
             if not isinstance(target, list) or len(target) not in (2, 3):
                 raise MessageError(f"target = {target!r}: expected [x, y] or [x, y, z] in metres, or null")
             target = tuple(_number(f"target[{i}]", v, -MAX_TARGET, MAX_TARGET) for i, v in enumerate(target))
+            if task_dim is not None and len(target) != task_dim:
+                axes = ", ".join(("x", "y", "z")[:task_dim])
+                raise TargetDimensionError(f"target = {list(target)!r}: expected {task_dim} coordinates [{axes}] in "
+                                           f"metres (the scene running has a {task_dim}-D task space), or null")
         fields["target"] = target
         if "sent" in data:
             fields["sent"] = _number("sent", data["sent"], -1e15, 1e15)

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from bilateral.console.loop import ConsoleLoop, ConsoleSettings, VirtualCoupling, console_scenario
+from bilateral.console.loop import ConsoleLoop, ConsoleSettings, VirtualCoupling, console_scenario, starting_from
 from bilateral.live import packets as pk
 from bilateral.live.node import NodeConfig, NodeLink, handshake
 from bilateral.live.side import Side
@@ -91,14 +91,16 @@ class NetworkedConsoleLoop(ConsoleLoop):
             self.link.sock.close()
 
     def apply(self, settings: ConsoleSettings) -> Scenario:
-        """``phi`` and ``sigma_local`` for this side; the delays are the network's."""
+        """``phi`` and ``sigma_local`` for this side (the largest entries: the scenario's per-axis
+        and per-joint gains scale with them, see :class:`ConsoleSettings`); the delays are the
+        network's."""
         old = self.settings
         kept = ConsoleSettings(old.delay_offset, old.delay_amplitude, old.delay_frequency, settings.phi,
                                settings.sigma_local, old.sigma_remote)
 
         self.sc = console_scenario(self.original, kept)
         self.settings = kept
-        self.local.set_gains(phi=kept.phi, sigma=kept.sigma_local)
+        self.local.set_gains(phi=self.sc.controller.phi, sigma=self.sc.controller.sigma_local)
         return self.sc
 
     # -- one tick ---------------------------------------------------------------------
@@ -162,7 +164,8 @@ class NetworkedConsoleLoop(ConsoleLoop):
         return None if not rows else np.array(rows)
 
     def record_to(self, rows: np.ndarray, out, lateness=None):
-        """The local side's record (the remote node writes its own)."""
+        """The local side's record (the remote node writes its own); its ``scenario.toml`` starts
+        the local robot in the state of the first recorded tick (:func:`starting_from`)."""
         import json
         from pathlib import Path
 
@@ -195,5 +198,5 @@ class NetworkedConsoleLoop(ConsoleLoop):
         with atomic_folder(out / "local") as folder:
             pq.write_table(pa.table(cols), folder / "trajectory.parquet")
             (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-            write_scenario(self.sc, folder / "scenario.toml")
+            write_scenario(starting_from(self.sc, {"local": rows[0, 1:1 + 2 * n]}), folder / "scenario.toml")
         return out

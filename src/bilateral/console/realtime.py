@@ -14,11 +14,20 @@ monotonic clock. The web server talks to it only through thread-safe hand-offs:
 
 A loop that falls more than :data:`MAX_BEHIND` behind (a stalled machine) skips ahead instead of
 running to catch up, and counts it.
+
+A tick that raises does not end the thread: the error is written to stderr (its first occurrence
+and then at most once a second), counted (``loop_errors`` in every frame, with ``last_error``, its
+text), the held input is released (a bad drag target is not tried again) and the loop goes on
+with the next tick. :meth:`RealTimeConsole.switch_to` changes the loop (another scenario) between
+two ticks and drops the held input with it: a target of the old task space never reaches the new
+loop.
 """
 
 from __future__ import annotations
 
+import contextlib
 import queue
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -50,6 +59,9 @@ class RealTimeConsole:
         self.input_timeout = input_timeout
         self.paused = False
         self.skips = 0
+        self.loop_errors = 0  # ticks that raised (each reported and recovered from)
+        self.last_error: str | None = None
+        self._error_logged_at = -1e9
         self._lock = threading.Lock()
         self._input: tuple[np.ndarray | None, float, int, float | None] = (None, -1e9, -1, None)
         self._commands: queue.SimpleQueue = queue.SimpleQueue()
@@ -67,6 +79,18 @@ class RealTimeConsole:
         with self._lock:
             point = None if target is None else np.asarray(target, dtype=float)
             self._input = (point, time.monotonic(), input_id, sent)
+
+    def release_input(self) -> None:
+        """Drop the held drag target (the operator force is zero from the next tick)."""
+        with self._lock:
+            _, _, input_id, sent = self._input
+            self._input = (None, time.monotonic(), input_id, sent)
+
+    def switch_to(self, loop: ConsoleLoop) -> None:
+        """Run ``loop`` from the next tick on, with no held input (call on the loop thread, e.g.
+        through :meth:`submit`: a held 2-D target would not fit a 3-D scene)."""
+        self.loop = loop
+        self.release_input()
 
     def submit(self, command: Callable[[ConsoleLoop], Any]) -> Future:
         """Run ``command(loop)`` on the loop thread between two ticks."""
@@ -104,7 +128,8 @@ class RealTimeConsole:
         frame = self.loop.frame()
         frame.update(self.extra)
         frame.update(paused=self.paused, recording=self.loop.recording, input_id=input_id, input_sent=sent,
-                     input_received_at=received, published_at=time.monotonic(), skips=self.skips)
+                     input_received_at=received, published_at=time.monotonic(), skips=self.skips,
+                     loop_errors=self.loop_errors, last_error=self.last_error)
         with self._lock:
             self._frame_seq += 1
             self._frame = frame
@@ -143,10 +168,30 @@ class RealTimeConsole:
                 target, received, input_id, sent = self._input
             if target is not None and now - received > self.input_timeout:
                 target = None  # a page that stopped sending has let go
-            self.loop.tick(target)
-            if self.loop.recording:
-                self.lateness.append(late)
-            ticks += 1
-            if ticks % self.frame_every == 0:
-                self._publish(input_id, received, sent)
+            try:
+                self.loop.tick(target)
+                if self.loop.recording:
+                    self.lateness.append(late)
+                ticks += 1
+                if ticks % self.frame_every == 0:
+                    self._publish(input_id, received, sent)
+            except Exception as exc:  # noqa: BLE001 - reported and recovered from: the loop must not die
+                self._recover(exc)
             deadline += h
+
+    def _recover(self, exc: Exception) -> None:
+        """After a tick raised ``exc``: count it, keep its text for the frames, report it on stderr
+        (the first, then at most once a second), release the held input and publish a frame."""
+        self.loop_errors += 1
+        self.last_error = f"{type(exc).__name__}: {exc}"
+        now = time.monotonic()
+        if self.loop_errors == 1 or now - self._error_logged_at >= 1.0:
+            self._error_logged_at = now
+            print(f"bilateral console: the real-time loop's tick {self.loop.k} failed ({self.last_error}); "
+                  f"input released, the loop goes on ({self.loop_errors} failed tick(s) so far)",
+                  file=sys.stderr, flush=True)
+        self.release_input()
+        with self._lock:
+            _, received, input_id, sent = self._input
+        with contextlib.suppress(Exception):  # a frame that cannot be drawn: the next tick tries again
+            self._publish(input_id, received, sent)

@@ -9,12 +9,21 @@ Security: the app answers only requests that carry the per-launch token (``?toke
 random bytes from :mod:`secrets`, compared in constant time); the WebSocket also checks that its
 ``Origin`` is the page's own (same scheme, host and port as the request); every message from a
 page goes through :func:`bilateral.console.messages.parse_message`, and a message that fails
-closes *that* connection (code 1008) and nothing else. The first page connected is the operator;
-the others are viewers, whose drags and commands are ignored (they are told so) until the
-operator leaves. ``bilateral console`` binds loopback unless told otherwise.
+closes *that* connection (code 1008) and nothing else -- except a drag target of the wrong
+dimension for the scene running (a page a scenario switch overtook), which is refused with an
+error message to that page. The first page connected is the operator; the others are viewers,
+whose drags and commands are ignored (they are told so); when the operator leaves, the viewer
+connected longest becomes the operator and is told so (a ``{"type": "role"}`` message; every
+frame also carries the page's ``role``). ``bilateral console`` binds loopback unless told
+otherwise.
 
-Routes: ``/`` (the page), ``/console.js``, ``/state`` (the newest frame as JSON: for tests and
-scripts), ``/download/NAME`` (a recorded run as a zip), ``/ws``.
+Recordings: a recording that cannot be written (an unwritable ``--record-dir``) is kept in memory,
+the page is told the folder and the reason, and the next ``stop`` tries again (a warning on stderr
+at exit names what was never written).
+
+Routes: ``/`` (the page), ``/console.js`` (the page's script; like every route, with the token),
+``/state`` (the newest frame as JSON: for tests and scripts), ``/download/NAME`` (a recorded run
+as a zip), ``/ws``.
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ import io
 import json
 import secrets
 import sys
+import threading
 import time
 import zipfile
 from dataclasses import asdict, dataclass, field
@@ -40,7 +50,7 @@ from starlette.routing import Route, WebSocketRoute
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from bilateral.console.loop import ConsoleLoop, ConsoleSettings
-from bilateral.console.messages import MessageError, parse_message
+from bilateral.console.messages import MessageError, TargetDimensionError, parse_message
 from bilateral.console.realtime import RealTimeConsole
 from bilateral.writers import _clean
 
@@ -74,6 +84,9 @@ class ConsoleApp:
     token: str = field(default_factory=lambda: secrets.token_urlsafe(32))
     operator: int | None = None  # id of the operator's connection
     recordings: dict = field(default_factory=dict)  # name -> folder
+    #: recordings not written yet (the folder could not be written): (rows, lateness, loop), oldest first
+    unsaved: list = field(default_factory=list)
+    connected: list = field(default_factory=list)  # ids of the open connections, oldest first
     _next_id: int = 0
 
     def check_token(self, given: str | None) -> bool:
@@ -81,15 +94,23 @@ class ConsoleApp:
 
     def new_connection(self) -> tuple[int, str]:
         self._next_id += 1
+        self.connected.append(self._next_id)
         role = "operator" if self.operator is None else "viewer"
         if role == "operator":
             self.operator = self._next_id
         return self._next_id, role
 
+    def role_of(self, cid: int) -> str:
+        return "operator" if self.operator == cid else "viewer"
+
     def drop_connection(self, cid: int) -> None:
+        """Forget connection ``cid``; if it was the operator's, the force is released and the
+        oldest remaining connection, if any, becomes the operator."""
+        if cid in self.connected:
+            self.connected.remove(cid)
         if self.operator == cid:
-            self.operator = None
             self.console.set_input(None, -1)  # the operator left: no force
+            self.operator = self.connected[0] if self.connected else None
 
     def refresh_verdict(self) -> None:
         self.console.extra["verdict"] = _verdict(self.console.loop.sc)
@@ -106,8 +127,8 @@ def _same_origin(websocket: WebSocket) -> bool:
     return parts.scheme in ("http", "https") and parts.netloc == host
 
 
-async def _run_command(app: ConsoleApp, message) -> dict | None:
-    """Carry out a validated command on the loop thread; returns a reply for the page, if any."""
+async def _run_command(app: ConsoleApp, message) -> list[dict]:
+    """Carry out a validated command on the loop thread; returns the replies for the page."""
     console = app.console
     kind, f = message.type, message.fields
     if kind == "pause":
@@ -118,7 +139,7 @@ async def _run_command(app: ConsoleApp, message) -> dict | None:
         try:
             await asyncio.wrap_future(console.submit(lambda loop: loop.reset()))
         except ValueError as exc:
-            return {"type": "error", "text": str(exc)}
+            return [{"type": "error", "text": str(exc)}]
     elif kind == "settings":
         def apply(loop: ConsoleLoop):
             if loop.recording:
@@ -128,13 +149,13 @@ async def _run_command(app: ConsoleApp, message) -> dict | None:
         try:
             await asyncio.wrap_future(console.submit(apply))
         except ValueError as exc:
-            return {"type": "error", "text": str(exc)}
+            return [{"type": "error", "text": str(exc)}]
         app.refresh_verdict()
     elif kind == "scenario":
         sc = app.scenarios[f["name"]]
         current = console.loop
         if current.recording:
-            return {"type": "error", "text": "stop recording before choosing another scenario"}
+            return [{"type": "error", "text": "stop recording before choosing another scenario"}]
 
         def build() -> ConsoleLoop:  # models, plans and compiled code loaded here, off the real-time thread
             fresh = ConsoleLoop(sc, current.rate, current.coupling)
@@ -145,11 +166,11 @@ async def _run_command(app: ConsoleApp, message) -> dict | None:
         def switch(loop: ConsoleLoop):
             if loop.recording:
                 raise ValueError("stop recording before choosing another scenario")
-            console.loop = fresh
+            console.switch_to(fresh)  # the held drag (the old scene's task space) dropped with it
         try:
             await asyncio.wrap_future(console.submit(switch))
         except ValueError as exc:
-            return {"type": "error", "text": str(exc)}
+            return [{"type": "error", "text": str(exc)}]
         app.refresh_verdict()
     elif kind == "record":
         if f["action"] == "start":
@@ -159,31 +180,55 @@ async def _run_command(app: ConsoleApp, message) -> dict | None:
             await asyncio.wrap_future(console.submit(start))
         else:
             rows = await asyncio.wrap_future(console.submit(lambda loop: loop.stop_recording()))
-            if rows is None:
-                return {"type": "error", "text": "nothing recorded"}
-            name = time.strftime("console-%Y%m%d-%H%M%S") + f"-{len(app.recordings) + 1}"
-            folder = app.record_dir / name
-            loop, lateness = console.loop, np.array(console.lateness)
+            if rows is not None:
+                app.unsaved.append((rows, np.array(console.lateness), console.loop))
+            if not app.unsaved:
+                return [{"type": "error", "text": "nothing recorded"}]
+            return await _write_unsaved(app)
+    return []
+
+
+async def _write_unsaved(app: ConsoleApp) -> list[dict]:
+    """Write the recordings not written yet, oldest first, until one fails: a reply per written
+    recording, and for the one that failed an error naming its folder and the reason (it and
+    the later ones stay in ``app.unsaved`` for the next ``stop``)."""
+    replies: list[dict] = []
+    while app.unsaved:
+        rows, lateness, loop = app.unsaved[0]
+        name = time.strftime("console-%Y%m%d-%H%M%S") + f"-{len(app.recordings) + 1}"
+        folder = app.record_dir / name
+        try:
             await asyncio.to_thread(loop.record_to, rows, folder, lateness)  # off the event loop and the loop thread
-            app.recordings[name] = folder
-            return {"type": "recorded", "name": name, "ticks": int(rows.shape[0]), "folder": str(folder)}
-    return None
+        except Exception as exc:  # noqa: BLE001 - an unwritable folder must not lose the rows or the connection
+            ticks = sum(int(r.shape[0]) for r, _, _ in app.unsaved)
+            replies.append({"type": "error", "folder": str(folder),
+                            "text": f"could not write the recording to {folder}: {type(exc).__name__}: {exc}; "
+                                    f"its {ticks} recorded ticks are kept and written at the next stop"})
+            break
+        app.unsaved.pop(0)
+        app.recordings[name] = folder
+        replies.append({"type": "recorded", "name": name, "ticks": int(rows.shape[0]), "folder": str(folder)})
+    return replies
 
 
-async def _sender(websocket: WebSocket, app: ConsoleApp, cid: int) -> None:
+async def _sender(websocket: WebSocket, app: ConsoleApp, cid: int, role: str) -> None:
     """Send the newest frame to one page at most ``SEND_RATE`` times a second; a slow page gets
     fewer frames (the newest each time), and the loop never waits for it. The newest frame is
-    looked for every :data:`POLL` seconds, so a frame leaves within ~2 ms of its publication."""
+    looked for every :data:`POLL` seconds, so a frame leaves within ~2 ms of its publication.
+    A change of the page's ``role`` (a viewer promoted when the operator leaves) is sent as a
+    ``{"type": "role", "role": ...}`` message first."""
     last = -1
     period = 1.0 / SEND_RATE
     sent_at = -1.0
     try:
         while True:
+            if (now_role := app.role_of(cid)) != role:
+                role = now_role
+                await websocket.send_text(json.dumps({"type": "role", "role": role}))
             seq, frame = app.console.latest_frame()
             if frame is not None and seq != last and time.monotonic() - sent_at >= 0.9 * period:
                 last = seq
                 sent_at = time.monotonic()
-                role = "operator" if app.operator == cid else "viewer"
                 # non-finite numbers become null: the page's JSON.parse takes no NaN
                 await websocket.send_text(json.dumps(_clean(frame | {"type": "frame", "role": role}), allow_nan=False))
             await asyncio.sleep(POLL)
@@ -194,6 +239,9 @@ async def _sender(websocket: WebSocket, app: ConsoleApp, cid: int) -> None:
 def make_app(app: ConsoleApp) -> Starlette:
     """The Starlette application serving ``app``."""
     page = resources.files("bilateral.console").joinpath("static/console.html").read_text(encoding="utf-8")
+    # the script is served with the token like every route: the page loads it with its own (a
+    # token_urlsafe string, nothing to escape); the CSP's script source 'self' matches any query
+    page = page.replace("/console.js?token=TOKEN", f"/console.js?token={app.token}")
     script = resources.files("bilateral.console").joinpath("static/console.js").read_text(encoding="utf-8")
     names = tuple(app.scenarios)
 
@@ -205,6 +253,8 @@ def make_app(app: ConsoleApp) -> Starlette:
                                            "Content-Security-Policy": policy})
 
     async def js(request: Request) -> Response:
+        if not app.check_token(request.query_params.get("token")):
+            return PlainTextResponse("forbidden", status_code=403)
         return Response(script, media_type="application/javascript", headers={"Cache-Control": "no-store"})
 
     async def state(request: Request) -> Response:
@@ -235,13 +285,20 @@ def make_app(app: ConsoleApp) -> Starlette:
             return
         await websocket.accept()
         cid, role = app.new_connection()
-        await websocket.send_text(json.dumps({"type": "hello", "role": role, "scenarios": list(names)}))
-        sender = asyncio.create_task(_sender(websocket, app, cid))
+        try:
+            await websocket.send_text(json.dumps({"type": "hello", "role": role, "scenarios": list(names)}))
+        except (WebSocketDisconnect, RuntimeError):
+            app.drop_connection(cid)
+            return
+        sender = asyncio.create_task(_sender(websocket, app, cid, role))
         try:
             while True:
                 text = await websocket.receive_text()
                 try:
-                    message = parse_message(text, names)
+                    message = parse_message(text, names, app.console.loop.sc.task_dim)
+                except TargetDimensionError as exc:  # stale, not hostile: that page is told, nothing acts
+                    await websocket.send_text(json.dumps({"type": "error", "text": str(exc)}))
+                    continue
                 except MessageError as exc:
                     await websocket.close(code=1008, reason=str(exc)[:120])
                     return
@@ -252,8 +309,7 @@ def make_app(app: ConsoleApp) -> Starlette:
                 if message.type == "drag":
                     app.console.set_input(message.fields["target"], message.fields["id"], message.fields.get("sent"))
                     continue
-                reply = await _run_command(app, message)
-                if reply is not None:
+                for reply in await _run_command(app, message):
                     await websocket.send_text(json.dumps(reply))
         except (WebSocketDisconnect, RuntimeError):
             pass
@@ -308,24 +364,46 @@ def build_console(sc, rate: float = 1000.0, record_dir: Path | str = "console-ru
     return app
 
 
+def _call_when_listening(server, ready, poll: float = 0.005) -> threading.Thread:
+    """A thread that calls ``ready(server)`` once ``server`` (a ``uvicorn.Server``) listens
+    (``server.started``: uvicorn sets it after binding its sockets); never if the server stops
+    first."""
+    def watch() -> None:
+        while not server.started:
+            if server.should_exit:
+                return
+            time.sleep(poll)
+        ready(server)
+
+    thread = threading.Thread(target=watch, name="bilateral-console-ready", daemon=True)
+    thread.start()
+    return thread
+
+
 def serve(app: ConsoleApp, host: str, port: int, ready=None) -> None:
     """Run the real-time loop and the web server until interrupted (or ``ready``'s server stops);
-    ``ready(server)``, if given, is called with the ``uvicorn.Server`` once it is built."""
+    ``ready(server)``, if given, is called with the ``uvicorn.Server`` once it listens (so a URL
+    printed there opens at once), from a thread of its own."""
     import uvicorn
 
     config = uvicorn.Config(make_app(app), host=host, port=port, log_level="warning", ws_max_size=65536,
                             ws_ping_interval=None, lifespan="off")
     server = uvicorn.Server(config)
-    if ready is not None:
-        ready(server)
     previous = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL)
     app.console.start()
+    watcher = None if ready is None else _call_when_listening(server, ready)
     try:
         server.run()
     finally:
+        if watcher is not None:
+            server.should_exit = True  # a server that never listened: the watcher gives up
+            watcher.join(timeout=1.0)
         app.console.stop()
         sys.setswitchinterval(previous)
         close = getattr(app.console.loop, "close", None)
         if close is not None:
             close()
+        for rows, _, _ in app.unsaved:
+            print(f"bilateral console: warning: a recording of {rows.shape[0]} ticks was never written "
+                  f"(could not write to {app.record_dir})", file=sys.stderr)

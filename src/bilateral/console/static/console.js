@@ -42,6 +42,17 @@
     view.cx = scene.width / 2; view.cy = scene.height * (view.dim === 3 ? 0.75 : 0.55);
   }
 
+  // the largest value a gain slider may take (the server's message ranges)
+  const SLIDER_LIMIT = { delay_offset: 1, delay_amplitude: 1, phi: 200, sigma_local: 1000, sigma_remote: 1000 };
+  // a slider's value as shown: up to 6 significant digits, never rounded to a step
+  const fmt = v => String(+(+v).toPrecision(6));
+  function setRole(r) {
+    if (r === role && body.dataset.role === r) return;
+    role = r; body.dataset.role = r;
+    document.getElementById("role").textContent = r === "operator" ? "you drive the local robot" : "viewer";
+    if (r !== "operator" && dragging) { dragging = false; target = null; anchor = null; }
+  }
+
   function send(obj) { if (ws && ws.readyState === 1) ws.send(JSON.stringify(obj)); }
 
   function connect() {
@@ -55,14 +66,19 @@
     ws.onmessage = (ev) => {
       const m = JSON.parse(ev.data);
       if (m.type === "hello") {
-        role = m.role; body.dataset.role = role;
-        document.getElementById("role").textContent = role === "operator" ? "you drive the local robot" : "viewer";
+        setRole(m.role);
         const sel = document.getElementById("scenario");
         sel.innerHTML = "";
         for (const n of m.scenarios) { const o = document.createElement("option"); o.value = n; o.textContent = n; sel.appendChild(o); }
+      } else if (m.type === "role") { // the operator left and this page now drives
+        setRole(m.role);
       } else if (m.type === "frame") {
-        if (!frame || m.t < frame.t || (m.dim || 2) !== view.dim) { history.length = 0; fitView(m); }
-        frame = m; role = m.role; body.dataset.role = role;
+        if (!frame || m.t < frame.t || (m.dim || 2) !== view.dim) {
+          // another scene (or its dimension): a drag of the old one is let go
+          if (frame && (m.dim || 2) !== view.dim && dragging) { dragging = false; target = null; anchor = null; sendDrag(true); }
+          history.length = 0; fitView(m);
+        }
+        frame = m; setRole(m.role);
         const now = performance.now();
         if (m.input_id !== stats.lastEcho && m.input_sent !== null && m.input_id > 0) {
           stats.lastEcho = m.input_id; stats.rtts.push(now - m.input_sent); if (stats.rtts.length > 2000) stats.rtts.shift();
@@ -114,14 +130,20 @@
         if (el.dataset.pending && (Math.abs(m.settings[k] - el.value) < 1e-9 || performance.now() - el.dataset.pending > 3000)) {
           delete el.dataset.pending;
         }
-        if (document.activeElement !== el && !el.dataset.pending) el.value = m.settings[k];
-        el.nextElementSibling.textContent = (+el.value).toFixed(3);
+        if (document.activeElement !== el && !el.dataset.pending) {
+          if (+el.max < m.settings[k]) el.max = String(Math.min(2 * m.settings[k], SLIDER_LIMIT[k]));
+          el.value = m.settings[k];
+        }
+        el.nextElementSibling.textContent = fmt(el.value);
       }
     }
     document.getElementById("clock").textContent = `t = ${m.t.toFixed(2)} s` + (m.paused ? " (paused)" : "")
       + (m.recording ? " recording" : "");
     const warn = document.getElementById("warnings");
-    warn.textContent = (m.warnings || []).join(" | "); body.dataset.warnings = (m.warnings || []).length;
+    const notes = (m.warnings || []).slice();
+    if (m.loop_errors) notes.push(`the loop recovered from ${m.loop_errors} failed tick(s), last: ${m.last_error}`);
+    warn.textContent = notes.join(" | "); body.dataset.warnings = (m.warnings || []).length;
+    body.dataset.loopErrors = m.loop_errors || 0;
     document.getElementById("record").textContent = m.recording ? "stop recording" : "record";
   }
 
@@ -252,7 +274,7 @@
   for (const k of ["delay_offset", "delay_amplitude", "phi", "sigma_local", "sigma_remote"]) {
     const el = document.getElementById(k);
     el.addEventListener("input", () => {
-      el.dataset.pending = String(performance.now()); el.nextElementSibling.textContent = (+el.value).toFixed(3);
+      el.dataset.pending = String(performance.now()); el.nextElementSibling.textContent = fmt(el.value);
       clearTimeout(settingsTimer);
       settingsTimer = setTimeout(sendSettings, 120);
     });
