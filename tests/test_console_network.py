@@ -12,15 +12,34 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from bilateral.console.network import NetworkedConsoleLoop
-from bilateral.console.realtime import RealTimeConsole
+from bilateral.console.realtime import MAX_BEHIND, RealTimeConsole
+from bilateral.live.netem import free_udp_ports
 from bilateral.live.node import NodeConfig
-from bilateral.live.packets import read_key
+from bilateral.live.packets import keygen, read_key
 from bilateral.scenario import load_scenario
+from udp_ports import wait_until_bound
 
 
-def test_a_person_at_the_console_drives_a_remote_node_over_the_emulated_network(link, tmp_path):
-    local_port, remote_port, relay_l, relay_r, key, _ = link
+def test_a_person_at_the_console_drives_a_remote_node_over_the_emulated_network(tmp_path):
+    # the emulator in a process of its own, as the README runs it: in this process its thread
+    # would share the interpreter with the console's real-time thread
+    local_port, remote_port, relay_l, relay_r = free_udp_ports(4)
+    key = keygen(tmp_path / "link.key")
     sc = load_scenario("paper-s1")
+    code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
+    relay = subprocess.Popen([sys.executable, "-c", code, "netem", "paper-s1", "--local", f"127.0.0.1:{local_port}",
+                              "--remote", f"127.0.0.1:{remote_port}", "--bind-local", f"127.0.0.1:{relay_l}",
+                              "--bind-remote", f"127.0.0.1:{relay_r}", "--duration", "300"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_until_bound(relay_r)
+        _drive(sc, local_port, remote_port, relay_l, relay_r, key, tmp_path)
+    finally:
+        relay.terminate()
+        relay.communicate()
+
+
+def _drive(sc, local_port, remote_port, relay_l, relay_r, key, tmp_path):
     cfg = NodeConfig("local", ("127.0.0.1", local_port), ("127.0.0.1", relay_l), read_key(key),
                      tmp_path / "console", 1000.0, handshake_timeout=120.0)
     loop = NetworkedConsoleLoop(sc, cfg)  # its compiled code built (and cached) before the node starts
@@ -58,8 +77,11 @@ def test_a_person_at_the_console_drives_a_remote_node_over_the_emulated_network(
     # the console saw the link up and packets aged by the emulated delay (0 .. 0.2 s, plus a tick or two)
     assert np.mean([f["network"]["link_up"] for f in frames[20:]]) > 0.9
     ages = np.array([f["delays"][1] for f in frames[20:]])
-    # 0.2 s at most plus a few ticks for 99 % of the frames; the max allows a stall of a loaded machine
-    assert np.all(ages > 0.0) and np.quantile(ages, 0.99) < 0.25 and ages.max() < 0.5
+    # the profile's 0.1 + 0.1 sin t plus a tick or two for the typical frame; the console's loop
+    # may run up to MAX_BEHIND late on a loaded machine before it skips ahead, which the age
+    # measured at its tick includes: the p99 and the max allow that
+    assert np.all(ages > 0.0) and np.median(ages) < 0.2 + 0.01
+    assert np.quantile(ages, 0.99) < 0.2 + MAX_BEHIND + 0.02 and ages.max() < 0.5
     assert max(f["operator_force"][0] for f in frames) > 0.5
     # the remote robot, in the other process, moved with the local one
     table = pq.read_table(tmp_path / "remote" / "trajectory.parquet")

@@ -323,7 +323,7 @@ def _cmd_console(args) -> int:
         return EXIT_USAGE
     from bilateral.live.link import BindError, LinkError
     from bilateral.live.netem import parse_address
-    from bilateral.live.preflight import TickRateError
+    from bilateral.live.preflight import TickRateError, check_tick_rate
     from bilateral.scenario import ScenarioError
 
     try:
@@ -342,6 +342,11 @@ def _cmd_console(args) -> int:
         print(f"bilateral console: --rate {args.rate!r}: expected ticks per second in [50, 10000]", file=sys.stderr)
         return EXIT_USAGE
     sc = _load(args.scenario)
+    try:
+        check_tick_rate(sc, args.rate)  # refused where the held damping diverges; the page shows the ringing warning
+    except TickRateError as exc:
+        print(f"bilateral console: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     network = None
     given = [args.peer, args.key, args.udp_bind]
     if any(given):

@@ -4,9 +4,11 @@ directly).
 
 :class:`NetworkedConsoleLoop` is a :class:`~bilateral.console.loop.ConsoleLoop` whose remote half
 is the network: it plays the local node's part of the live protocol (:mod:`bilateral.live.node`:
-the ``hello``/``ready``/``start`` handshake, a common start on the monotonic clock, the newest
-valid packet per tick, the watchdog that drops the coordination force after ``link_timeout``
-without one, its own position sent every tick, ``bye`` at the end). The page then shows the
+the fresh handshake of :mod:`bilateral.live.handshake` with the scenario's digest and the rate,
+a common start on the monotonic clock, the newest valid packet per tick and the watchdog of
+:class:`bilateral.live.link.PeerLink`, which drops the coordination force after ``link_timeout``
+without a packet or when the newest is older than the certified delay, its own position sent
+every tick, ``bye`` at the end). The page then shows the
 remote robot as it arrives (its position, from the packets, with their age) -- its joints and
 torques live in the other process, which records them itself -- and the delay is the network's,
 so the delay sliders do nothing; ``phi`` and ``sigma_local`` still apply to this side.
@@ -14,14 +16,16 @@ so the delay sliders do nothing; ``phi`` and ``sigma_local`` still apply to this
 
 from __future__ import annotations
 
-import secrets
 import time
 
 import numpy as np
 
 from bilateral.console.loop import ConsoleLoop, ConsoleSettings, VirtualCoupling, console_scenario, starting_from
 from bilateral.live import packets as pk
-from bilateral.live.node import NodeConfig, NodeLink, handshake
+from bilateral.live.handshake import handshake
+from bilateral.live.link import PeerLink
+from bilateral.live.node import NodeConfig, incoming_delay
+from bilateral.live.preflight import check_tick_rate
 from bilateral.live.side import Side
 from bilateral.scenario import Scenario
 
@@ -48,8 +52,9 @@ class NetworkedConsoleLoop(ConsoleLoop):
             from bilateral.scenario import ScenarioError
 
             raise ScenarioError(f"task_axes = {list(sc.task_axes)}: a live pair runs a planar task space (x, y)")
+        check_tick_rate(sc, cfg.rate)  # as a node does, before it moves
         self.cfg = cfg
-        self.link: NodeLink | None = None
+        self.link: PeerLink | None = None
         self.t_start: float | None = None
         super().__init__(sc, cfg.rate, coupling)
 
@@ -64,23 +69,40 @@ class NetworkedConsoleLoop(ConsoleLoop):
         self.target = None
         # until the first packet the peer holds its initial position (as a node does)
         self.peer_start = Side(self.sc, "remote", self.rate).robot.X.copy()
-        self.newest: pk.Packet | None = None
-        self.last_valid = 0.0
         self.link_up = False
-        self.peer_gone = False
-        self.trips = 0
         self.peer_age = float("nan")
         self.delays = (float("nan"), float("nan"))
         self.last_peers = (self.peer_start, self.local.robot.X.copy())
         self._record = None
 
+    @property
+    def newest(self) -> pk.Packet | None:
+        """The newest valid packet from the remote node (None: none yet)."""
+        return None if self.link is None else self.link.newest
+
+    @property
+    def peer_gone(self) -> bool:
+        return self.link is not None and self.link.peer_gone
+
+    @property
+    def trips(self) -> int:
+        return 0 if self.link is None else self.link.trips
+
     def connect(self) -> float:
         """The handshake with the remote node; returns the common start time on the monotonic
-        clock [s] (TimeoutError if the node does not answer within ``handshake_timeout``)."""
-        self.link = NodeLink(self.cfg, secrets.token_bytes(16))
-        self.t_start = handshake(self.link, self.cfg)
+        clock [s] (:class:`bilateral.live.link.LinkError` if the node does not answer within
+        ``handshake_timeout``, answers under another key, or runs another scenario or rate)."""
+        self.link = PeerLink(self.cfg.link_settings(self.original))
+        try:
+            started = handshake(self.link, self.original, self.rate, self.cfg.handshake_timeout)
+        except BaseException:
+            self.link.close()
+            self.link = None
+            raise
         # the watchdog waits for the longest delay before the first packet is due
-        self.last_valid = self.t_start + self.sc.backward.bounds(self.sc.duration).maximum
+        self.link.begin(started.run_id, started.hello_id, started.start,
+                        started.start + incoming_delay(self.original, "local"))
+        self.t_start = started.start
         return self.t_start
 
     def close(self) -> None:
@@ -88,7 +110,7 @@ class NetworkedConsoleLoop(ConsoleLoop):
         if self.link is not None:
             for _ in range(3):
                 self.link.send(pk.BYE, self.local.t)
-            self.link.sock.close()
+            self.link.close()
 
     def apply(self, settings: ConsoleSettings) -> Scenario:
         """``phi`` and ``sigma_local`` for this side (the largest entries: the scenario's per-axis
@@ -107,19 +129,12 @@ class NetworkedConsoleLoop(ConsoleLoop):
     def tick(self, target=None) -> None:
         if self.link is None or self.t_start is None:
             raise RuntimeError("connect() first: the handshake with the remote node")
+        link = self.link
         now = time.monotonic()
-        for p in self.link.pending():
-            if p.kind == pk.DATA and (self.newest is None or p.seq > self.newest.seq):
-                self.newest = p
-                self.last_valid = now
-            elif p.kind == pk.BYE:
-                self.peer_gone = True
-        ok = now - self.last_valid <= self.cfg.link_timeout
-        if self.link_up and not ok:
-            self.trips += 1
+        ok = link.poll(now)
         self.link_up = ok
-        peer = None if not ok else (self.peer_start if self.newest is None else np.array(self.newest.X))
-        self.peer_age = (now - self.t_start) - self.newest.send_time if self.newest is not None else float("nan")
+        peer = link.peer_position(self.peer_start)
+        self.peer_age = link.age
         self.delays = (float("nan"), self.peer_age)
         L = self.local.robot
         self.target = None if target is None else np.asarray(target, dtype=float)
@@ -131,8 +146,10 @@ class NetworkedConsoleLoop(ConsoleLoop):
                                           *(peer if peer is not None else (np.nan, np.nan)), *F, self.peer_age,
                                           1.0 if ok else 0.0]))
         self.last_peers = (peer, L.X.copy())
-        self.local.step(peer, None if self.newest is None else self.newest.energy_in)
-        self.link.send(pk.DATA, self.local.t, self.local.robot.X, self.local.robot.Xdot, self.local.energy_in)
+        self.local.step(peer, link.peer_energy())
+        # stamped with the time since the start it leaves at: the console's loop skips ticks when the
+        # machine stalls, so its simulated time may lag, and the peer measures the age from this stamp
+        link.send(pk.DATA, now - self.t_start, self.local.robot.X, self.local.robot.Xdot, self.local.energy_in)
         self.k += 1
 
     # -- what the page shows ----------------------------------------------------------
