@@ -8,6 +8,7 @@ import socket
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from bilateral.live import packets as pk
@@ -208,3 +209,41 @@ def test_binding_a_used_port_or_an_unknown_host_is_a_link_error():
             PeerLink(LinkSettings("local", ("no-such-host.invalid", 9001), (HOST, 9), KEY))
     finally:
         used.close()
+
+
+def test_one_emulator_serves_consecutive_runs_alike(sc):
+    """The README's emulator runs until Ctrl-C: pairs started one after the other through it get
+    the same delays; the second run's packets are neither held behind the first's nor early."""
+    from bilateral.channel import ConstantDelay
+    from bilateral.live.netem import LinkModel, UdpRelay
+
+    lp, rp = free_udp_ports(2)
+    relay = UdpRelay((HOST, lp), (HOST, rp), (HOST, 0), (HOST, 0), LinkModel(delay=ConstantDelay(0.03)),
+                     LinkModel(delay=ConstantDelay(0.03))).start()
+    to_remote, to_local = relay.addresses
+    try:
+        for run in range(2):
+            local = PeerLink(LinkSettings("local", (HOST, lp), to_remote, KEY, max_age=1.0))
+            remote = PeerLink(LinkSettings("remote", (HOST, rp), to_local, KEY, max_age=1.0))
+            try:
+                t, out = _in_thread(handshake, remote, sc, 1000.0, 10.0)
+                started = handshake(local, sc, 1000.0, 10.0)
+                t.join(10)
+                theirs = out["value"]
+                local.begin(started.run_id, started.hello_id, started.start, started.start)
+                remote.begin(theirs.run_id, theirs.hello_id, theirs.start, theirs.start)
+                ages = []
+                for k in range(300):  # 0.3 s of a 1 kHz stream, local -> remote
+                    target = started.start + k * 1e-3
+                    while time.monotonic() < target:
+                        time.sleep(2e-4)
+                    local.send(pk.DATA, k * 1e-3, (0.5, 0.5), (0.0, 0.0))
+                    if remote.poll(time.monotonic()) and remote.newest is not None:
+                        ages.append(remote.age)
+                assert remote.rx.counts["accepted"] > 250, (run, remote.rx.counts)
+                assert 0.03 - 1e-3 < np.median(ages) < 0.03 + 0.01, run
+            finally:
+                local.close()
+                remote.close()
+    finally:
+        relay.stop()

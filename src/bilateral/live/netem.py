@@ -112,6 +112,10 @@ class LinkEmulator:
         self._last = -math.inf  # the latest arrival of an in-order packet [s]
         self.counts: Counter[str] = Counter()
 
+    def restart_order(self) -> None:
+        """Start a new FIFO (a new run through the same link: its send times start again)."""
+        self._last = -math.inf
+
     def _jitter(self) -> float:
         m = self.model
         extra = self._rng.gamma(m.jitter_shape, m.jitter_scale) if m.jitter_shape > 0 and m.jitter_scale > 0 else 0.0
@@ -220,16 +224,21 @@ class UdpRelay:
             sent = struct.unpack_from("!d", data, SEND_TIME_OFFSET)[0]
             kind = data[7]
             if kind == START and math.isfinite(sent) and abs(sent - self.t0 - now) < 60.0:
-                self._common_start = sent - self.t0
-            if math.isfinite(sent):
-                clock = origin = sent
-                in_order = kind in (DATA, BYE)
-                if kind == DATA and self._common_start is not None:
-                    origin = self._common_start + sent
-                    if not -1.0 < now - origin < 60.0:  # not this run's clock: time it by its arrival
-                        origin = now
-                else:
-                    origin = now
+                start = sent - self.t0
+                if self._common_start is None or abs(start - self._common_start) > 1e-6:
+                    # a new run through this relay: its send times start again from 0
+                    self._common_start = start
+                    self.forward.restart_order()
+                    self.backward.restart_order()
+            if kind in (DATA, BYE) and math.isfinite(sent):
+                clock = sent
+                if self._common_start is None:
+                    in_order = True  # no start seen: the delay counts from the arrival
+                elif -1.0 < now - (self._common_start + sent) < 60.0:
+                    origin, in_order = self._common_start + sent, True
+                # else: a packet of an earlier run (its send time on another start): timed by its arrival
+            elif math.isfinite(sent):
+                clock = sent
         for at in link.deliveries(clock, in_order):
             heapq.heappush(self._queue, (max(now, origin + (at - clock)), self._order, out, dest, data))
             self._order += 1
