@@ -72,7 +72,7 @@ def controller_variant(sc: Scenario, name: str) -> Scenario:
             (``SubtaskSpec("none")``).
         ``"wave"``
             Wave variables (:mod:`bilateral.controllers.baselines`) with the scenario file's
-            defaults (``b = 2`` N s/m, remote PD 20 N/m and 2 N s/m, drift correction 1 1/s) and
+            defaults (``b = 2`` N s/m, remote PD 20 N/m and 2 N s/m, no drift correction: passive) and
             the ``sqrt(1 - d')`` scaling, or none over a packet ``network`` channel.
         ``"tdpa"``
             The time-domain passivity approach around the P+D coupling ``K_p e`` with the
