@@ -119,3 +119,14 @@ def test_a_state_that_stops_being_finite_stops_the_node_as_diverged(sc, tmp_path
     assert summary["status"] == "diverged" and "stopped being finite at t = 0.3 s" in summary["message"]
     cols = _table(tmp_path / "local")
     assert len(cols["t"]) == 301 and np.isnan(cols["q1"][-1]) and np.all(np.isfinite(cols["q1"][:-1]))
+
+
+def test_a_node_leaves_the_garbage_collector_as_it_found_it(sc, tmp_path):
+    import gc
+
+    lp, rp, cfg = _run_local(sc, tmp_path, 0.2)
+    thread = _peer(sc, lp, rp, lambda link, start: time.sleep(0.1))
+    assert gc.get_freeze_count() == 0 and gc.isenabled()
+    run_node(sc, cfg)
+    thread.join(10)
+    assert gc.get_freeze_count() == 0 and gc.isenabled()

@@ -142,14 +142,20 @@ def run_node(sc, cfg: NodeConfig) -> dict:
         started = handshake(link, sc, cfg.rate, cfg.handshake_timeout, lambda: stop["now"])
         link.begin(started.run_id, started.hello_id, started.start, started.start + incoming_delay(sc, cfg.which))
         # no garbage collection inside the real-time loop (a full collection of the loaded
-        # modules stalls a tick by tens of ms); the loop allocates little and it runs after
-        gc.freeze()
+        # modules stalls a tick by tens of ms); the loop allocates little and it runs after.
+        # The collector is left as found: enabled or not, a caller's frozen objects frozen
+        was_enabled, froze = gc.isenabled(), gc.get_freeze_count() == 0
+        if froze:
+            gc.freeze()
         gc.disable()
         scheduling = request_realtime(cfg.realtime)
         try:
             rows, columns, status, message = _loop(side, link, cfg, started.start, stop, peer_start)
         finally:
-            gc.enable()
+            if was_enabled:
+                gc.enable()
+            if froze:
+                gc.unfreeze()
             release_realtime(scheduling)
         summary = _write(sc, cfg, columns, rows, link, 1.0 / cfg.rate, status, message, warnings_)
         summary["scheduling"] = scheduling[0]
