@@ -31,6 +31,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from bilateral.controllers import controller
 from bilateral.scenario import Scenario, SubtaskSpec
 from bilateral.shaping import LINEAR
 from bilateral.sim.run import RunResult
@@ -94,12 +95,14 @@ def controller_variant(sc: Scenario, name: str) -> Scenario:
     ValueError
         If ``name`` is not one of :data:`CONTROLLER_VARIANTS` (the message names it and
         lists them), or needs the gain ``phi`` of an nP+D or P+D scenario that ``sc`` (a baseline
-        scheme's) does not have.
+        scheme's) does not have; :class:`bilateral.controllers.UnknownControllerError` (a
+        ``ValueError``) if ``sc``'s controller kind is not a known one.
     """
     if name not in CONTROLLER_VARIANTS:
         raise ValueError(f"unknown controller variant {name!r}; expected one of "
                          f"{', '.join(repr(v) for v in CONTROLLER_VARIANTS)}")
     c = sc.controller
+    controller(c.kind)  # an unknown kind (dataclasses.replace) is refused by name
     if c.kind not in ("npd", "pd") and name in ("npd", "pd", "npd-nosubtask", "tdpa"):
         raise ValueError(f"controller.kind = {c.kind!r}: the {name!r} variant takes its gain phi from an \"npd\" or "
                          f"\"pd\" scenario, and a {c.kind!r} controller has none; compare from the scenario with "

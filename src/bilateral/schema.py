@@ -56,6 +56,7 @@ from bilateral.live import netem
 from bilateral.shaping import LINEAR
 
 __all__ = [
+    "SOLVER_METHODS",
     "TASK_AXES",
     "Context",
     "Field",
@@ -598,7 +599,13 @@ class TableSchema:
     kind_attr: str | None = None
 
     def kind(self, name: str | None) -> Kind:
-        return next(k for k in self.kinds if k.name == name)
+        """The kind called ``name``; :class:`ScenarioError` naming it and the known kinds if none
+        is (an object built around the parser, e.g. with ``dataclasses.replace``)."""
+        for k in self.kinds:
+            if k.name == name:
+                return k
+        fail(f"{self.where.split(',')[0]}.{self.kind_key}", name, f"one of {', '.join(self.kind_names)} ({self.title})")
+
 
     @property
     def kind_names(self) -> tuple[str, ...]:
@@ -850,6 +857,11 @@ def _scenario_class(name: str):
         return getattr(scenario, name)(**values)
 
     return build
+
+
+#: ``solver.method``: the integration methods (:mod:`bilateral.sim.rosenbrock`, the RK4 kernel).
+SOLVER_METHODS = {"auto": "adaptive Rosenbrock-W ROS34PW2 (order 3), steps set by rtol/atol",
+                  "rk4": "classical 4th-order Runge-Kutta, fixed step solver.step"}
 
 
 def _dump_method(solver: Any, ctx: Context) -> str | None:
@@ -1115,8 +1127,7 @@ _declare(
               default_text="chosen per scenario", check=_not_after_duration("step")),
         Field("record_every", Number(lo=0.0, lo_open=True, unit="s"), "output sample interval, <= duration",
               default=0.01, check=_not_after_duration("record_every")),
-        Field("method", Choice({"auto": "adaptive Rosenbrock-W ROS34PW2 (order 3), steps set by rtol/atol",
-                                "rk4": "classical 4th-order Runge-Kutta, fixed step solver.step"}),
+        Field("method", Choice(SOLVER_METHODS),
               "integration method", default=None, default_text='"auto" ("rk4" when solver.step is set)',
               dump=_dump_method),
         Field("rtol", Number(lo=0.0, lo_open=True, hi=0.1), "relative tolerance of the adaptive method",

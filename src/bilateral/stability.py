@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from bilateral.controllers import UnknownControllerError, controller
 from bilateral.robots.model_bounds import BOUND_KINDS, model_bounds
 from bilateral.scenario import ControllerSpec, Scenario
 from bilateral.shaping import shaping_bound
@@ -190,8 +191,15 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: s
     bounds : {"proven", "sampled"}
         How a URDF robot's model bounds are obtained: proven over its joint limits (default) or
         sampled (faster; the verdict then says it is not a proof).
+
+    Raises
+    ------
+    bilateral.controllers.UnknownControllerError
+        If the controller's kind is not a known one (a scenario built with
+        ``dataclasses.replace``): it is never certified as another kind.
     """
     c = sc.controller
+    controller(c.kind)  # an unknown kind is refused by name before any bound is computed
     dl = certified_delay(sc.forward, sc.duration)
     dr = certified_delay(sc.backward, sc.duration)
     T = dl.maximum + dr.maximum
@@ -228,6 +236,8 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: s
     if c.kind == "pd":
         pd = _certify_pd(sc, T, dl, dr, phi_max, robots, conditions, gravity_fail)
         return replace(pd, verdict=pd.verdict + caveat, proof=not sampled)
+    if c.kind != "npd":  # a kind of the registry that has no certificate here
+        raise UnknownControllerError(f"controller.kind = {c.kind!r}: no stability certificate for this kind")
     phi_fixed = min(fixed.values())
     phi_diss = {}
     for r in robots:
@@ -351,7 +361,7 @@ def _certify_baseline(sc, T, dl, dr, robots, conditions, gravity_fail) -> Certif
         scheme = "wave channel passive"
     elif c.kind == "tdpa":
         scheme = "passive by construction (the observers' energies are kept >= 0 for any bounded delay)"
-    else:
+    elif c.kind == "pd-joint":
         b_l, b_r = min(c.sigma_local), min(c.sigma_remote)
         bound = (dl.maximum ** 2 + dr.maximum ** 2) * c.joint_kp ** 2
         conditions.append(Condition("(P+d) damping", "4 B_l B_r > (T_l^2 + T_r^2) K^2 (Nuno et al. 2009)",
@@ -359,6 +369,8 @@ def _certify_baseline(sc, T, dl, dr, robots, conditions, gravity_fail) -> Certif
                                     f"B_l = {b_l:g}, B_r = {b_r:g} N m s/rad, T_l = {dl.maximum:.4g} s, "
                                     f"T_r = {dr.maximum:.4g} s, K = {c.joint_kp:g} N m/rad"))
         scheme = "joint-space P+d damping condition holds"
+    else:
+        raise UnknownControllerError(f"controller.kind = {c.kind!r}: not a baseline scheme (wave, tdpa, pd-joint)")
     holds = all(cd.holds for cd in conditions if cd.required)
     if gravity_fail:
         verdict = "gravity compensation cannot hold the arms: " + "; ".join(gravity_fail)

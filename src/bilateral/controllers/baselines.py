@@ -69,6 +69,7 @@ import math
 import numpy as np
 
 from bilateral.channel import delay_value_into
+from bilateral.controllers import UnknownControllerError, unknown_controller_message
 from bilateral.jit import njit
 
 __all__ = [
@@ -77,6 +78,7 @@ __all__ = [
     "CTRL_PD_JOINT",
     "CTRL_TDPA",
     "CTRL_WAVE",
+    "controller_code",
     "encode_controller",
     "passivity_gate",
     "pd_joint_torques_numpy",
@@ -89,19 +91,40 @@ CTRL_NPD = 0  # the nP+D law and the classical P+D (eq. 7): bilateral.controller
 CTRL_WAVE = 1
 CTRL_TDPA = 2
 CTRL_PD_JOINT = 3
-#: ``controller.kind`` -> the code the kernel reads in ``ctrl[0]``.
+#: ``controller.kind`` -> the code the kernel reads in ``ctrl[0]`` (the kinds of
+#: :data:`bilateral.controllers.CONTROLLERS`; the kernel turns any other code into a NaN torque).
 CONTROLLER_CODES = {"npd": CTRL_NPD, "pd": CTRL_NPD, "wave": CTRL_WAVE, "tdpa": CTRL_TDPA, "pd-joint": CTRL_PD_JOINT}
 CTRL_SIZE = 6
 DELAY_RATE_STEP = 1e-6  # s: the central difference that gives d'(t) of any encoded profile
+
+
+def controller_code(kind: object) -> int:
+    """The kernel's code of a controller kind (:data:`CONTROLLER_CODES`).
+
+    Raises
+    ------
+    bilateral.controllers.UnknownControllerError
+        If ``kind`` is not a known kind (the message names it and the known kinds).
+    """
+    code = CONTROLLER_CODES.get(kind) if isinstance(kind, str) else None
+    if code is None:
+        raise UnknownControllerError(unknown_controller_message(kind))
+    return code
 
 
 def encode_controller(spec) -> np.ndarray:
     """The kernel's ``ctrl`` array of a :class:`bilateral.scenario.ControllerSpec`:
     ``[code, ...]`` with, for ``"wave"``, ``[b, drift_gain, kp, kd, scaling]``, for ``"tdpa"``
     ``[energy_margin]`` and for ``"pd-joint"`` ``[joint_kp]`` (SI units, see the module
-    docstring)."""
+    docstring); nothing more for ``"npd"`` and ``"pd"``.
+
+    Raises
+    ------
+    bilateral.controllers.UnknownControllerError
+        If ``spec.kind`` is not a known kind: a plan never carries a code the kernel does not run.
+    """
     out = np.zeros(CTRL_SIZE)
-    code = CONTROLLER_CODES[spec.kind]
+    code = controller_code(spec.kind)
     out[0] = code
     if code == CTRL_WAVE:
         out[1:6] = (spec.wave_impedance, spec.drift_gain, spec.remote_kp, spec.remote_kd,
@@ -110,6 +133,8 @@ def encode_controller(spec) -> np.ndarray:
         out[1] = spec.energy_margin
     elif code == CTRL_PD_JOINT:
         out[1] = spec.joint_kp
+    elif code != CTRL_NPD:  # a code of CONTROLLER_CODES without its parameters here
+        raise UnknownControllerError(f"controller.kind = {spec.kind!r}: code {code} has no encoding")
     return out
 
 

@@ -29,6 +29,7 @@ from bilateral.channel import delay_value_into
 from bilateral.controllers.baselines import (
     CTRL_NPD,
     CTRL_PD_JOINT,
+    CTRL_TDPA,
     CTRL_WAVE,
     delay_rate,
     passivity_gate,
@@ -274,7 +275,9 @@ def baseline_torques(t, y, nstep, store, t_grid, hist_val, hist_der, ctrl, phi, 
     ``tau = -Theta - J^T coordination - Sigma phi``) into ``coordination``, the wave scheme's
     state rates into ``shared.controller_rates[:3 z]`` and, at a stored grid time, the sent waves'
     derivatives into the delay line. Reads the errors ``e`` (eq. 4), ``Xdot`` and the remote
-    sub-task's ``zeta``, ``zetadot``.
+    sub-task's ``zeta``, ``zetadot``. Any other code (a plan refuses to carry one:
+    :func:`bilateral.controllers.baselines.encode_controller`) gives NaN torques, forces and
+    powers, so the run stops as not finite instead of running another scheme.
 
     Returns
     -------
@@ -352,7 +355,7 @@ def baseline_torques(t, y, nstep, store, t_grid, hist_val, hist_der, ctrl, phi, 
                 p_r -= xd_target * F  # the channel's remote port is (Xd_rd, F)
                 if store:
                     hist_der[nstep, h_ws + z + j] = v
-    else:  # CTRL_TDPA: the coupling of eq. (7), observed and damped (Ryu, Artigas & Preusche 2010)
+    elif code == CTRL_TDPA:  # the coupling of eq. (7), observed and damped (Ryu, Artigas & Preusche 2010)
         eps = ctrl[1]
         for j in range(z):
             lc[j] = phi[j] * shape_value(shaping_code, b, local.e[j])
@@ -383,6 +386,15 @@ def baseline_torques(t, y, nstep, store, t_grid, hist_val, hist_der, ctrl, phi, 
                     p_l = g * p
                 else:
                     p_r = g * p
+    else:  # not a code of CONTROLLER_CODES: no scheme runs, the state turns NaN (STATUS_NONFINITE)
+        for i in range(n):
+            local.tau_cmd[i] = math.nan
+        for i in range(m):
+            remote.tau_cmd[i] = math.nan
+        for j in range(z):
+            lc[j] = math.nan
+            rc[j] = math.nan
+        return math.nan, math.nan, math.nan
     task_space_torque(local.M, local.C, local.G, local.J, shared.zero_zeta, shared.zero_zeta, local.qd, lc, lsigma,
                       local.tau_cmd)
     diss = task_space_torque(remote.M, remote.C, remote.G, remote.J, remote.zeta, remote.zetad, remote.qd, rc,

@@ -19,10 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from bilateral import forces as fo
-from bilateral.controllers.baselines import encode_controller
+from bilateral.controllers import UnknownControllerError
+from bilateral.controllers.baselines import controller_code, encode_controller
 from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
-from bilateral.scenario import Scenario
+from bilateral.scenario import Scenario, ScenarioError
+from bilateral.schema import SOLVER_METHODS
 from bilateral.shaping import ALL_SHAPING_CODES, shape_integral
 from bilateral.sim.layout import STATE
 from bilateral.subtask import SUBTASK_CODES, quadratic_cost_matrices
@@ -263,21 +265,56 @@ def initial_coupling_energy(sc: Scenario) -> float:
     for the task-space laws (eq. 17's V3 at ``t = 0``), ``K |q_l(0) - q_r(0)|^2 / 2`` for joint-space
     P+d, 0 for the wave scheme (its channel and its remote PD start at rest). The two-port's
     energy ``E_ch`` starts there and each passivity observer gets half of it as its initial input
-    energy (:mod:`bilateral.controllers.baselines`)."""
+    energy (:mod:`bilateral.controllers.baselines`).
+
+    Raises
+    ------
+    bilateral.controllers.UnknownControllerError
+        If the controller's kind is not a known one.
+    """
     c = sc.controller
     if c.kind == "wave":
         return 0.0
     if c.kind == "pd-joint":
         dq = np.asarray(sc.local.q0, dtype=float) - np.asarray(sc.remote.q0, dtype=float)
         return 0.5 * c.joint_kp * float(dq @ dq)
-    e0 = _initial_position(sc.local) - _initial_position(sc.remote)
-    code = ALL_SHAPING_CODES[c.shaping]
-    return float(sum(p * shape_integral(code, c.b, float(e)) for p, e in zip(c.phi, e0, strict=True)))
+    if c.kind in ("npd", "pd", "tdpa"):  # the task-space coupling phi P(e) of eq. (7)
+        e0 = _initial_position(sc.local) - _initial_position(sc.remote)
+        code = ALL_SHAPING_CODES[c.shaping]
+        return float(sum(p * shape_integral(code, c.b, float(e)) for p, e in zip(c.phi, e0, strict=True)))
+    controller_code(c.kind)  # raises, naming the kind: a known kind without its energy here
+    raise UnknownControllerError(f"controller.kind = {c.kind!r}: no initial coupling energy for this kind")
+
+
+def check_controller_and_method(sc: Scenario) -> None:
+    """The controller's kind and the integration method of a scenario, also of one built with
+    ``dataclasses.replace`` around the parser: each known. Nothing unknown is run as another
+    kind or method.
+
+    Raises
+    ------
+    bilateral.scenario.ScenarioError
+        Naming the field and its value (:class:`bilateral.controllers.UnknownControllerError`
+        for the kind).
+    """
+    controller_code(sc.controller.kind)
+    if sc.solver.method not in SOLVER_METHODS:
+        raise ScenarioError(f"solver.method = {sc.solver.method!r}: expected one of "
+                            f"{', '.join(repr(m) for m in SOLVER_METHODS)}")
 
 
 def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
     """Compile a validated scenario. Warns (:class:`StepWarning`) when a user-set step is
-    beyond the RK4 stability limit of the fastest mode."""
+    beyond the RK4 stability limit of the fastest mode.
+
+    Raises
+    ------
+    bilateral.scenario.ScenarioError
+        If the controller's kind or the method is not a known one (a scenario built with
+        ``dataclasses.replace``; :func:`check_controller_and_method`): a plan never carries a
+        controller code the kernel does not run.
+    """
+    check_controller_and_method(sc)  # before anything is computed for them
     adaptive = sc.solver.method == "auto"
     record_times = None
     if adaptive:

@@ -15,7 +15,7 @@ from bilateral.scenario import Scenario, ScenarioError
 from bilateral.sim import budget
 from bilateral.sim import kernel as K
 from bilateral.sim.layout import HISTORY, kernel_index
-from bilateral.sim.plan import Plan, compile_plan, default_step, fastest_modes
+from bilateral.sim.plan import Plan, check_controller_and_method, compile_plan, default_step, fastest_modes
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
 
 __all__ = ["RunResult", "run_plan", "simulate"]
@@ -316,8 +316,11 @@ def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
 
 
 def _check_runnable(sc: Scenario) -> None:
-    """The time settings a simulation needs, also for a Scenario built with
-    ``dataclasses.replace`` instead of :meth:`Scenario.with_changes`."""
+    """The time settings, the controller's kind and the integration method a simulation needs,
+    also for a Scenario built with ``dataclasses.replace`` instead of
+    :meth:`Scenario.with_changes`: an unknown kind or method is refused by name, never run as
+    another one (:func:`bilateral.sim.plan.check_controller_and_method`)."""
+    check_controller_and_method(sc)
     d, step = sc.duration, sc.solver.step
     if isinstance(d, bool) or not isinstance(d, (int, float)) or not (math.isfinite(d) and d > 0):
         raise ScenarioError(f"duration = {d!r}: expected a finite number > 0 (s)")
