@@ -116,9 +116,11 @@ def test_pd_joint_refuses_a_subtask():
             subtask={"kind": "quadratic", "Q": [[1.0, 0.0], [0.0, 1.0]]})
 
 
-def test_tdpa_asks_for_rk4():
+def test_tdpa_runs_on_rk4_unless_another_method_is_set():
+    """TDPA's kind chooses RK4 when solver.method is left out; an explicit "auto" is refused."""
+    assert _s1(5.0, controller={"kind": "tdpa", "phi": 2.0, **DAMPING}).solver.method == "rk4"
     with pytest.raises(ScenarioError, match=r'solver.method = .auto.: expected "rk4" with controller.kind = "tdpa"'):
-        _s1(5.0, controller={"kind": "tdpa", "phi": 2.0, **DAMPING})
+        _s1(5.0, controller={"kind": "tdpa", "phi": 2.0, **DAMPING}, **{"solver.method": "auto"})
 
 
 def test_live_side_refuses_a_baseline_scheme():

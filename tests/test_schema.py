@@ -140,7 +140,7 @@ def _samples(tmp_path):
             "npd": {"phi": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24},
             "pd": {"kp": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24},
             "wave": {"sigma_local": 1.86, "sigma_remote": 6.24},
-            "tdpa": {"phi": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24, ALSO: {"solver.method": "rk4"}},
+            "tdpa": {"phi": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24},  # on RK4 by its kind
             "pd-joint": {"kp": 10.0, "sigma_local": 1.86, "sigma_remote": [6.24, 6.24], ALSO: _SAME_JOINTS},
         },
         "environment": {
@@ -158,8 +158,8 @@ def _samples(tmp_path):
 
 def _with(path: str, table: dict) -> dict:
     """The base scenario with ``table`` at ``path``; a sample's ``ALSO`` entry holds the other
-    fields its kind needs (dotted paths: a TDPA controller needs RK4, joint-space P+d a pair with
-    the same joints and no sub-task)."""
+    fields its kind needs (dotted paths: joint-space P+d needs a pair with the same joints and no
+    sub-task)."""
     raw = _raw()
     table = dict(table)
     for other, value in table.pop(ALSO, {}).items():

@@ -77,7 +77,8 @@ def controller_variant(sc: Scenario, name: str) -> Scenario:
             the ``sqrt(1 - d')`` scaling, or none over a packet ``network`` channel.
         ``"tdpa"``
             The time-domain passivity approach around the P+D coupling ``K_p e`` with the
-            ``"npd"`` variant's ``phi``, run with fixed-step RK4 (``solver.method = "rk4"``).
+            ``"npd"`` variant's ``phi``, run with fixed-step RK4 (the method TDPA needs, chosen
+            by its kind) at the step chosen per scenario.
         ``"pd-joint"``
             Joint-space P+d with :func:`pd_joint_stiffness` and no sub-task; refused
             (:class:`bilateral.scenario.ScenarioError`) for robots with different joint counts.
@@ -124,8 +125,9 @@ def controller_variant(sc: Scenario, name: str) -> Scenario:
         return sc.with_changes({"controller": {"kind": "wave", **damping, "scaling": "none" if packets else
                                                "time-varying"}})
     if name == "tdpa":
+        # solver.method left to the kind (RK4: bilateral.controllers.CONTROLLERS), its step chosen per scenario
         return sc.with_changes({"controller": {"kind": "tdpa", "phi": list(npd.phi), "shaping": LINEAR, **damping},
-                                "solver.method": "rk4", "solver.step": None})
+                                "solver.step": None})
     return sc.with_changes({"controller": {"kind": "pd-joint", "kp": pd_joint_stiffness(sc), **damping},
                             "subtask": {"kind": "none"}})
 

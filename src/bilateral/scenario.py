@@ -26,6 +26,7 @@ from typing import Any
 
 from bilateral import forces as fo
 from bilateral import schema
+from bilateral.controllers import controller as controller_entry
 from bilateral.robots.planar import PlanarChain
 from bilateral.schema import TASK_AXES, ScenarioError
 
@@ -42,6 +43,7 @@ __all__ = [
     "SolverSpec",
     "SubtaskSpec",
     "UrdfRobotSpec",
+    "check_solver_for_controller",
     "load_scenario",
     "parse_scenario",
     "scenario_to_dict",
@@ -296,7 +298,9 @@ class Scenario:
 def parse_scenario(raw: dict, *, source: str = "", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario given as a parsed TOML table (file names relative to ``base_dir``)
     against :mod:`bilateral.schema`; :class:`ScenarioError` naming the field otherwise."""
-    top = schema.parse("scenario", raw, "", schema.Context(base_dir=base_dir))
+    ctx = schema.Context(base_dir=base_dir)
+    top = schema.parse("scenario", raw, "", ctx)
+    top["solver"] = _solver_for_controller(top["solver"], top["controller"], ctx.method_given)
     channel, operator = top["channel"], top["operator"]
     forward, backward = channel["forward"], channel["backward"]
     from bilateral.live.netem import NetworkDelay
@@ -321,13 +325,37 @@ def parse_scenario(raw: dict, *, source: str = "", base_dir: Path | None = None)
                             "packet's delay grows at rate 1, where sqrt(1 - d') closes the channel, and drops at each "
                             "arrival: the scaling is for continuous delays; over packets the waves are held as they "
                             "arrive)")
-    if sc.controller.kind == "tdpa" and sc.solver.method != "rk4":
-        raise ScenarioError(f'solver.method = {sc.solver.method!r}: expected "rk4" with controller.kind = "tdpa" '
-                            "(its passivity controller switches with the sign of each port's power, and the "
-                            "adaptive method's steps collapse there: 1.5 million steps for 20 s of paper-s1); "
-                            'set solver.method = "rk4"')
     _warn_likely_slips(sc)
     return sc
+
+
+def _solver_for_controller(solver: SolverSpec, controller: ControllerSpec, method_given: bool) -> SolverSpec:
+    """The solver settings with the method the controller's kind needs
+    (:data:`bilateral.controllers.CONTROLLERS`: ``"tdpa"`` needs ``"rk4"``): chosen when the file
+    does not set ``solver.method`` (RK4's step: ``solver.step``, or chosen per scenario), refused
+    (:class:`ScenarioError` naming the field) when it sets another."""
+    check_solver_for_controller(solver, controller, method_given)
+    need = controller_entry(controller.kind).method
+    return solver if need is None or solver.method == need else dataclasses.replace(solver, method=need)
+
+
+def check_solver_for_controller(solver: SolverSpec, controller: ControllerSpec, method_given: bool = True) -> None:
+    """Refuse a ``solver.method`` set against the one the controller's kind needs (see
+    :func:`_solver_for_controller`); ``method_given`` False: the method is the default, which the
+    kind may still choose. Also for a scenario built with ``dataclasses.replace`` (the simulation
+    calls it), where the method counts as set.
+
+    Raises
+    ------
+    ScenarioError
+        For an unknown controller kind, or a method the kind cannot run with.
+    """
+    unit = controller_entry(controller.kind)
+    if unit.method is None or solver.method == unit.method or not method_given:
+        return
+    raise ScenarioError(f'solver.method = {solver.method!r}: expected "{unit.method}" with controller.kind = '
+                        f'"{controller.kind}" ({unit.method_reason}); leave solver.method out (the kind then runs '
+                        f'with "{unit.method}") or set solver.method = "{unit.method}"')
 
 
 class ScenarioWarning(UserWarning):
@@ -393,5 +421,6 @@ def scenario_to_dict(sc: Scenario) -> dict:
            "controller": sc.controller, "subtask": sc.subtask,
            "operator": {a: sc.operator_force(a) for a in TASK_AXES}, "environment": sc.environment,
            "network": sc.network}
-    ctx = schema.Context(seed=sc.seed, duration=sc.duration, local=sc.local, remote=sc.remote)
+    ctx = schema.Context(seed=sc.seed, duration=sc.duration, local=sc.local, remote=sc.remote,
+                         controller=sc.controller)
     return schema.dump("scenario", top, ctx)

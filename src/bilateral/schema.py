@@ -63,6 +63,7 @@ __all__ = [
     "Kind",
     "ScenarioError",
     "TableSchema",
+    "default_method",
     "describe",
     "dump",
     "kind_key",
@@ -190,13 +191,18 @@ class Context:
 
     ``base_dir`` resolves relative file names (``None``: the working directory); ``seed`` and
     ``duration`` [s] are the scenario's; ``local`` and ``remote`` the resolved robots (their
-    joint counts and task axes size the controller, sub-task, operator and wall tables)."""
+    joint counts and task axes size the controller, sub-task, operator and wall tables).
+    ``method_given`` says whether the file sets ``solver.method`` (if not, the controller's kind
+    may choose it: :func:`default_method`); ``controller``, when writing back, is the resolved
+    controller (its kind decides whether the method is written)."""
 
     base_dir: Path | None = None
     seed: int = 0
     duration: float = math.inf
     local: Any = None
     remote: Any = None
+    method_given: bool = False
+    controller: Any = None
 
     @property
     def axes(self) -> tuple[str, ...]:
@@ -606,7 +612,6 @@ class TableSchema:
                 return k
         fail(f"{self.where.split(',')[0]}.{self.kind_key}", name, f"one of {', '.join(self.kind_names)} ({self.title})")
 
-
     @property
     def kind_names(self) -> tuple[str, ...]:
         return tuple(k.name for k in self.kinds if k.name is not None) if self.kind_key else ()
@@ -864,20 +869,38 @@ SOLVER_METHODS = {"auto": "adaptive Rosenbrock-W ROS34PW2 (order 3), steps set b
                   "rk4": "classical 4th-order Runge-Kutta, fixed step solver.step"}
 
 
+def default_method(step: float | None, controller_kind: str | None) -> str:
+    """The ``solver.method`` of a file that does not set it: "rk4" when it sets ``solver.step``
+    (the fixed step is RK4's) or when the controller's kind needs RK4
+    (:data:`bilateral.controllers.CONTROLLERS`: ``"tdpa"``, its step then chosen per scenario
+    as any RK4 step), "auto" otherwise. ``controller_kind`` None: not known yet."""
+    if step is not None:
+        return "rk4"
+    if controller_kind is not None:
+        from bilateral.controllers import controller
+
+        return controller(controller_kind).method or "auto"
+    return "auto"
+
+
 def _dump_method(solver: Any, ctx: Context) -> str | None:
-    """``solver.method`` written back only where it is not what the file's step implies, so
-    that an override of ``solver.step`` on a written-back scenario selects RK4 as in a file."""
-    implied = "rk4" if solver.step is not None else "auto"
-    return None if solver.method == implied else solver.method
+    """``solver.method`` written back only where it is not what the file's step and controller
+    imply (:func:`default_method`), so that an override of ``solver.step`` or of
+    ``controller.kind`` on a written-back scenario selects the method as in a file."""
+    kind = ctx.controller.kind if ctx.controller is not None else None
+    return None if solver.method == default_method(solver.step, kind) else solver.method
 
 
 def _build_solver(values: dict, scope: Scope):
     """``solver.method`` defaults to "auto", or to "rk4" when the file sets ``solver.step`` (the
-    fixed step is RK4's); "auto" with a step is refused rather than ignoring the step."""
+    fixed step is RK4's); "auto" with a step is refused rather than ignoring the step. Whether
+    the file sets the method goes to ``scope.ctx.method_given``: the controller, read later, may
+    need RK4 (:func:`bilateral.scenario.parse_scenario` then chooses it)."""
     from bilateral import scenario
 
+    scope.ctx.method_given = values.get("method") is not None
     if values.get("method") is None:
-        values = {**values, "method": "rk4" if values.get("step") is not None else "auto"}
+        values = {**values, "method": default_method(values.get("step"), None)}
     elif values["method"] != "rk4" and values.get("step") is not None:
         fail(scope.at("step"), values["step"], f'no fixed step with method = "{values["method"]}" (only "rk4" has '
              'one; bound the adaptive step with solver.max_step, or set method = "rk4")')
@@ -1128,7 +1151,8 @@ _declare(
         Field("record_every", Number(lo=0.0, lo_open=True, unit="s"), "output sample interval, <= duration",
               default=0.01, check=_not_after_duration("record_every")),
         Field("method", Choice(SOLVER_METHODS),
-              "integration method", default=None, default_text='"auto" ("rk4" when solver.step is set)',
+              "integration method", default=None,
+              default_text='"auto" ("rk4" when solver.step is set or controller.kind = "tdpa")',
               dump=_dump_method),
         Field("rtol", Number(lo=0.0, lo_open=True, hi=0.1), "relative tolerance of the adaptive method",
               default=1.0e-6),

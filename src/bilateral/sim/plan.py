@@ -23,7 +23,7 @@ from bilateral.controllers import UnknownControllerError
 from bilateral.controllers.baselines import controller_code, encode_controller
 from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
-from bilateral.scenario import Scenario, ScenarioError
+from bilateral.scenario import Scenario, ScenarioError, check_solver_for_controller
 from bilateral.schema import SOLVER_METHODS
 from bilateral.shaping import ALL_SHAPING_CODES, shape_integral
 from bilateral.sim.layout import STATE
@@ -288,7 +288,8 @@ def initial_coupling_energy(sc: Scenario) -> float:
 
 def check_controller_and_method(sc: Scenario) -> None:
     """The controller's kind and the integration method of a scenario, also of one built with
-    ``dataclasses.replace`` around the parser: each known. Nothing unknown is run as another
+    ``dataclasses.replace`` around the parser: each known, and the method one the kind runs with
+    (:func:`bilateral.scenario.check_solver_for_controller`). Nothing unknown is run as another
     kind or method.
 
     Raises
@@ -301,6 +302,7 @@ def check_controller_and_method(sc: Scenario) -> None:
     if sc.solver.method not in SOLVER_METHODS:
         raise ScenarioError(f"solver.method = {sc.solver.method!r}: expected one of "
                             f"{', '.join(repr(m) for m in SOLVER_METHODS)}")
+    check_solver_for_controller(sc.solver, sc.controller)
 
 
 def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
@@ -310,9 +312,10 @@ def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
     Raises
     ------
     bilateral.scenario.ScenarioError
-        If the controller's kind or the method is not a known one (a scenario built with
-        ``dataclasses.replace``; :func:`check_controller_and_method`): a plan never carries a
-        controller code the kernel does not run.
+        If the controller's kind or the method is not a known one, or the kind cannot run with
+        the method (a scenario built with ``dataclasses.replace``;
+        :func:`check_controller_and_method`): a plan never carries a controller code the kernel
+        does not run.
     """
     check_controller_and_method(sc)  # before anything is computed for them
     adaptive = sc.solver.method == "auto"

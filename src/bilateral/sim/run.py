@@ -319,7 +319,8 @@ def _check_runnable(sc: Scenario) -> None:
     """The time settings, the controller's kind and the integration method a simulation needs,
     also for a Scenario built with ``dataclasses.replace`` instead of
     :meth:`Scenario.with_changes`: an unknown kind or method is refused by name, never run as
-    another one (:func:`bilateral.sim.plan.check_controller_and_method`)."""
+    another one, and a method the kind cannot run with is refused
+    (:func:`bilateral.sim.plan.check_controller_and_method`)."""
     check_controller_and_method(sc)
     d, step = sc.duration, sc.solver.step
     if isinstance(d, bool) or not isinstance(d, (int, float)) or not (math.isfinite(d) and d > 0):
