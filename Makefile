@@ -6,7 +6,10 @@ STAMP := $(VENV)/.installed
 
 .PHONY: venv reproduce test bench clean
 
-$(STAMP): pyproject.toml
+# the compiled core is built by the install: a change to it reinstalls
+CORE_SOURCES := CMakeLists.txt $(shell find src/core -type f)
+
+$(STAMP): pyproject.toml $(CORE_SOURCES)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[test]'

@@ -29,16 +29,19 @@ damping and gravity compensation.
 from __future__ import annotations
 
 import warnings
+from types import SimpleNamespace
 from typing import Protocol
 
 import numpy as np
 
+from bilateral._core import SimulatedPlanar
 from bilateral.actuators import saturate_into
 from bilateral.controllers.npd import npd_torque
 from bilateral.forces import force_value, wall_force
 from bilateral.jit import njit
 from bilateral.robots.planar import planar_terms
 from bilateral.robots.tree_dynamics import TreeTerms, tree_terms_into
+from bilateral.sim.core_structures import planar_law, side_model
 from bilateral.sim.kernel import spd_solve
 from bilateral.sim.layout import kernel_index, scratch_size, scratch_views
 from bilateral.sim.spatial import load_terms
@@ -53,6 +56,9 @@ __all__ = ["LIVE_CONTROLLERS", "SIDES", "RobotDriver", "Side", "SimulatedRobot",
            "plant_step", "side_rhs", "spatial_plant_step", "spatial_side_outputs"]
 
 SIDES = ("local", "remote")
+#: the outputs of the core's law a side shows as :attr:`Side.robot` (views of its buffers)
+CORE_OUTPUTS = ("q", "qd", "X", "Xdot", "M", "C", "G", "J", "Jdot", "e", "zeta", "zetad", "ste", "tau_cmd", "tau",
+                "coordination")
 LIVE_CONTROLLERS = ("npd", "pd", "tdpa")
 
 
@@ -337,10 +343,16 @@ class SimulatedRobot:
         self.operator_encodings = ops[:z]  # what set_operator_force writes
         self._F = np.zeros(z)
         self._bufs = tuple(np.zeros(2 * n) for _ in range(5))
-        # a URDF robot: its compiled tree terms at every stage (buffers of this robot's own)
-        self._urdf = None
+        # a URDF robot: its compiled tree terms at every stage (buffers of this robot's own);
+        # a planar one: the compiled core's simulated robot
+        self._urdf: tuple | None = None
+        self._core = None
         if spec.model == "urdf":
             self._urdf = (TreeTerms(spec.chain().kinematic_tree()), np.asarray(plan.task_rows, dtype=np.int64))
+        else:
+            self._core = SimulatedPlanar(model=side_model(plan, which, ops[:z]))
+            # what set_operator_force writes: the core's own encodings, views of its model
+            self.operator_encodings = tuple(self._core.operator_encoding(j) for j in range(z))
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles [rad] and rates [rad/s] now."""
@@ -349,9 +361,8 @@ class SimulatedRobot:
     def write(self, tau: np.ndarray) -> None:
         """Apply ``tau`` [N m] for one period (the simulated time advances by it)."""
         tau = np.ascontiguousarray(tau, dtype=float)
-        if self._urdf is None:
-            plant_step(self.t, self.period, self.y, tau, self.is_remote, *self._args, self._robot, self._F,
-                       *self._bufs)
+        if self._core is not None:
+            self._core.step(self.t, self.period, self.y, tau)
         else:
             self._spatial_step(tau)
         self.t += self.period
@@ -359,7 +370,8 @@ class SimulatedRobot:
     def _spatial_step(self, tau: np.ndarray) -> None:
         """Classical RK4 over the period for a URDF robot, its tree terms at each stage: one
         compiled call (:func:`spatial_plant_step`)."""
-        terms_of, rows = self._urdf  # type: ignore[misc]
+        assert self._urdf is not None  # a URDF robot (a planar one steps on the core)
+        terms_of, rows = self._urdf
         _, _, ops, env_code, env_params = self._args
         spatial_plant_step(self.t, self.period, self.y, tau, self.is_remote, terms_of.tf, terms_of.ti,
                            *terms_of.buffers, terms_of.work, rows, ops, env_code, env_params, self._robot, self._F,
@@ -413,10 +425,17 @@ class Side:
         self._zero = np.zeros(n)
         self._dy = np.zeros(2 * n)
         self._peer = np.zeros(z)
-        self._urdf = None
+        self._urdf: tuple | None = None
+        self._law = None
         if spec.model == "urdf":  # the tree terms, buffers of this side's own; the manipulability scratch
             self._urdf = (TreeTerms(spec.chain().kinematic_tree()), np.asarray(plan.task_rows, dtype=np.int64),
                           np.zeros(spatial_manipulability_work_size(n, z)))
+        else:  # a planar robot: the compiled core's law; its buffers seen as arrays, its gains set in place
+            self._law = planar_law(plan, which, ops[:z])
+            self._robot = SimpleNamespace(**{f: getattr(self._law, f) for f in CORE_OUTPUTS})
+            self.F = self._law.F
+            self._phi, self._sigma = self._law.phi, self._law.sigma
+            self._operator = tuple(self._law.operator_encoding(j) for j in range(z))
         if isinstance(self.driver, SimulatedRobot):
             # load the compiled plant now, not in the first tick of a real-time loop
             y0, t0 = self.driver.y.copy(), self.driver.t
@@ -470,10 +489,10 @@ class Side:
         coupled = peer_X is not None
         if coupled:
             self._peer[:] = peer_X
-        if self._urdf is None:
-            side_rhs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, *self._args, self._robot, self.F,
-                     self._zero)
+        if self._law is not None:
+            self._law.outputs(self.t, self.y, self._peer if coupled else None)
             return
+        assert self._urdf is not None  # a URDF robot (a planar one's law is the core's)
         terms_of, rows, mwork = self._urdf
         _, _, B, sigma, phi, shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params = self._args
         spatial_side_outputs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, terms_of.tf, terms_of.ti,

@@ -1,0 +1,100 @@
+"""bilateral's compiled core: everything that runs per time step (C++17)"""
+
+from collections.abc import Sequence
+from typing import Annotated
+
+import numpy
+from numpy.typing import NDArray
+
+
+class SideModel:
+    """One side's immutable model (planar chain), built from a plan's arrays."""
+
+    def __init__(self, *, geometry: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], gravity: float, is_remote: bool, torque_limit: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], subtask_code: int, Q: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], c: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], subtask_gain: float, environment: int, environment_params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], operator_force: Sequence[Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)]]) -> None: ...
+
+    @property
+    def dof(self) -> int: ...
+
+class PlanarLaw:
+    """The law of eq. (7) for one planar side, its gains and last outputs."""
+
+    def __init__(self, *, model: SideModel, phi: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], sigma: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], shaping: int, b: float) -> None: ...
+
+    def outputs(self, t: float, y: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], peer: object | None) -> float:
+        """
+        Eq. (7) at time t [s] and y = [q, qd] against the peer's position [m] (None: uncoupled); returns the dissipation term of Remark 5 [N m].
+        """
+
+    @property
+    def q(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def qd(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def X(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def Xdot(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def M(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def C(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def G(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def J(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def Jdot(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def e(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def zeta(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def zetad(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def ste(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def tau_cmd(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def tau(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def coordination(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def F(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def phi(self) -> NDArray[numpy.float64]: ...
+
+    @property
+    def sigma(self) -> NDArray[numpy.float64]: ...
+
+    def operator_encoding(self, axis: int) -> NDArray[numpy.float64]:
+        """
+        The encoding of an axis' operator force profile (a view: a constant's value may be set in place).
+        """
+
+class SimulatedPlanar:
+    """
+    A planar robot integrated by RK4 over a tick with the torque held (eq. 1).
+    """
+
+    def __init__(self, model: SideModel) -> None: ...
+
+    def step(self, t: float, h: float, y: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu')], tau: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)]) -> None:
+        """Advance y = [q, qd] in place by h [s] from t [s] with tau [N m] held."""
+
+    def operator_encoding(self, axis: int) -> NDArray[numpy.float64]: ...
