@@ -157,8 +157,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
             if froze:
                 gc.unfreeze()
             release_realtime(scheduling)
-        summary = _write(sc, cfg, columns, rows, link, 1.0 / cfg.rate, status, message, warnings_)
-        summary["scheduling"] = scheduling[0]
+        summary = _write(sc, cfg, columns, rows, link, 1.0 / cfg.rate, status, message, warnings_, scheduling[0])
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -251,7 +250,7 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
 
 
 def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status: str, message: str,
-           warnings_: list[str]) -> dict:
+           warnings_: list[str], scheduling: str) -> dict:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -275,7 +274,7 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
         "peer_age": ({"p50": float(np.percentile(ages, 50)), "p99": float(np.percentile(ages, 99)),
                       "max": float(ages.max())} if ages.size else None),
         "peer_said_bye": link.peer_gone, "run_id": link.run_id.hex() if link.run_id else None,
-        "scenario_digest": scenario_digest(sc).hex(), "warnings": warnings_,
+        "scenario_digest": scenario_digest(sc).hex(), "warnings": warnings_, "scheduling": scheduling,
     }
     with atomic_folder(cfg.out) as folder:
         pq.write_table(pa.table({c: rows[:, i] for i, c in enumerate(columns)}), folder / "trajectory.parquet")
