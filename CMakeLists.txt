@@ -19,7 +19,7 @@ target_compile_options(_core PRIVATE -Wall -Wextra -Werror -Wpedantic)
 
 option(BILATERAL_SANITIZE "build the core with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 if(BILATERAL_SANITIZE)
-  target_compile_options(_core PRIVATE -fsanitize=address,undefined -fno-omit-frame-pointer)
+  target_compile_options(_core PRIVATE -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
   target_link_options(_core PRIVATE -fsanitize=address,undefined)
 endif()
 

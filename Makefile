@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv reproduce test bench clean
+.PHONY: venv reproduce test sanitize bench clean
 
 # the compiled core is built by the install: a change to it reinstalls
 CORE_SOURCES := CMakeLists.txt $(shell find src/core -type f)
@@ -24,6 +24,18 @@ test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks studies
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
+	$(MAKE) sanitize
+
+# the compiled core once more with AddressSanitizer and UndefinedBehaviorSanitizer, driven by
+# tests/sanitized_core.py (the sanitizers' runtime preloaded into the interpreter)
+SANITIZE_BUILD := build/sanitize
+sanitize: $(STAMP)
+	cmake -S . -B $(SANITIZE_BUILD) -DSKBUILD_PROJECT_NAME=bilateral -DBILATERAL_SANITIZE=ON \
+	  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DPython_EXECUTABLE=$(abspath $(BIN)/python) \
+	  -Dnanobind_DIR=$$($(BIN)/python -m nanobind --cmake_dir) > /dev/null
+	cmake --build $(SANITIZE_BUILD) -j 2 > /dev/null
+	LD_PRELOAD="$$(g++ -print-file-name=libasan.so) $$(g++ -print-file-name=libstdc++.so)" ASAN_OPTIONS=detect_leaks=0 \
+	  $(BIN)/python tests/sanitized_core.py $(SANITIZE_BUILD)
 
 bench: $(STAMP)
 	$(BIN)/pip install --quiet -e '.[test,bench]'
@@ -33,4 +45,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_live.py
 
 clean:
-	rm -rf $(VENV) runs
+	rm -rf $(VENV) runs build
