@@ -247,3 +247,28 @@ def test_one_emulator_serves_consecutive_runs_alike(sc):
                 remote.close()
     finally:
         relay.stop()
+
+
+def test_a_start_in_the_past_is_refused_and_named(sc):
+    """A start packet whose start time has passed (a delay beyond the scenario's, or another
+    host's clock) never starts a remote node; its timeout says why."""
+    local, remote = _links()
+    try:
+        t, out = _in_thread(handshake, remote, sc, 1000.0, 1.0)
+        hello_id = b"h" * 16
+        digest = scenario_digest(sc)
+        deadline = time.monotonic() + 0.6
+        while time.monotonic() < deadline:  # a local side that answers every ready with a start already past
+            local.send(pk.HELLO, time.monotonic(), run_id=hello_id, digest=digest, rate=1000.0)
+            time.sleep(0.02)
+            for p in local.pending():
+                if p.kind == pk.READY:
+                    local.send(pk.START, time.monotonic() - 0.5, run_id=hello_id, challenge=p.challenge,
+                               digest=digest, rate=1000.0)
+        t.join(5)
+        assert isinstance(out.get("error"), LinkError)
+        assert "arrived after the start time they carried" in str(out["error"])
+        assert remote.rx.counts["start_out_of_time"] > 0
+    finally:
+        local.close()
+        remote.close()

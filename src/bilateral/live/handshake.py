@@ -108,7 +108,9 @@ def _no_answer(link: PeerLink, which: str, timeout: float, mismatch: str, late_s
                          "under this key: the other node was given another --key file")
     if late_starts:
         return LinkError(f"{late_starts} start packet(s) arrived after the start time they carried: the one-way delay "
-                         f"is longer than the scenario's largest forward delay allows; no run within {timeout:g} s")
+                         "is longer than the scenario's largest forward delay allows, or the two nodes' clocks differ "
+                         "(the start is on the monotonic clock, which only the processes of one host and its network "
+                         f"namespaces share); no run within {timeout:g} s")
     return LinkError(f"no answer from the {peer} node at {address} within {timeout:g} s (is it running, with this "
                      "address as its --peer, through the emulator if there is one, and the same --key file? a node "
                      "does not answer packets under another key; its own message then says so)")
