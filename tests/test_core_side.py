@@ -144,3 +144,35 @@ def test_the_cores_type_stub_is_the_one_the_core_gives(tmp_path):
     committed = Path(__file__).parents[1] / "src" / "bilateral" / "_core.pyi"
     assert out.read_text() == committed.read_text(), "regenerate: python -m nanobind.stubgen -m bilateral._core " \
         "-o src/bilateral/_core.pyi"
+
+
+@pytest.mark.parametrize("name", PLANAR)
+def test_the_core_law_agrees_with_an_independent_numpy_derivation(name):
+    # the offline reference loop's own law (sim/reference.py: zeta through numpy.linalg.pinv and
+    # the product rule on J^+, eq. (7) by npd_torque_numpy), against the core's at common states
+    from bilateral.controllers.npd import npd_torque_numpy
+
+    sc = load_scenario(name)
+    plan = models_plan(sc)
+    ops = operator_encodings(sc)[:2]
+    law = planar_law(plan, "remote", ops)
+    chain = sc.remote.chain()
+    Q, c = np.asarray(plan.Q), np.asarray(plan.cvec)
+    ctrl = sc.controller
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for _ in range(100):
+        y = rng.uniform(-2.5, 2.5, 2 * law.q.shape[0])
+        peer = rng.uniform(-1.0, 1.0, 2)
+        q, qd = y[:len(y) // 2], y[len(y) // 2:]
+        M, C, G, X, J, Jd = chain.terms(q, qd)
+        psi, psid = -(Q @ q + c), -(Q @ qd)
+        Jp, Ai = np.linalg.pinv(J), np.linalg.inv(J @ J.T)
+        Jpd = Jd.T @ Ai - J.T @ Ai @ (Jd @ J.T + J @ Jd.T) @ Ai
+        N = np.eye(len(q)) - Jp @ J
+        zeta, zetad = N @ psi, -(Jpd @ J + Jp @ Jd) @ psi + N @ psid
+        tau = npd_torque_numpy(M, C, G, J, zeta, zetad, qd, X - peer, ctrl.phi, ctrl.shaping, ctrl.b,
+                               np.asarray(ctrl.sigma_remote))
+        law.outputs(0.0, y, peer)
+        worst = max(worst, float(np.max(np.abs(law.tau_cmd - tau)) / (1.0 + np.max(np.abs(tau)))))
+    assert worst < 1e-12  # measured 1.1e-15: two derivations of zetadot (pinv and the product rule) agree
