@@ -176,3 +176,35 @@ def test_the_core_law_agrees_with_an_independent_numpy_derivation(name):
         law.outputs(0.0, y, peer)
         worst = max(worst, float(np.max(np.abs(law.tau_cmd - tau)) / (1.0 + np.max(np.abs(tau)))))
     assert worst < 1e-12  # measured 1.1e-15: two derivations of zetadot (pinv and the product rule) agree
+
+
+@pytest.mark.parametrize("kind", ["npd", "tdpa"])
+@pytest.mark.parametrize("which", ["local", "remote"])
+def test_the_cores_whole_tick_is_the_python_composition_of_its_parts(kind, which):
+    # Side.step on a simulated planar robot is one compiled call (law, passivity observer and
+    # TDPA's damper, plant, law); the same side stepped through the Python composition of the
+    # parts (outputs, passivity_step, the driver's write) over 3 000 ticks of random peers and
+    # energies, with dropouts. nP+D agrees to round-off; TDPA to 1e-6 rad, as its damper switches
+    # on the sign of W and NumPy's dot products round (fused multiply-adds) otherwise than the core
+    from bilateral.live.side import Side
+
+    sc = load_scenario("paper-s1")
+    if kind == "tdpa":
+        sc = sc.with_changes({"controller": {"kind": "tdpa", "phi": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24}})
+    fused, composed = Side(sc, which, 1000.0), Side(sc, which, 1000.0)
+    assert fused._tick is not None
+    composed._tick = None
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    dampers = 0
+    for k in range(3000):
+        peer = None if k % 97 == 0 else fused.robot.X + rng.normal(0.0, 0.05, 2)
+        energy = None if k % 13 == 0 else float(rng.uniform(-0.5, 1.5))
+        fused.step(peer, energy)
+        composed.step(peer, energy)
+        dampers += fused.damper > 0
+        worst = max(worst, float(np.max(np.abs(fused.y - composed.y))), abs(fused.observed_energy -
+                    composed.observed_energy), float(np.max(np.abs(fused.robot.tau - composed.robot.tau))))
+    assert fused.t == composed.t and fused.driver.t == composed.driver.t
+    assert worst <= (1e-12 if kind == "npd" else 1e-6)
+    assert (dampers > 0) == (kind == "tdpa")  # the damper acts (7-11 ticks here) for TDPA only

@@ -18,7 +18,7 @@ from bilateral.live.handshake import handshake
 from bilateral.live.link import LinkSettings, PeerLink
 from bilateral.live.netem import free_udp_ports
 from bilateral.live.node import NodeConfig, incoming_delay, run_node
-from bilateral.live.side import SimulatedRobot
+from bilateral.live.side import Side
 from bilateral.scenario import load_scenario
 
 KEY = bytes(range(32))
@@ -103,13 +103,13 @@ def test_the_peers_bye_ends_the_run_with_its_status(sc, tmp_path):
 
 def test_a_state_that_stops_being_finite_stops_the_node_as_diverged(sc, tmp_path, monkeypatch):
     lp, rp, cfg = _run_local(sc, tmp_path, 2.0)
-    original = SimulatedRobot.write
+    original = Side.step
 
-    def write(self, tau):
-        original(self, tau)
+    def step(self, peer_X=None, peer_energy_in=None):
+        original(self, peer_X, peer_energy_in)
         if self.t >= 0.3 - 1e-9:  # the robot's state is lost from t = 0.3 s on
             self.y[0] = np.nan
-    monkeypatch.setattr(SimulatedRobot, "write", write)
+    monkeypatch.setattr(Side, "step", step)
 
     def quiet(link, start):
         time.sleep(0.1)

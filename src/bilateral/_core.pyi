@@ -98,3 +98,21 @@ class SimulatedPlanar:
         """Advance y = [q, qd] in place by h [s] from t [s] with tau [N m] held."""
 
     def operator_encoding(self, axis: int) -> NDArray[numpy.float64]: ...
+
+class PlanarTick:
+    """
+    A live planar side's tick on its simulated robot: law, passivity observer, plant, law.
+    """
+
+    def __init__(self, *, law: PlanarLaw, plant: SimulatedPlanar, h: float, tdpa: bool, start_energy: float) -> None: ...
+
+    def step(self, t: float, y_side: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu')], y_plant: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu')], peer: object | None, peer_energy: float) -> None:
+        """
+        One tick from t [s]: y_side and y_plant ([q, qd]) advanced in place by h; peer [m] None uncoupled; peer_energy [J] NaN when none was received.
+        """
+
+    @property
+    def energy(self) -> NDArray[numpy.float64]:
+        """
+        [energy_in, energy_out, peer_energy_in, observed, damper] (a view): the observer's [J] and its damper [N s/m].
+        """

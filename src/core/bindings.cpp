@@ -143,4 +143,37 @@ NB_MODULE(_core, m) {
             return view(s.model.operator_force[axis].enc, nb::find(&s));
           },
           nb::arg("axis"), nb::rv_policy::reference);
+
+  nb::class_<PlanarTick>(m, "PlanarTick",
+                         "A live planar side's tick on its simulated robot: law, passivity observer, plant, law.")
+      .def(
+          "__init__",
+          [](PlanarTick* self, PlanarLaw& law, SimulatedPlanar& plant, double h, bool tdpa, double start_energy) {
+            new (self) PlanarTick(&law, &plant, h, tdpa, start_energy);
+          },
+          nb::kw_only(), nb::arg("law"), nb::arg("plant"), nb::arg("h"), nb::arg("tdpa"), nb::arg("start_energy"),
+          nb::keep_alive<1, 2>(), nb::keep_alive<1, 3>())
+      .def(
+          "step",
+          [](PlanarTick& s, double t, Out1 y_side, Out1 y_plant, nb::object peer, double peer_energy) {
+            const std::size_t m = 2 * s.law->model.dof();
+            check_state("y_side", y_side.shape(0), m);
+            check_state("y_plant", y_plant.shape(0), m);
+            const bool has_energy = !std::isnan(peer_energy);
+            if (peer.is_none()) {
+              s.step(t, y_side.data(), y_plant.data(), nullptr, false, has_energy, peer_energy);
+              return;
+            }
+            const In1 p = nb::cast<In1>(peer);
+            check_state("peer", p.shape(0), SideModel::task_dim);
+            s.step(t, y_side.data(), y_plant.data(), p.data(), true, has_energy, peer_energy);
+          },
+          nb::arg("t"), nb::arg("y_side").noconvert(), nb::arg("y_plant").noconvert(), nb::arg("peer").none(),
+          nb::arg("peer_energy"),
+          "One tick from t [s]: y_side and y_plant ([q, qd]) advanced in place by h; peer [m] None "
+          "uncoupled; peer_energy [J] NaN when none was received.")
+      .def_prop_ro(
+          "energy", [](PlanarTick& s) { return view(s.observer.state, nb::find(&s)); }, nb::rv_policy::reference,
+          "[energy_in, energy_out, peer_energy_in, observed, damper] (a view): the observer's [J] and its damper "
+          "[N s/m].");
 }

@@ -14,6 +14,7 @@
 
 #include "forces/forces.hpp"
 #include "law/linear_algebra.hpp"
+#include "law/passivity.hpp"
 #include "law/shaping.hpp"
 #include "law/subtask.hpp"
 #include "matrix.hpp"
@@ -211,6 +212,40 @@ struct PlanarLaw {
 
   double outputs(double t, const double* y, const double* peer, bool coupled) {
     return side_law(model, gains, t, y, peer, coupled, data);
+  }
+};
+
+}  // namespace bilateral
+
+namespace bilateral {
+
+/// One tick of a live planar side on its simulated robot, in one call: the law at the state
+/// against the peer's position (none: uncoupled, the watchdog's safe mode), coupled the passivity
+/// observer (and TDPA's damper), the torque held over h [s] on the robot, the law again at the
+/// new state. The same sequence as bilateral.live.side.Side.step.
+struct PlanarTick {
+  PlanarLaw* law;
+  SimulatedPlanar* plant;
+  PassivityObserver observer;
+  double h;
+  Vector tau_held;
+
+  PlanarTick(PlanarLaw* l, SimulatedPlanar* p, double step, bool tdpa, double start_energy)
+      : law(l), plant(p), observer(tdpa, start_energy), h(step), tau_held(l->model.dof()) {
+    if (!(h > 0.0) || !std::isfinite(h)) throw std::invalid_argument("h: expected a finite tick > 0 [s]");
+    if (plant->model.dof() != law->model.dof())
+      throw std::invalid_argument("the law and the simulated robot must have the same joints");
+  }
+
+  void step(double t, double* y_side, double* y_plant, const double* peer, bool coupled, bool has_peer_energy,
+            double peer_energy) {
+    const std::size_t m = 2 * law->model.dof();
+    law->outputs(t, y_side, peer, coupled);
+    if (coupled) observer.step(h, law->model.torque_limit, law->data, has_peer_energy, peer_energy);
+    tau_held = law->data.tau;
+    plant->step(t, h, y_plant, tau_held.data());
+    for (std::size_t a = 0; a < m; ++a) y_side[a] = y_plant[a];
+    law->outputs(t + h, y_side, peer, coupled);
   }
 };
 

@@ -28,13 +28,14 @@ damping and gravity compensation.
 
 from __future__ import annotations
 
+import math
 import warnings
 from types import SimpleNamespace
 from typing import Protocol
 
 import numpy as np
 
-from bilateral._core import SimulatedPlanar
+from bilateral._core import PlanarTick, SimulatedPlanar
 from bilateral.actuators import saturate_into
 from bilateral.controllers.npd import npd_torque
 from bilateral.forces import force_value, wall_force
@@ -378,6 +379,19 @@ class SimulatedRobot:
                            *self._bufs)
 
 
+def _energy_slot(index: int, doc: str) -> property:
+    """A float attribute of :class:`Side` kept in slot ``index`` of its ``_energy`` array (the
+    core's observer, or an array of its own)."""
+
+    def get(self) -> float:
+        return float(self._energy[index])
+
+    def set_(self, value: float) -> None:
+        self._energy[index] = value
+
+    return property(get, set_, doc=doc)
+
+
 class Side:
     """One robot's half of the closed loop for a live node: each :meth:`step` reads the robot
     (through its :class:`RobotDriver`, by default the :class:`SimulatedRobot`), evaluates
@@ -448,10 +462,25 @@ class Side:
 
         self.passivity_control = sc.controller.kind == "tdpa"
         start = 0.5 * initial_coupling_energy(sc)
-        self.energy_in, self.energy_out, self.peer_energy_in, self.observed_energy = start, 0.0, start, start
-        self.damper = 0.0  # the passivity controller's damper of the last tick [N s/m]
+        # a planar side on its simulated robot ticks in one compiled call (law, observer, plant, law)
+        self._tick = None
+        self._sim: SimulatedRobot | None = None
+        if self._law is not None and isinstance(self.driver, SimulatedRobot) and self.driver._core is not None:
+            self._sim = self.driver
+            self._tick = PlanarTick(law=self._law, plant=self.driver._core, h=self.h, tdpa=self.passivity_control,
+                                    start_energy=start)
+            self._energy = self._tick.energy  # a view of the core's observer
+        else:
+            # energy_in, energy_out, peer_energy_in, observed_energy [J], the damper of the last tick [N s/m]
+            self._energy = np.array([start, 0.0, start, start, 0.0])
         self._B = args[2]
         self.outputs()  # the outputs at t = 0, uncoupled
+
+    energy_in = _energy_slot(0, "This side's input energy into the coupling [J] (sent in every packet).")
+    energy_out = _energy_slot(1, "This side's output energy from the coupling [J].")
+    peer_energy_in = _energy_slot(2, "The peer's newest input energy the observer uses [J].")
+    observed_energy = _energy_slot(3, "The passivity observer ``W = E_in,peer - E_out`` [J].")
+    damper = _energy_slot(4, "The passivity controller's damper of the last tick [N s/m].")
 
     @property
     def robot(self):
@@ -532,6 +561,15 @@ class Side:
         (:meth:`passivity_step`, with the peer's newest input energy [J]), its saturated torque
         written to the robot for the tick, then the new state read and the outputs evaluated
         there."""
+        if self._tick is not None and self._sim is not None:
+            coupled = peer_X is not None
+            if coupled:
+                self._peer[:] = peer_X
+            self._tick.step(self.t, self.y, self._sim.y, self._peer if coupled else None,
+                            math.nan if peer_energy_in is None else float(peer_energy_in))
+            self.t += self.h
+            self._sim.t += self.h
+            return
         self.outputs(peer_X)
         if peer_X is not None:
             self.passivity_step(peer_energy_in)

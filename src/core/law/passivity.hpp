@@ -1,0 +1,59 @@
+// The sampled time-domain passivity approach of a live side (Ryu, Artigas & Preusche 2010,
+// eqs. 10-12): the port's input and output energies, the observer W and, for a TDPA side,
+// the damper that keeps W >= 0. The same arithmetic as bilateral.live.side.Side.passivity_step.
+#pragma once
+
+#include <algorithm>
+
+#include "../matrix.hpp"
+
+namespace bilateral {
+
+/// The observer's state [J] and its damper of the last tick [N s/m], in one vector (the view a
+/// Python side reads): energy_in, energy_out, peer_energy_in, observed, damper.
+struct PassivityObserver {
+  enum Slot { energy_in = 0, energy_out = 1, peer_energy_in = 2, observed = 3, damper = 4 };
+  Vector state = Vector(5, 0.0);
+  bool control = false;  // the passivity controller acts (controller.kind = "tdpa")
+
+  PassivityObserver(bool acts, double start) : control(acts) {
+    state[energy_in] = start;
+    state[peer_energy_in] = start;
+    state[observed] = start;
+  }
+
+  /// One tick of h [s] after the law filled Xdot, coordination, J and the torques of `d`; the
+  /// peer's newest input energy [J] when `has_peer_energy`. With the damper acting the torque is
+  /// saturated again within `torque_limit` (eq. 2).
+  template <class Data>
+  void step(double h, const Vector& torque_limit, Data& d, bool has_peer_energy, double peer_energy) {
+    double* s = state.data();
+    if (has_peer_energy) s[peer_energy_in] = peer_energy;
+    const std::size_t z = d.Xdot.size(), n = d.tau.size();
+    double p = 0.0, v2 = 0.0;
+    for (std::size_t j = 0; j < z; ++j) {
+      p += d.Xdot[j] * d.coordination[j];
+      v2 += d.Xdot[j] * d.Xdot[j];
+    }
+    double out = std::max(-p, 0.0) * h;
+    const double W = s[peer_energy_in] - s[energy_out] - out;
+    s[damper] = 0.0;
+    if (control && W < 0.0 && v2 > 0.0) {
+      const double alpha = -W / (h * v2);
+      s[damper] = alpha;
+      for (std::size_t j = 0; j < z; ++j) d.coordination[j] += alpha * d.Xdot[j];
+      for (std::size_t i = 0; i < n; ++i) {
+        double jtx = 0.0;
+        for (std::size_t j = 0; j < z; ++j) jtx += d.terms.J(j, i) * d.Xdot[j];
+        d.tau_cmd[i] -= alpha * jtx;
+        d.tau[i] = std::clamp(d.tau_cmd[i], -torque_limit[i], torque_limit[i]);
+      }
+      out += W;
+    }
+    s[energy_out] += out;
+    s[energy_in] += std::max(p, 0.0) * h;
+    s[observed] = s[peer_energy_in] - s[energy_out];
+  }
+};
+
+}  // namespace bilateral
