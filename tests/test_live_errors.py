@@ -186,3 +186,21 @@ def test_summaries_of_console_recordings_carry_one_run_id(recordings):
     assert ids[0][0] == ids[0][1] and ids[1][0] == ids[1][1] and ids[0][0] != ids[1][0]
     assert all(isinstance(i, str) and len(i) == 32 for pair in ids for i in pair)
     assert np.isfinite(json.loads((recordings[0] / "local" / "summary.json").read_text())["t_final"])
+
+
+def test_a_refused_bind_leaves_the_signal_handlers_as_they_were(tmp_path):
+    import socket
+
+    from bilateral.live.link import BindError
+    from bilateral.live.node import NodeConfig, run_node
+
+    used = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    used.bind(("127.0.0.1", 0))
+    before = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
+    try:
+        cfg = NodeConfig("local", used.getsockname(), ("127.0.0.1", 9), bytes(32), tmp_path / "out", realtime=False)
+        with pytest.raises(BindError):
+            run_node(load_scenario("paper-s1"), cfg)
+    finally:
+        used.close()
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before

@@ -136,8 +136,8 @@ def run_node(sc, cfg: NodeConfig) -> dict:
     def _stop(signum, frame):
         stop["now"] = True
 
+    link = PeerLink(settings)  # an address that cannot be bound is refused before the handlers change
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    link = PeerLink(settings)
     try:
         started = handshake(link, sc, cfg.rate, cfg.handshake_timeout, lambda: stop["now"])
         link.begin(started.run_id, started.hello_id, started.start, started.start + incoming_delay(sc, cfg.which))
