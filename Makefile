@@ -34,6 +34,7 @@ sanitize: $(STAMP)
 	  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DPython_EXECUTABLE=$(abspath $(BIN)/python) \
 	  -Dnanobind_DIR=$$($(BIN)/python -m nanobind --cmake_dir) > /dev/null
 	cmake --build $(SANITIZE_BUILD) -j 2 > /dev/null
+	$(BIN)/python tests/sanitized_core.py --write-cases $(SANITIZE_BUILD)/closed_loops.npz
 	LD_PRELOAD="$$(g++ -print-file-name=libasan.so) $$(g++ -print-file-name=libstdc++.so)" ASAN_OPTIONS=detect_leaks=0 \
 	  $(BIN)/python tests/sanitized_core.py $(SANITIZE_BUILD)
 

@@ -5,8 +5,13 @@ and huge numbers, wrong sizes, views outliving their objects), and exits non-zer
 sanitizer report (it aborts the process) or a failed check. Run as a script, not collected by
 pytest: the sanitizer runtime must be preloaded into the interpreter.
 
+    .venv/bin/python tests/sanitized_core.py --write-cases build/sanitize/closed_loops.npz
     LD_PRELOAD=$(gcc -print-file-name=libasan.so) ASAN_OPTIONS=detect_leaks=0 \\
         .venv/bin/python tests/sanitized_core.py build/sanitize
+
+The first command (the plain interpreter) writes the arguments of a few offline closed loops
+(every controller kind, a wall, the expression and packet-network delays) from shipped
+scenarios, as arrays; the second drives the sanitized core's closed loop over them.
 """
 
 from __future__ import annotations
@@ -39,7 +44,99 @@ def model(core, n: int, remote: bool, rng, *, wall: bool = False, manipulability
                           environment_params=np.array([0.8, 1.0, 0.0, 5000.0, 10.0]), operator_force=[table, hann])
 
 
+CLOSED_LOOP_CASES = "closed_loops.npz"
+LOOP_KEYS = ("phi", "local_sigma", "remote_sigma", "shaping", "b", "controller", "forward_code", "forward_params",
+             "backward_code", "backward_params", "dmax_forward", "dmax_backward", "rate_limit", "state_offsets",
+             "history_offsets", "aux_offsets", "row_offsets")
+SIDE_KEYS = ("geometry", "gravity", "is_remote", "torque_limit", "subtask_code", "Q", "c", "subtask_gain",
+             "environment", "environment_params")
+
+
+def write_cases(path: Path) -> None:
+    """The arguments of short offline closed loops from shipped scenarios, as plain arrays."""
+    from bilateral.compare import controller_variant
+    from bilateral.scenario import load_scenario
+    from bilateral.sim.layout import kernel_index
+    from bilateral.sim.plan import compile_plan, fastest_modes
+
+    net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
+    expr = {"kind": "expression", "expr": "0.1 + 0.05*sin(3*t)"}
+    base = {name: load_scenario(name).with_duration(0.5).with_changes({"solver.method": "rk4"})
+            for name in ("paper-s1", "paper-s3")}
+    scenarios = [base["paper-s1"], base["paper-s3"], controller_variant(base["paper-s1"], "wave"),
+                 controller_variant(base["paper-s3"], "tdpa"), controller_variant(base["paper-s1"], "pd"),
+                 base["paper-s1"].with_changes({"channel": {"forward": net, "backward": expr}})]
+    arrays: dict[str, np.ndarray] = {}
+    for k, sc in enumerate(scenarios):
+        plan = compile_plan(sc, fastest_modes(sc))
+        at = kernel_index(plan.n, plan.m, 2)
+        values = dict(phi=plan.phi, local_sigma=plan.lsigma, remote_sigma=plan.rsigma, shaping=plan.shaping_code,
+                      b=plan.b, controller=plan.ctrl, forward_code=plan.fwd_code, forward_params=plan.fwd_params,
+                      backward_code=plan.bwd_code, backward_params=plan.bwd_params, dmax_forward=plan.dmax_fwd,
+                      dmax_backward=plan.dmax_bwd, rate_limit=plan.rate_limit, state_offsets=at.state,
+                      history_offsets=at.history, aux_offsets=at.aux, row_offsets=at.row, t_grid=plan.t_grid,
+                      record_index=plan.record_index, y0=plan.y0, op_x=plan.op_x, op_y=plan.op_y)
+        for side, (geometry, gravity, limit) in (("local", (plan.lgeom, plan.lgrav, plan.lB)),
+                                                 ("remote", (plan.rgeom, plan.rgrav, plan.rB))):
+            values.update({f"{side}.{key}": v for key, v in zip(SIDE_KEYS, (
+                geometry, gravity, side == "remote", limit, plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
+                plan.env_code, plan.env_params), strict=True)})
+        arrays.update({f"{k}:{key}": np.asarray(v) for key, v in values.items()})
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **arrays)
+
+
+def _scalar(a: np.ndarray):
+    return a.item() if a.ndim == 0 else np.ascontiguousarray(a)
+
+
+def drive_closed_loops(core, path: Path, rng) -> int:
+    """Each case's closed loop run whole with RK4, then its right-hand side at hostile states and
+    its entry points with malformed arrays."""
+    data = np.load(path, allow_pickle=False)
+    cases = sorted({int(key.split(":")[0]) for key in data.files})
+    checks = 0
+    for k in cases:
+        get = {key.split(":", 1)[1]: _scalar(data[key]) for key in data.files if key.startswith(f"{k}:")}
+        sides = {side: core.SideModel(**{key: get[f"{side}.{key}"] for key in SIDE_KEYS},
+                                      operator_force=[get["op_x"], get["op_y"]]) for side in ("local", "remote")}
+        loop = core.PlanarClosedLoop(local=sides["local"], remote=sides["remote"], **{key: get[key] for key in LOOP_KEYS})
+        t_grid, index = get["t_grid"], get["record_index"].astype(np.int64)
+        N = t_grid.shape[0] - 1
+        hist = [np.zeros((N + 1, loop.history_columns)) for _ in range(2)]
+        out = np.full((index.shape[0], int(get["row_offsets"][-1])), np.nan)
+        y = get["y0"].astype(float).copy()
+        status, _, rec, _ = loop.advance_rk4(0, N, True, y, t_grid, *hist, index, 0, out)
+        assert status == 1 and rec == index.shape[0] and np.all(np.isfinite(out)), (k, status, rec)
+        checks += 1
+        for j in range(100):
+            state = rng.uniform(-4, 4, loop.state_size)
+            if j % 7 == 0:
+                state[rng.integers(state.size)] = np.nan if j % 2 else 1e300
+            loop.rhs(float(rng.uniform(0, 0.5)), state, int(rng.integers(0, N + 1)), bool(j % 2), t_grid, *hist)
+            checks += 1
+        for bad in (lambda: loop.advance_rk4(0, N + 3, True, y, t_grid, *hist, index, 0, out),
+                    lambda: loop.advance_rk4(0, N, True, y[:-1].copy(), t_grid, *hist, index, 0, out),
+                    lambda: loop.advance_rk4(0, N, True, y, t_grid, hist[0][:, :2].copy(), hist[1][:, :2].copy(),
+                                             index, 0, out),
+                    lambda: loop.advance_rk4(0, N, True, y, t_grid, *hist, index, index.shape[0] + 1, out),
+                    lambda: loop.rhs(0.0, y, N + 1, True, t_grid, *hist)):
+            try:
+                bad()
+            except ValueError:
+                checks += 1
+            else:
+                raise AssertionError(f"case {k}: accepted malformed arrays")
+        aux = loop.aux
+        del loop
+        assert np.all(np.isfinite(aux) | np.isnan(aux))  # the view kept its owner alive
+    return checks
+
+
 def main() -> int:
+    if sys.argv[1] == "--write-cases":
+        write_cases(Path(sys.argv[2]))
+        return 0
     core = load(Path(sys.argv[1]))
     rng = np.random.default_rng(0)
     checks = 0
@@ -81,6 +178,7 @@ def main() -> int:
             checks += 1
         else:
             raise AssertionError(f"accepted a malformed model: {bad}")
+    checks += drive_closed_loops(core, Path(sys.argv[1]) / CLOSED_LOOP_CASES, rng)
     print(f"sanitized core: {checks} checks, no sanitizer report")
     return 0
 

@@ -116,3 +116,45 @@ class PlanarTick:
         """
         [energy_in, energy_out, peer_energy_in, observed, damper] (a view): the observer's [J] and its damper [N s/m].
         """
+
+def state_slot_names() -> list[str]:
+    """The core's state slots, in order (bilateral.sim.layout.STATE)."""
+
+def history_slot_names() -> list[str]:
+    """The delay line's slots (bilateral.sim.layout.HISTORY)."""
+
+def aux_slot_names() -> list[str]:
+    """The outputs' slots (bilateral.sim.layout.AUX)."""
+
+def row_slot_names() -> list[str]:
+    """A recorded row's slots (bilateral.sim.layout.ROW)."""
+
+def delay_value(code: int, params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], t: float) -> float:
+    """d(t) [s] of an encoded delay profile, clipped at 0."""
+
+class PlanarClosedLoop:
+    """The offline closed loop of two planar chains over the delayed channel."""
+
+    def __init__(self, *, local: SideModel, remote: SideModel, phi: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], local_sigma: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], remote_sigma: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], shaping: int, b: float, controller: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], forward_code: int, forward_params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], backward_code: int, backward_params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], dmax_forward: float, dmax_backward: float, rate_limit: float, state_offsets: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], history_offsets: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], aux_offsets: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], row_offsets: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)]) -> None: ...
+
+    @property
+    def state_size(self) -> int: ...
+
+    @property
+    def history_columns(self) -> int: ...
+
+    @property
+    def aux(self) -> NDArray[numpy.float64]:
+        """
+        The outputs of the last right-hand side (a view; bilateral.sim.layout.AUX).
+        """
+
+    def rhs(self, t: float, y: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], nstep: int, store: bool, t_grid: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], hist_val: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')], hist_der: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')]) -> NDArray[numpy.float64]:
+        """
+        dy/dt at (t [s], y); with store the signals of y are written to the delay line at nstep first.
+        """
+
+    def advance_rk4(self, start: int, stop: int, final: bool, y: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu')], t_grid: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], hist_val: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')], hist_der: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')], record_index: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], rec_ptr: int, out: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')]) -> tuple[int, int, int, int]:
+        """
+        Classical RK4 over grid steps start .. stop - 1 (with final the state at t_grid[stop] too), y and the delay line in place, a row of out at each grid index of record_index; returns (status, step, rec_ptr, events).
+        """

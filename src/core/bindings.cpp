@@ -3,12 +3,17 @@
 // are views of the core's buffers that keep their owner alive.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
 #include <cmath>
+#include <cstdint>
 #include <stdexcept>
 #include <string>
 
+#include "closed_loop.hpp"
+#include "integrate/rk4.hpp"
 #include "side.hpp"
 
 namespace nb = nanobind;
@@ -20,6 +25,8 @@ using In1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu
 using In2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using Out1 = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using View = nb::ndarray<nb::numpy, double>;
+using Out2 = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Index1 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 Vector vector_of(const In1& a) { return Vector(a.data(), a.data() + a.shape(0)); }
 
@@ -70,6 +77,44 @@ void check_state(const char* what, std::size_t size, std::size_t expected) {
   if (size != expected)
     throw std::invalid_argument(std::string(what) + ": expected " + std::to_string(expected) + " entries, got " +
                                 std::to_string(size));
+}
+
+std::vector<std::size_t> offsets_of(const Index1& a, const char* what) {
+  std::vector<std::size_t> out(a.shape(0));
+  for (std::size_t k = 0; k < out.size(); ++k) {
+    if (a.data()[k] < 0) throw std::invalid_argument(std::string(what) + " offsets: expected entries >= 0");
+    out[k] = static_cast<std::size_t>(a.data()[k]);
+  }
+  return out;
+}
+
+/// The delay line over the caller's arrays, checked against the loop's columns and the steps used.
+DelayLine delay_line(const PlanarClosedLoop& loop, const In1& t_grid, Out2& hist_val, Out2& hist_der,
+                     std::size_t last_index) {
+  if (hist_val.shape(0) != hist_der.shape(0) || hist_val.shape(1) != hist_der.shape(1))
+    throw std::invalid_argument("hist_val and hist_der: expected the same shape");
+  check_state("hist_val columns", hist_val.shape(1), loop.columns);
+  if (t_grid.shape(0) < 2 || last_index >= t_grid.shape(0) || last_index >= hist_val.shape(0))
+    throw std::invalid_argument("t_grid, hist_val: expected at least 2 grid times and rows up to index " +
+                                std::to_string(last_index));
+  return DelayLine{t_grid.data(), hist_val.data(), hist_der.data(), loop.columns};
+}
+
+PlanarClosedLoop planar_closed_loop(const SideModel& local, const SideModel& remote, const In1& phi,
+                                    const In1& local_sigma, const In1& remote_sigma, int shaping, double b,
+                                    const In1& controller, int forward_code, const In1& forward_params,
+                                    int backward_code, const In1& backward_params, double dmax_forward,
+                                    double dmax_backward, double rate_limit, const Index1& state_offsets,
+                                    const Index1& history_offsets, const Index1& aux_offsets,
+                                    const Index1& row_offsets) {
+  LawGains lg{vector_of(phi), vector_of(local_sigma), shaping_of(shaping), b};
+  LawGains rg{vector_of(phi), vector_of(remote_sigma), shaping_of(shaping), b};
+  Layouts at{offsets_of(state_offsets, "state"), offsets_of(history_offsets, "history"),
+             offsets_of(aux_offsets, "aux"), offsets_of(row_offsets, "row")};
+  return PlanarClosedLoop(local, remote, lg, rg, Controller(vector_of(controller)),
+                          DelayProfile(forward_code, vector_of(forward_params)),
+                          DelayProfile(backward_code, vector_of(backward_params)), dmax_forward, dmax_backward,
+                          rate_limit, at);
 }
 
 }  // namespace
@@ -176,4 +221,68 @@ NB_MODULE(_core, m) {
           "energy", [](PlanarTick& s) { return view(s.observer.state, nb::find(&s)); }, nb::rv_policy::reference,
           "[energy_in, energy_out, peer_energy_in, observed, damper] (a view): the observer's [J] and its damper "
           "[N s/m].");
+
+  m.def("state_slot_names", &state_slot_names, "The core's state slots, in order (bilateral.sim.layout.STATE).");
+  m.def("history_slot_names", &history_slot_names, "The delay line's slots (bilateral.sim.layout.HISTORY).");
+  m.def("aux_slot_names", &aux_slot_names, "The outputs' slots (bilateral.sim.layout.AUX).");
+  m.def("row_slot_names", &row_slot_names, "A recorded row's slots (bilateral.sim.layout.ROW).");
+  m.def(
+      "delay_value",
+      [](int code, const In1& params, double t) { return DelayProfile(code, vector_of(params)).value(t); },
+      nb::arg("code"), nb::arg("params"), nb::arg("t"), "d(t) [s] of an encoded delay profile, clipped at 0.");
+
+  nb::class_<PlanarClosedLoop>(m, "PlanarClosedLoop",
+                               "The offline closed loop of two planar chains over the delayed channel.")
+      .def(nb::new_(&planar_closed_loop), nb::kw_only(), nb::arg("local"), nb::arg("remote"), nb::arg("phi"),
+           nb::arg("local_sigma"), nb::arg("remote_sigma"), nb::arg("shaping"), nb::arg("b"), nb::arg("controller"),
+           nb::arg("forward_code"), nb::arg("forward_params"), nb::arg("backward_code"), nb::arg("backward_params"),
+           nb::arg("dmax_forward"), nb::arg("dmax_backward"), nb::arg("rate_limit"), nb::arg("state_offsets"),
+           nb::arg("history_offsets"), nb::arg("aux_offsets"), nb::arg("row_offsets"))
+      .def_prop_ro("state_size", [](const PlanarClosedLoop& s) { return s.ny; })
+      .def_prop_ro("history_columns", [](const PlanarClosedLoop& s) { return s.columns; })
+      .def_prop_ro(
+          "aux", [](PlanarClosedLoop& s) { return view(s.aux, nb::find(&s)); }, nb::rv_policy::reference,
+          "The outputs of the last right-hand side (a view; bilateral.sim.layout.AUX).")
+      .def(
+          "rhs",
+          [](PlanarClosedLoop& s, double t, const In1& y, std::size_t nstep, bool store, const In1& t_grid,
+             Out2 hist_val, Out2 hist_der) {
+            check_state("y", y.shape(0), s.ny);
+            DelayLine line = delay_line(s, t_grid, hist_val, hist_der, nstep);
+            Vector dy(s.ny);
+            s.rhs(t, y.data(), dy.data(), nstep, store, line);
+            std::size_t shape[1] = {s.ny};
+            auto* owned = new Vector(std::move(dy));
+            nb::capsule owner(owned, [](void* p) noexcept { delete static_cast<Vector*>(p); });
+            return View(owned->data(), 1, shape, owner);
+          },
+          nb::arg("t"), nb::arg("y"), nb::arg("nstep"), nb::arg("store"), nb::arg("t_grid"),
+          nb::arg("hist_val").noconvert(), nb::arg("hist_der").noconvert(),
+          "dy/dt at (t [s], y); with store the signals of y are written to the delay line at nstep first.")
+      .def(
+          "advance_rk4",
+          [](PlanarClosedLoop& s, std::size_t start, std::size_t stop, bool final, Out1 y, const In1& t_grid,
+             Out2 hist_val, Out2 hist_der, const Index1& record_index, std::size_t rec_ptr, Out2 out) {
+            check_state("y", y.shape(0), s.ny);
+            if (start > stop) throw std::invalid_argument("start: expected <= stop");
+            DelayLine line = delay_line(s, t_grid, hist_val, hist_der, stop);
+            const std::size_t row_size = s.at.row[kRowSlots];
+            if (out.shape(0) != record_index.shape(0)) throw std::invalid_argument("out: expected one row per record");
+            check_state("out columns", out.shape(1), row_size);
+            if (rec_ptr > record_index.shape(0)) throw std::invalid_argument("rec_ptr: beyond the records");
+            Rk4<PlanarClosedLoop> rk4(s);
+            Rk4Outcome o;
+            {
+              nb::gil_scoped_release release;
+              o = rk4.advance(start, stop, final, y.data(), line, record_index.data(), record_index.shape(0),
+                              rec_ptr, out.data(), row_size);
+            }
+            return std::make_tuple(o.status, o.step, o.rec_ptr, o.events);
+          },
+          nb::arg("start"), nb::arg("stop"), nb::arg("final"), nb::arg("y").noconvert(), nb::arg("t_grid"),
+          nb::arg("hist_val").noconvert(), nb::arg("hist_der").noconvert(), nb::arg("record_index"),
+          nb::arg("rec_ptr"), nb::arg("out").noconvert(),
+          "Classical RK4 over grid steps start .. stop - 1 (with final the state at t_grid[stop] too), y and the "
+          "delay line in place, a row of out at each grid index of record_index; returns (status, step, rec_ptr, "
+          "events).");
 }

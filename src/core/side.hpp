@@ -7,6 +7,7 @@
 // them together to round-off.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -119,42 +120,43 @@ inline void plant_acceleration(const SideModel& model, const double* tau, SideDa
   }
 }
 
-/// Eq. (7) at y against the peer's position `peer` [m] (ignored unless `coupled`): the error
-/// (eq. 4), the remote's null-space velocity (eqs. 5, 45), the torque, its saturation (eq. 2)
-/// and the side's force, into d. Returns the dissipation term of Remark 5 [N m].
-inline double side_law(const SideModel& model, const LawGains& g, double t, const double* y, const double* peer,
-                       bool coupled, SideData& d) {
-  const std::size_t n = model.dof(), z = SideModel::task_dim;
-  side_terms(model, y, d);
-  for (std::size_t j = 0; j < z; ++j) d.e[j] = coupled ? d.terms.X[j] - peer[j] : 0.0;
-  const double* zeta = d.zero.data();
-  const double* zetad = d.zero.data();
-  if (model.is_remote) {
-    cost_gradient_hessian(model.subtask, model.robot, d.q.data(), d.terms.J, d.grad.data(), d.hess,
-                          d.cost_work.data());
-    for (std::size_t i = 0; i < n; ++i) {
-      d.psi[i] = -d.grad[i];
-      double a = 0.0;
-      for (std::size_t k = 0; k < n; ++k) a += d.hess(i, k) * d.qd[k];
-      d.psid[i] = -a;
-    }
-    null_space_velocity(d.terms.J, d.terms.Jdot, d.psi.data(), d.psid.data(), d.qd.data(), d.null_space,
-                        d.zeta.data(), d.zetad.data(), d.ste.data());
-    zeta = d.zeta.data();
-    zetad = d.zetad.data();
+/// The remote robot's null-space velocity (eqs. 5, 45) at the terms and state in d, its cost's
+/// gradient and Hessian first: Psi = -grad f, Psidot = -Hess f qd. Returns det(J J^T) [m^4].
+inline double remote_subtask(const SideModel& model, SideData& d) {
+  const std::size_t n = model.dof();
+  cost_gradient_hessian(model.subtask, model.robot, d.q.data(), d.terms.J, d.grad.data(), d.hess,
+                        d.cost_work.data());
+  for (std::size_t i = 0; i < n; ++i) {
+    d.psi[i] = -d.grad[i];
+    double a = 0.0;
+    for (std::size_t k = 0; k < n; ++k) a += d.hess(i, k) * d.qd[k];
+    d.psid[i] = -a;
   }
-  for (std::size_t j = 0; j < z; ++j) d.coordination[j] = g.phi[j] * shape_value(g.shaping, g.b, d.e[j]);
+  return null_space_velocity(d.terms.J, d.terms.Jdot, d.psi.data(), d.psid.data(), d.qd.data(), d.null_space,
+                             d.zeta.data(), d.zetad.data(), d.ste.data());
+}
+
+/// tau_cmd = -Theta - J^T coordination - Sigma (qd - zeta), eqs. (6), (7), with any task-space
+/// coupling force `coordination` [N] (Phi P(e) for nP+D, a baseline scheme's own otherwise) and
+/// -Theta = M zetadot + C zeta + G. Returns max_i |(M zetadot + C zeta)_i| [N m] (Remark 5).
+inline double task_space_torque(SideData& d, const double* zeta, const double* zetad, const Vector& sigma) {
+  const std::size_t n = d.q.size(), z = d.coordination.size();
   double diss = 0.0;
-  for (std::size_t i = 0; i < n; ++i) {  // tau = -Theta - J^T Phi P(e) - Sigma (qd - zeta), eqs. (6), (7)
+  for (std::size_t i = 0; i < n; ++i) {
     double mz = 0.0;
     for (std::size_t a = 0; a < n; ++a) mz += d.terms.M(i, a) * zetad[a] + d.terms.C(i, a) * zeta[a];
     diss = std::max(diss, std::abs(mz));
     double jf = 0.0;
     for (std::size_t j = 0; j < z; ++j) jf += d.terms.J(j, i) * d.coordination[j];
-    d.tau_cmd[i] = mz + d.terms.G[i] - jf - g.sigma[i] * (d.qd[i] - zeta[i]);
+    d.tau_cmd[i] = mz + d.terms.G[i] - jf - sigma[i] * (d.qd[i] - zeta[i]);
   }
-  for (std::size_t i = 0; i < n; ++i) {  // eq. (2)
-    const double b = model.torque_limit[i];
+  return diss;
+}
+
+/// Eq. (2): tau = S(tau_cmd), each joint clipped to +-B [N m].
+inline void saturate(const Vector& torque_limit, SideData& d) {
+  for (std::size_t i = 0; i < d.tau.size(); ++i) {
+    const double b = torque_limit[i];
     double v = d.tau_cmd[i];
     if (v > b)
       v = b;
@@ -162,6 +164,26 @@ inline double side_law(const SideModel& model, const LawGains& g, double t, cons
       v = -b;
     d.tau[i] = v;
   }
+}
+
+/// Eq. (7) at y against the peer's position `peer` [m] (ignored unless `coupled`): the error
+/// (eq. 4), the remote's null-space velocity (eqs. 5, 45), the torque, its saturation (eq. 2)
+/// and the side's force, into d. Returns the dissipation term of Remark 5 [N m].
+inline double side_law(const SideModel& model, const LawGains& g, double t, const double* y, const double* peer,
+                       bool coupled, SideData& d) {
+  const std::size_t z = SideModel::task_dim;
+  side_terms(model, y, d);
+  for (std::size_t j = 0; j < z; ++j) d.e[j] = coupled ? d.terms.X[j] - peer[j] : 0.0;
+  const double* zeta = d.zero.data();
+  const double* zetad = d.zero.data();
+  if (model.is_remote) {
+    remote_subtask(model, d);
+    zeta = d.zeta.data();
+    zetad = d.zetad.data();
+  }
+  for (std::size_t j = 0; j < z; ++j) d.coordination[j] = g.phi[j] * shape_value(g.shaping, g.b, d.e[j]);
+  const double diss = task_space_torque(d, zeta, zetad, g.sigma);
+  saturate(model.torque_limit, d);
   side_force(model, t, d);
   return diss;
 }

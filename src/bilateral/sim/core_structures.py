@@ -1,16 +1,18 @@
-"""A scenario's sides as the compiled core's structures (:mod:`bilateral._core`, built from
-``src/core`` when the package is installed): one :class:`~bilateral._core.SideModel` per robot
-from the plan's arrays, the law's gains beside it. Planar robots only, for now: the live side's
-path is the first to run on the core (URDF robots and the offline loops still run on the
-numba kernels, behind the differential tests of ``tests/test_core_side.py``)."""
+"""A scenario's planar sides as the compiled core's structures (:mod:`bilateral._core`, built
+from ``src/core`` when the package is installed): one :class:`~bilateral._core.SideModel` per
+robot from the plan's arrays, the law's gains beside it, and the offline closed loop of both
+(:func:`planar_closed_loop`). The live sides and the offline planar RK4 loop run on the core;
+the adaptive method and URDF robots still run on the numba kernels, behind the differential
+tests of ``tests/test_core_side.py`` and ``tests/test_core_closed_loop.py``."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from bilateral._core import PlanarLaw, SideModel
+from bilateral._core import PlanarClosedLoop, PlanarLaw, SideModel
+from bilateral.sim.layout import kernel_index
 
-__all__ = ["planar_law", "side_model"]
+__all__ = ["planar_closed_loop", "planar_law", "side_model"]
 
 
 def _array(a) -> np.ndarray:
@@ -36,3 +38,19 @@ def planar_law(plan, which: str, operator_encodings) -> PlanarLaw:
     sigma = plan.rsigma if which == "remote" else plan.lsigma
     return PlanarLaw(model=side_model(plan, which, operator_encodings), phi=_array(plan.phi),
                            sigma=_array(sigma), shaping=int(plan.shaping_code), b=float(plan.b))
+
+
+def planar_closed_loop(plan) -> PlanarClosedLoop:
+    """The core's offline closed loop of a planar ``plan``: both sides, the law's gains, the
+    controller (its encoding ``plan.ctrl``), the two delay profiles, the run's limits and the
+    layouts of :mod:`bilateral.sim.layout` evaluated for the plan's ``(n, m, z = 2)``."""
+    operator = (plan.op_x, plan.op_y)
+    at = kernel_index(plan.n, plan.m, 2)
+    return PlanarClosedLoop(
+        local=side_model(plan, "local", operator), remote=side_model(plan, "remote", operator),
+        phi=_array(plan.phi), local_sigma=_array(plan.lsigma), remote_sigma=_array(plan.rsigma),
+        shaping=int(plan.shaping_code), b=float(plan.b), controller=_array(plan.ctrl),
+        forward_code=int(plan.fwd_code), forward_params=_array(plan.fwd_params), backward_code=int(plan.bwd_code),
+        backward_params=_array(plan.bwd_params), dmax_forward=float(plan.dmax_fwd),
+        dmax_backward=float(plan.dmax_bwd), rate_limit=float(plan.rate_limit),
+        state_offsets=at.state, history_offsets=at.history, aux_offsets=at.aux, row_offsets=at.row)

@@ -14,6 +14,7 @@ import numpy as np
 from bilateral.scenario import Scenario, ScenarioError
 from bilateral.sim import budget
 from bilateral.sim import kernel as K
+from bilateral.sim.core_structures import planar_closed_loop
 from bilateral.sim.layout import HISTORY, kernel_index
 from bilateral.sim.plan import Plan, check_controller_and_method, compile_plan, default_step, fastest_modes
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
@@ -116,17 +117,19 @@ def _progress_bar(total: int, enabled: bool | None):
 
 def run_plan(plan: Plan, *, progress: bool | None = None,
              chunks: int | None = None) -> tuple[str, str, np.ndarray, int, float, int, float]:
-    """Integrate a plan; returns ``(status, message, rows, steps, seconds, contact_events,
-    compile_seconds)``: ``seconds`` is the kernel's time, ``compile_seconds`` the time of
-    compiling (or loading from the disk cache) it on its first call in the process. The kernel
-    runs in ``chunks`` calls (default: 50 when a progress bar is shown, else one)."""
+    """Integrate a planar plan with classical RK4 on the compiled core
+    (:class:`bilateral._core.PlanarClosedLoop`); returns ``(status, message, rows, steps,
+    seconds, contact_events, compile_seconds)``: ``seconds`` is the core's time,
+    ``compile_seconds`` 0 (the core is built when the package is installed). The core runs in
+    ``chunks`` calls (default: 50 when a progress bar is shown, else one)."""
     N = plan.t_grid.shape[0] - 1
-    columns = HISTORY.size(plan.n, plan.m, 2)  # the planar kernel's task space is (x, y)
+    columns = HISTORY.size(plan.n, plan.m, 2)  # the planar loop's task space is (x, y)
     hist_val = np.zeros((N + 1, columns))
     hist_der = np.zeros((N + 1, columns))
     cols = trajectory_columns(plan.n, plan.m)
     out = np.full((plan.record_index.shape[0], len(cols)), np.nan)
     y = plan.y0.copy()
+    record_index = np.ascontiguousarray(plan.record_index, dtype=np.int64)
     bar = _progress_bar(N, progress)
     chunk = max(1, -(-N // _pauses(chunks, bar, 50)))
     rec_ptr = 0
@@ -134,28 +137,14 @@ def run_plan(plan: Plan, *, progress: bool | None = None,
     status = K.STATUS_RUNNING
     where = 0
     events = 0
-    consts = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
-              plan.phi, plan.shaping_code, plan.b, plan.ctrl,
-              plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
-              plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params,
-              plan.op_x, plan.op_y, plan.env_code, plan.env_params, plan.dmax_fwd, plan.dmax_bwd,
-              plan.rate_limit, kernel_index(plan.n, plan.m, 2))  # the layouts, evaluated once per run
-    compile_seconds = 0.0
-    if not K.advance.signatures:  # first call in this process: compile (or load from the disk cache)
-        if bar is not None:
-            bar.set_description("compiling (once)")
-        tc = time.perf_counter()
-        K.advance(0, 0, False, y, plan.t_grid, hist_val, hist_der, plan.record_index, 0, out, *consts)
-        compile_seconds = time.perf_counter() - tc
-        if bar is not None:
-            bar.set_description("simulating")
     t0 = time.perf_counter()
+    loop = planar_closed_loop(plan)
     try:
         while True:
             stop = min(N, start + chunk)
             final = stop == N
-            status, where, rec_ptr, ev = K.advance(
-                start, stop, final, y, plan.t_grid, hist_val, hist_der, plan.record_index, rec_ptr, out, *consts)
+            status, where, rec_ptr, ev = loop.advance_rk4(start, stop, final, y, plan.t_grid, hist_val, hist_der,
+                                                          record_index, rec_ptr, out)
             events += ev
             if bar is not None:
                 bar.update(min(where, N) - bar.n)
@@ -168,10 +157,9 @@ def run_plan(plan: Plan, *, progress: bool | None = None,
     seconds = time.perf_counter() - t0
     rows = out[:rec_ptr]
     if status == K.STATUS_FINISHED:
-        return "finished", f"finished at t = {plan.t_grid[-1]:g} s", rows, N, seconds, events, compile_seconds
+        return "finished", f"finished at t = {plan.t_grid[-1]:g} s", rows, N, seconds, events, 0.0
     cause = _divergence_cause(status, plan)
-    return ("diverged", f"diverged at t = {plan.t_grid[where]:.6g} s: {cause}", rows, where, seconds, events,
-            compile_seconds)
+    return ("diverged", f"diverged at t = {plan.t_grid[where]:.6g} s: {cause}", rows, where, seconds, events, 0.0)
 
 
 @dataclass(frozen=True)

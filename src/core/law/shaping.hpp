@@ -31,4 +31,18 @@ inline double shape_value(Shaping s, double b, double e) {
   return std::nan("");
 }
 
+/// The integral of p from 0 to x [m^2] (the integrand of V3, eq. 17), non-negative.
+inline double shape_integral(Shaping s, double b, double x) {
+  const double ax = std::fabs(x);
+  switch (s) {
+    case Shaping::atan:
+      if (ax > 1.0)  // 1/2 log(1 + x^2) = log|x| + 1/2 log1p(1/x^2): no overflow for huge x
+        return b * (ax * std::atan(ax) - std::log(ax) - 0.5 * std::log1p(1.0 / (ax * ax)));
+      return b * (x * std::atan(x) - 0.5 * std::log1p(x * x));
+    case Shaping::linear: return 0.5 * b * x * x;
+    case Shaping::tanh: return b * (ax + std::log1p(std::exp(-2.0 * ax)) - std::log(2.0));  // log cosh, overflow-safe
+  }
+  return std::nan("");
+}
+
 }  // namespace bilateral
