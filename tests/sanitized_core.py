@@ -76,6 +76,10 @@ def write_cases(path: Path) -> None:
                       dmax_backward=plan.dmax_bwd, rate_limit=plan.rate_limit, state_offsets=at.state,
                       history_offsets=at.history, aux_offsets=at.aux, row_offsets=at.row, t_grid=plan.t_grid,
                       record_index=plan.record_index, y0=plan.y0, op_x=plan.op_x, op_y=plan.op_y)
+        if sc.controller.kind != "tdpa":  # the adaptive method's arguments (TDPA runs on RK4)
+            auto = compile_plan(sc.with_changes({"solver.method": "auto"}))
+            values.update(knots=auto.knots, record_times=auto.record_times, rtol=auto.rtol, atol=auto.atol,
+                          max_step=auto.max_step)
         for side, (geometry, gravity, limit) in (("local", (plan.lgeom, plan.lgrav, plan.lB)),
                                                  ("remote", (plan.rgeom, plan.rgrav, plan.rB))):
             values.update({f"{side}.{key}": v for key, v in zip(SIDE_KEYS, (
@@ -90,6 +94,16 @@ def _scalar(a: np.ndarray):
     return a.item() if a.ndim == 0 else np.ascontiguousarray(a)
 
 
+def _malformed_calls(loop, N, y, t_grid, hist, index, out):
+    """Calls of the closed loop's entry points with arrays that do not fit (each must raise)."""
+    return (lambda: loop.advance_rk4(0, N + 3, True, y, t_grid, *hist, index, 0, out),
+            lambda: loop.advance_rk4(0, N, True, y[:-1].copy(), t_grid, *hist, index, 0, out),
+            lambda: loop.advance_rk4(0, N, True, y, t_grid, hist[0][:, :2].copy(), hist[1][:, :2].copy(), index, 0,
+                                     out),
+            lambda: loop.advance_rk4(0, N, True, y, t_grid, *hist, index, index.shape[0] + 1, out),
+            lambda: loop.rhs(0.0, y, N + 1, True, t_grid, *hist))
+
+
 def drive_closed_loops(core, path: Path, rng) -> int:
     """Each case's closed loop run whole with RK4, then its right-hand side at hostile states and
     its entry points with malformed arrays."""
@@ -100,7 +114,8 @@ def drive_closed_loops(core, path: Path, rng) -> int:
         get = {key.split(":", 1)[1]: _scalar(data[key]) for key in data.files if key.startswith(f"{k}:")}
         sides = {side: core.SideModel(**{key: get[f"{side}.{key}"] for key in SIDE_KEYS},
                                       operator_force=[get["op_x"], get["op_y"]]) for side in ("local", "remote")}
-        loop = core.PlanarClosedLoop(local=sides["local"], remote=sides["remote"], **{key: get[key] for key in LOOP_KEYS})
+        loop = core.PlanarClosedLoop(local=sides["local"], remote=sides["remote"],
+                                     **{key: get[key] for key in LOOP_KEYS})
         t_grid, index = get["t_grid"], get["record_index"].astype(np.int64)
         N = t_grid.shape[0] - 1
         hist = [np.zeros((N + 1, loop.history_columns)) for _ in range(2)]
@@ -115,18 +130,35 @@ def drive_closed_loops(core, path: Path, rng) -> int:
                 state[rng.integers(state.size)] = np.nan if j % 2 else 1e300
             loop.rhs(float(rng.uniform(0, 0.5)), state, int(rng.integers(0, N + 1)), bool(j % 2), t_grid, *hist)
             checks += 1
-        for bad in (lambda: loop.advance_rk4(0, N + 3, True, y, t_grid, *hist, index, 0, out),
-                    lambda: loop.advance_rk4(0, N, True, y[:-1].copy(), t_grid, *hist, index, 0, out),
-                    lambda: loop.advance_rk4(0, N, True, y, t_grid, hist[0][:, :2].copy(), hist[1][:, :2].copy(),
-                                             index, 0, out),
-                    lambda: loop.advance_rk4(0, N, True, y, t_grid, *hist, index, index.shape[0] + 1, out),
-                    lambda: loop.rhs(0.0, y, N + 1, True, t_grid, *hist)):
+        for bad in _malformed_calls(loop, N, y, t_grid, hist, index, out):
             try:
                 bad()
             except ValueError:
                 checks += 1
             else:
                 raise AssertionError(f"case {k}: accepted malformed arrays")
+        if "knots" in get:
+            cap = 64  # small: the history grows through the needs-room status
+            history = [np.zeros(cap), np.zeros((cap, loop.history_columns)), np.zeros((cap, loop.history_columns))]
+            rows = np.full((get["record_times"].shape[0], out.shape[1]), np.nan)
+            y = get["y0"].astype(float).copy()
+            fctl, ictl = np.array([0.0, 1e-3]), np.array([0, 0, 0, 0, 0, 0, 0, -1], dtype=np.int64)
+            while True:
+                status = loop.advance_adaptive(y, fctl, ictl, *history, get["record_times"], rows, get["knots"],
+                                               1e9, get["rtol"], get["atol"], get["max_step"])
+                if status != 5:
+                    break
+                history = [np.concatenate([a, np.zeros_like(a)]) for a in history]
+            assert status == 1 and ictl[1] == rows.shape[0] and np.all(np.isfinite(rows)), (k, status, ictl)
+            checks += 1
+            for bad_ictl in ([10**6, 0, 0, 0, 0, 0, 0, -1], [0, -1, 0, 0, 0, 0, 0, -1], [0, 0, 10**6, 0, 0, 0, 0, -1]):
+                try:
+                    loop.advance_adaptive(y, fctl, np.array(bad_ictl, dtype=np.int64), *history, get["record_times"],
+                                          rows, get["knots"], 1e9, get["rtol"], get["atol"], get["max_step"])
+                except ValueError:
+                    checks += 1
+                else:
+                    raise AssertionError(f"case {k}: accepted counters that do not fit: {bad_ictl}")
         aux = loop.aux
         del loop
         assert np.all(np.isfinite(aux) | np.isnan(aux))  # the view kept its owner alive

@@ -106,9 +106,10 @@ def test_the_schema_kind_lookup_names_an_unknown_kind():
         schema.table_at("channel.forward").kind("sine")
 
 
-def test_the_kernel_turns_an_unknown_code_into_nan_not_tdpa():
-    """A plan whose code was changed after it was built (no encoding gives one): the run stops at
-    its first step as not finite. Before: it ran TDPA (the kernel's ``else``)."""
+def test_the_core_cannot_be_built_with_an_unknown_code_and_never_runs_it_as_tdpa():
+    """A plan whose code was changed after it was built (no encoding gives one): the compiled
+    core refuses to construct its closed loop, naming the code. Before: the numba kernel ran TDPA
+    (its ``else``), then turned the state NaN."""
     from bilateral.sim.plan import compile_plan
     from bilateral.sim.run import run_plan
 
@@ -118,10 +119,8 @@ def test_the_kernel_turns_an_unknown_code_into_nan_not_tdpa():
         plan = compile_plan(sc)
     ctrl = plan.ctrl.copy()
     ctrl[0] = 7.0
-    status, message, rows, steps, *_ = run_plan(dataclasses.replace(plan, ctrl=ctrl), progress=False)
-    assert status == "diverged"
-    assert "non-finite state" in message
-    assert steps <= 1 and len(rows) <= 1  # the initial row only
+    with pytest.raises(ValueError, match=r"controller code 7\.0+: expected 0 \(npd, pd\), 1 \(wave\)"):
+        run_plan(dataclasses.replace(plan, ctrl=ctrl), progress=False)
     ctrl[0] = CONTROLLER_CODES["tdpa"]
     ctrl[1] = 0.01
     status, *_ = run_plan(dataclasses.replace(plan, ctrl=ctrl), progress=False)

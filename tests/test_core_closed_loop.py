@@ -177,3 +177,85 @@ def test_the_core_refuses_what_it_cannot_run_by_name():
         loop.advance_rk4(0, N, True, y[:3].copy(), plan.t_grid, hv, hd, plan.record_index.astype(np.int64), 0, out)
     with pytest.raises(ValueError, match="rows up to index"):
         loop.advance_rk4(0, N + 5, True, y, plan.t_grid, hv, hd, plan.record_index.astype(np.int64), 0, out)
+
+
+# ----------------------------------------------------------------------------- the adaptive method
+def _adaptive(plan, core: bool, capacity=None, pauses=1):
+    from bilateral.sim import rosenbrock as R
+
+    T = float(plan.knots[-1])
+    columns = HISTORY.size(plan.n, plan.m, 2)
+    cap = capacity or max(1024, plan.record_times.shape[0] + 16)
+    history = (np.zeros(cap), np.zeros((cap, columns)), np.zeros((cap, columns)))
+    out = np.full((plan.record_times.shape[0], len(trajectory_columns(plan.n, plan.m))), np.nan)
+    y = plan.y0.copy()
+    fctl = np.array([0.0, min(1e-3, plan.max_step, T)])
+    ictl = np.zeros(8, dtype=np.int64)
+    ictl[7] = -1
+    loop = planar_closed_loop(plan)
+    consts = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
+              plan.phi, plan.shaping_code, plan.b, plan.ctrl, plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
+              plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params, plan.op_x, plan.op_y, plan.env_code,
+              plan.env_params, plan.dmax_fwd, plan.dmax_bwd, plan.rate_limit, plan.rtol, plan.atol, plan.max_step,
+              kernel_index(plan.n, plan.m, 2))
+
+    def advance(t_grid, hist_val, hist_der, pause):
+        if core:
+            return loop.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out,
+                                         plan.knots, pause, plan.rtol, plan.atol, plan.max_step)
+        return R.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out, plan.knots,
+                                  pause, *consts)
+
+    status, _ = R.run_in_pauses(advance, fctl, T, pauses, history, 1 << 33)
+    return status, ictl.copy(), out[:ictl[1]], y
+
+
+ADAPTIVE_TOLERANCE = 1e-9  # m, rad: the same algorithm at the same tolerances
+
+
+def _assert_same_adaptive(sc, **kwargs):
+    plan = compile_plan(sc)
+    core = _adaptive(plan, True, **kwargs)
+    reference = _adaptive(plan, False, **kwargs)
+    assert core[0] == reference[0]
+    np.testing.assert_array_equal(core[1], reference[1])  # steps, rows, events, nfev, rejections
+    assert core[2].shape[0] > 10
+    np.testing.assert_allclose(core[2], reference[2], rtol=0.0, atol=ADAPTIVE_TOLERANCE)
+    np.testing.assert_allclose(core[3], reference[3], rtol=0.0, atol=ADAPTIVE_TOLERANCE)
+    return core
+
+
+def test_the_core_uses_the_python_ros34pw2_coefficients_to_the_last_bit():
+    from bilateral.sim.rosenbrock import CC, EW, GAMMA, MW, A, C
+
+    a, cc, c, m, e, gamma = _core.PlanarClosedLoop.ros34pw2_tableau
+    assert gamma == GAMMA
+    for core, python in ((a, A), (cc, CC), (c, C), (m, MW), (e, EW)):
+        np.testing.assert_array_equal(np.array(core), python)
+
+
+@pytest.mark.parametrize("name", ["paper-s1", "paper-s2", "paper-s3"])
+@pytest.mark.parametrize("kind", ["npd", "pd", "wave", "pd-joint"])
+def test_core_adaptive_matches_the_numba_kernel_for_every_scenario_and_controller(name, kind):
+    sc = _variant(load_scenario(name).with_duration(12.0 if name == "paper-s3" else 4.0), kind)
+    status, counters, _, _ = _assert_same_adaptive(sc)
+    assert status == K.STATUS_FINISHED
+    if name == "paper-s3" and kind in ("npd", "pd"):
+        assert counters[3] > 0  # contact events located, identically
+
+
+@pytest.mark.parametrize("delay", sorted(DELAYS))
+def test_core_adaptive_matches_the_numba_kernel_for_every_delay_kind(delay):
+    changes = {"channel": {"forward": DELAYS[delay], "backward": DELAYS["random"]}}
+    if delay == "network":
+        changes["network"] = {"loss": {"kind": "bernoulli", "p": 0.05}}
+    _assert_same_adaptive(load_scenario("paper-s1").with_duration(4.0).with_changes(changes))
+
+
+def test_core_adaptive_continues_bit_for_bit_over_pauses_and_a_growing_history():
+    sc = load_scenario("paper-s3").with_duration(10.0)
+    plan = compile_plan(sc)
+    whole = _adaptive(plan, True)
+    paused = _adaptive(plan, True, capacity=64, pauses=9)  # the history doubles several times
+    assert whole[0] == paused[0] == K.STATUS_FINISHED
+    np.testing.assert_array_equal(whole[2], paused[2])

@@ -14,6 +14,7 @@
 
 #include "closed_loop.hpp"
 #include "integrate/rk4.hpp"
+#include "integrate/ros34pw2.hpp"
 #include "side.hpp"
 
 namespace nb = nanobind;
@@ -27,6 +28,7 @@ using Out1 = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using View = nb::ndarray<nb::numpy, double>;
 using Out2 = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using Index1 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using Counters1 = nb::ndarray<std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 Vector vector_of(const In1& a) { return Vector(a.data(), a.data() + a.shape(0)); }
 
@@ -284,5 +286,68 @@ NB_MODULE(_core, m) {
           nb::arg("rec_ptr"), nb::arg("out").noconvert(),
           "Classical RK4 over grid steps start .. stop - 1 (with final the state at t_grid[stop] too), y and the "
           "delay line in place, a row of out at each grid index of record_index; returns (status, step, rec_ptr, "
-          "events).");
+          "events).")
+      .def(
+          "advance_adaptive",
+          [](PlanarClosedLoop& s, Out1 y, Out1 fctl, Counters1 ictl, Out1 t_grid, Out2 hist_val, Out2 hist_der,
+             const In1& record_times, Out2 out, const In1& knots, double t_pause, double rtol, double atol,
+             double max_step) {
+            check_state("y", y.shape(0), s.ny);
+            check_state("fctl", fctl.shape(0), 2);
+            check_state("ictl", ictl.shape(0), 8);
+            const std::size_t capacity = t_grid.shape(0);
+            if (hist_val.shape(0) != capacity || hist_der.shape(0) != capacity)
+              throw std::invalid_argument("t_grid, hist_val, hist_der: expected the same number of rows");
+            check_state("hist_val columns", hist_val.shape(1), s.columns);
+            check_state("hist_der columns", hist_der.shape(1), s.columns);
+            if (capacity < 2) throw std::invalid_argument("t_grid: expected room for at least 2 steps");
+            if (knots.shape(0) < 1) throw std::invalid_argument("knots: expected at least the end time");
+            const std::size_t row_size = s.at.row[kRowSlots];
+            if (out.shape(0) != record_times.shape(0)) throw std::invalid_argument("out: expected one row per record");
+            check_state("out columns", out.shape(1), row_size);
+            if (!(rtol > 0.0) || !(atol > 0.0) || !(max_step > 0.0))
+              throw std::invalid_argument("rtol, atol, max_step: expected > 0");
+            const std::int64_t* c = ictl.data();
+            AdaptiveCounters k{fctl.data()[0], fctl.data()[1], c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]};
+            if (k.nstep < 0 || static_cast<std::size_t>(k.nstep) >= capacity || k.rec_ptr < 0 ||
+                static_cast<std::size_t>(k.rec_ptr) > record_times.shape(0) || k.knot < 0 ||
+                static_cast<std::size_t>(k.knot) >= knots.shape(0))
+              throw std::invalid_argument("ictl: the counters do not fit the history, the records or the knots");
+            if (!(k.h > 0.0) || !std::isfinite(k.t)) throw std::invalid_argument("fctl: expected [t, h > 0]");
+            DelayLine line{t_grid.data(), hist_val.data(), hist_der.data(), s.columns};
+            Ros34pw2<PlanarClosedLoop> method(s, rtol, atol, max_step);
+            int status;
+            {
+              nb::gil_scoped_release release;
+              status = method.advance(y.data(), k, t_grid.data(), line, capacity, record_times.data(),
+                                      record_times.shape(0), out.data(), row_size, knots.data(), knots.shape(0),
+                                      t_pause);
+            }
+            fctl.data()[0] = k.t;
+            fctl.data()[1] = k.h;
+            std::int64_t* w = ictl.data();
+            w[0] = k.nstep, w[1] = k.rec_ptr, w[2] = k.knot, w[3] = k.events, w[4] = k.nfev, w[5] = k.accepted,
+            w[6] = k.rejected, w[7] = k.inside;
+            return status;
+          },
+          nb::arg("y").noconvert(), nb::arg("fctl").noconvert(), nb::arg("ictl").noconvert(),
+          nb::arg("t_grid").noconvert(), nb::arg("hist_val").noconvert(), nb::arg("hist_der").noconvert(),
+          nb::arg("record_times"), nb::arg("out").noconvert(), nb::arg("knots"), nb::arg("t_pause"),
+          nb::arg("rtol"), nb::arg("atol"), nb::arg("max_step"),
+          "Adaptive ROS34PW2 steps from t = fctl[0] (proposed step fctl[1]) until t >= t_pause, the end, a "
+          "divergence or a full history (status 5: enlarge it and call again); ictl = [step index, rows, knot "
+          "index, contact events, right-hand sides, accepted, rejected, contact regime] carries the counters.")
+      .def_prop_ro_static(
+          "ros34pw2_tableau",
+          [](nb::handle) {
+            using T = Ros34pw2Tableau;
+            std::vector<std::vector<double>> a, cc;
+            for (int i = 0; i < 4; ++i) {
+              a.emplace_back(T::a[i], T::a[i] + 4);
+              cc.emplace_back(T::cc[i], T::cc[i] + 4);
+            }
+            return std::make_tuple(a, cc, std::vector<double>(T::c, T::c + 4), std::vector<double>(T::m, T::m + 4),
+                                   std::vector<double>(T::e, T::e + 4), T::gamma);
+          },
+          "(a, cc, c, m, e, gamma): the transformed ROS34PW2 coefficients the core uses.");;
 }

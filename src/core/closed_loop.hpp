@@ -407,9 +407,17 @@ struct PlanarClosedLoop {
     rates[e0 + 3] = std::max(p_r, 0.0);
     rates[e0 + 4] = std::max(-p_r, 0.0);
     if (!store) return;
-    const std::size_t h_in = ho(h_energy_in), y_E = so(s_port_energy);
+    const std::size_t h_in = ho(h_energy_in);
     line.rate_at(nstep, h_in) = rates[e0 + 1];
     line.rate_at(nstep, h_in + 1) = rates[e0 + 3];
+    observed_energies(t, y, nstep, line, d_f, d_b);
+  }
+
+  /// The outputs channel_energy and the observed energies E_in,r(t - d_r) - E_out,l(t),
+  /// E_in,l(t - d_l) - E_out,r(t) [J] into aux.
+  void observed_energies(double t, const double* y, std::size_t nstep, const DelayLine& line, double d_f,
+                         double d_b) {
+    const std::size_t h_in = ho(h_energy_in), y_E = so(s_port_energy);
     aux[ao(a_channel_energy)] = y[y_E];
     line.delayed(nstep, t - d_b, h_in + 1, 1, buf.data());
     aux[ao(a_observed_energy_local)] = buf[0] - y[y_E + 2];
@@ -420,14 +428,20 @@ struct PlanarClosedLoop {
   /// One recorded row from the state y and the outputs of the right-hand side at t, with
   /// V = V1 + V2 + V3 + V4 (eqs. 15-18).
   void record_row(double t, std::size_t i, const double* y, double* row, const DelayLine& line) {
+    record_row(t, i, y, row, line, aux.data(), l.terms.X.data(), r.terms.X.data());
+  }
+
+  /// The same from given outputs ax (an aux) and end-effector positions lX, rX [m].
+  void record_row(double t, std::size_t i, const double* y, double* row, const DelayLine& line, const double* ax,
+                  const double* lX, const double* rX) {
     const auto& ro = at.row;
     row[ro[r_t]] = t;
     std::copy(y + so(s_local_q), y + so(s_local_q) + n, row + ro[r_local_q]);
     std::copy(y + so(s_local_qd), y + so(s_local_qd) + n, row + ro[r_local_qd]);
-    std::copy(l.terms.X.begin(), l.terms.X.end(), row + ro[r_local_position]);
+    std::copy(lX, lX + z, row + ro[r_local_position]);
     std::copy(y + so(s_remote_q), y + so(s_remote_q) + m, row + ro[r_remote_q]);
     std::copy(y + so(s_remote_qd), y + so(s_remote_qd) + m, row + ro[r_remote_qd]);
-    std::copy(r.terms.X.begin(), r.terms.X.end(), row + ro[r_remote_position]);
+    std::copy(rX, rX + z, row + ro[r_remote_position]);
     // V4, eq. (18): 2 (W1_k(t) - W1_k(t - d) - (t - d) (W_k(t) - W_k(t - d))), d the bound of the
     // channel each side's signal travels
     double v4 = 0.0, w[2];
@@ -438,11 +452,10 @@ struct PlanarClosedLoop {
       line.delayed(i, t - d, h_W, 2, w);
       v4 += 2.0 * (y[y_W + 1] - w[1] - (t - d) * (y[y_W] - w[0]));
     }
-    const double v1 = aux[ao(a_lyapunov_v1)], v3 = aux[ao(a_lyapunov_v3)];
+    const double v1 = ax[ao(a_lyapunov_v1)], v3 = ax[ao(a_lyapunov_v3)];
     const double v2 = y[so(s_E_op)] + y[so(s_E_env)];
     // the recorded outputs lead aux and follow the positions in a row, in one order
-    std::copy(aux.begin() + static_cast<long>(ao(a_local_tau)), aux.begin() + static_cast<long>(ao(a_lyapunov_v1)),
-              row + ro[r_local_tau]);
+    std::copy(ax + ao(a_local_tau), ax + ao(a_lyapunov_v1), row + ro[r_local_tau]);
     row[ro[r_lyapunov]] = v1 + v2 + v3 + v4;
     row[ro[r_lyapunov_v1]] = v1;
     row[ro[r_lyapunov_v2]] = v2;

@@ -15,7 +15,7 @@ from bilateral.scenario import Scenario, ScenarioError
 from bilateral.sim import budget
 from bilateral.sim import kernel as K
 from bilateral.sim.core_structures import planar_closed_loop
-from bilateral.sim.layout import HISTORY, kernel_index
+from bilateral.sim.layout import HISTORY
 from bilateral.sim.plan import Plan, check_controller_and_method, compile_plan, default_step, fastest_modes
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
 
@@ -183,12 +183,12 @@ INITIAL_STEP = 1e-3  # s; the controller grows it by up to 5x per step
 
 def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int | None = None,
                       max_memory: int | None = None, capacity: int | None = None) -> AdaptiveOutcome:
-    """Integrate a planar plan with the adaptive method (:func:`bilateral.sim.rosenbrock.advance_adaptive`)
+    """Integrate a planar plan with the adaptive method on the compiled core
+    (:meth:`bilateral._core.PlanarClosedLoop.advance_adaptive`, ROS34PW2: :mod:`bilateral.sim.rosenbrock`)
     in ``chunks`` pauses of simulated time (default: 50 when the progress bar is shown, else
-    none); the step history starts
-    with room for one step per output interval and doubles when full, up to ``max_memory``
-    bytes (default :func:`bilateral.sim.budget.default_memory_limit`). ``capacity``: the
-    history's first size in steps (tests)."""
+    none); the step history starts with room for one step per output interval and doubles when
+    full, up to ``max_memory`` bytes (default :func:`bilateral.sim.budget.default_memory_limit`).
+    ``capacity``: the history's first size in steps (tests)."""
     from bilateral.sim import rosenbrock as R
 
     assert plan.knots is not None and plan.record_times is not None
@@ -205,32 +205,20 @@ def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int |
     ictl = np.zeros(8, dtype=np.int64)
     ictl[7] = -1
     limit = budget.default_memory_limit() if max_memory is None else max_memory
-    consts = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
-              plan.phi, plan.shaping_code, plan.b, plan.ctrl,
-              plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
-              plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params,
-              plan.op_x, plan.op_y, plan.env_code, plan.env_params, plan.dmax_fwd, plan.dmax_bwd,
-              plan.rate_limit, plan.rtol, plan.atol, plan.max_step, kernel_index(plan.n, plan.m, 2))
+    record_times = np.ascontiguousarray(plan.record_times, dtype=float)
+    knots = np.ascontiguousarray(plan.knots, dtype=float)
     bar = _progress_bar(1000, progress)
-    compile_seconds = 0.0
-    if not R.adaptive_loop.signatures:  # first call in this process: compile (or load from the disk cache)
-        if bar is not None:
-            bar.set_description("compiling (once)")
-        tc = time.perf_counter()
-        R.advance_adaptive(y.copy(), fctl.copy(), ictl.copy(), t_grid.copy(), hist_val.copy(), hist_der.copy(),
-                           plan.record_times, out.copy(), plan.knots, -1.0, *consts)
-        compile_seconds = time.perf_counter() - tc
-        if bar is not None:
-            bar.set_description("simulating")
+    t0 = time.perf_counter()
+    loop = planar_closed_loop(plan)
+
     def advance(t_grid, hist_val, hist_der, pause):
-        return R.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out, plan.knots,
-                                  pause, *consts)
+        return loop.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, record_times, out, knots, pause,
+                                     plan.rtol, plan.atol, plan.max_step)
 
     def on_pause(t):
         if bar is not None:
             bar.update(int(1000 * t / T) - bar.n)
 
-    t0 = time.perf_counter()
     try:
         status, (t_grid, hist_val, hist_der) = R.run_in_pauses(advance, fctl, T, _pauses(chunks, bar, 50),
                                                                (t_grid, hist_val, hist_der),
@@ -252,7 +240,7 @@ def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int |
         else:
             cause = _divergence_cause(status, plan, float(fctl[1]))
         message = f"diverged at t = {fctl[0]:.6g} s: {cause}"
-    return AdaptiveOutcome(name, message, rows, accepted, rejected, nfev, events, seconds, compile_seconds,
+    return AdaptiveOutcome(name, message, rows, accepted, rejected, nfev, events, seconds, 0.0,
                            t_grid[:nstep + 1].copy())
 
 

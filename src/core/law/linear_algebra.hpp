@@ -28,13 +28,9 @@ inline bool cholesky_factor(const Matrix& A, Matrix& L) {
   return true;
 }
 
-/// x = A^-1 b for a symmetric positive definite A (L is scratch); x is NaN when A is not.
-inline void spd_solve(const Matrix& A, const double* b, double* x, Matrix& L) {
-  const std::size_t n = A.rows;
-  if (!cholesky_factor(A, L)) {
-    for (std::size_t i = 0; i < n; ++i) x[i] = std::numeric_limits<double>::quiet_NaN();
-    return;
-  }
+/// x = (L L^T)^-1 b for the lower Cholesky factor L.
+inline void cholesky_solve(const Matrix& L, const double* b, double* x) {
+  const std::size_t n = L.rows;
   for (std::size_t i = 0; i < n; ++i) {
     double s = b[i];
     for (std::size_t k = 0; k < i; ++k) s -= L(i, k) * x[k];
@@ -45,6 +41,16 @@ inline void spd_solve(const Matrix& A, const double* b, double* x, Matrix& L) {
     for (std::size_t k = i + 1; k < n; ++k) s -= L(k, i) * x[k];
     x[i] = s / L(i, i);
   }
+}
+
+/// x = A^-1 b for a symmetric positive definite A (L is scratch); x is NaN when A is not.
+inline void spd_solve(const Matrix& A, const double* b, double* x, Matrix& L) {
+  const std::size_t n = A.rows;
+  if (!cholesky_factor(A, L)) {
+    for (std::size_t i = 0; i < n; ++i) x[i] = std::numeric_limits<double>::quiet_NaN();
+    return;
+  }
+  cholesky_solve(L, b, x);
 }
 
 /// The inverse of a small square matrix by Gauss-Jordan with partial pivoting (A is destroyed);
