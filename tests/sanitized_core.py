@@ -114,7 +114,7 @@ def drive_closed_loops(core, path: Path, rng) -> int:
         get = {key.split(":", 1)[1]: _scalar(data[key]) for key in data.files if key.startswith(f"{k}:")}
         sides = {side: core.SideModel(**{key: get[f"{side}.{key}"] for key in SIDE_KEYS},
                                       operator_force=[get["op_x"], get["op_y"]]) for side in ("local", "remote")}
-        loop = core.PlanarClosedLoop(local=sides["local"], remote=sides["remote"],
+        loop = core.ClosedLoop(local=sides["local"], remote=sides["remote"],
                                      **{key: get[key] for key in LOOP_KEYS})
         t_grid, index = get["t_grid"], get["record_index"].astype(np.int64)
         N = t_grid.shape[0] - 1

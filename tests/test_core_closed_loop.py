@@ -1,4 +1,4 @@
-"""The offline planar closed loop on the compiled core (``bilateral._core.PlanarClosedLoop``,
+"""The offline planar closed loop on the compiled core (``bilateral._core.ClosedLoop``,
 classical RK4) against the numba kernel it replaces (:func:`bilateral.sim.kernel.advance`): the
 same algorithm on the same grid, so every recorded row and the final state agree to 1e-12 over
 every shipped planar scenario, every controller kind and every delay kind (a differential test,
@@ -15,7 +15,7 @@ from bilateral import _core
 from bilateral.compare import controller_variant
 from bilateral.scenario import load_scenario
 from bilateral.sim import kernel as K
-from bilateral.sim.core_structures import planar_closed_loop
+from bilateral.sim.core_structures import closed_loop
 from bilateral.sim.layout import AUX, HISTORY, ROW, STATE, kernel_index
 from bilateral.sim.plan import StepWarning, compile_plan, fastest_modes
 from bilateral.sim.trajectory import trajectory_columns
@@ -42,7 +42,7 @@ def _numba(plan, pauses=1):
 
 def _core_run(plan, pauses=1):
     N, hv, hd, out, y = _buffers(plan)
-    loop = planar_closed_loop(plan)
+    loop = closed_loop(plan)
     index = plan.record_index.astype(np.int64)
     rec = 0
     events = 0
@@ -163,12 +163,12 @@ def test_the_core_refuses_what_it_cannot_run_by_name():
     bad = plan.ctrl.copy()
     bad[0] = 9
     with pytest.raises(ValueError, match="controller code 9"):
-        planar_closed_loop(type(plan)(**{**plan.__dict__, "ctrl": bad}))
+        closed_loop(type(plan)(**{**plan.__dict__, "ctrl": bad}))
     with pytest.raises(ValueError, match="delay code 5"):
-        planar_closed_loop(type(plan)(**{**plan.__dict__, "fwd_code": 5}))
+        closed_loop(type(plan)(**{**plan.__dict__, "fwd_code": 5}))
     with pytest.raises(ValueError, match="expression program"):
-        planar_closed_loop(type(plan)(**{**plan.__dict__, "fwd_code": 2, "fwd_params": np.array([2.0, 0.0])}))
-    loop = planar_closed_loop(plan)
+        closed_loop(type(plan)(**{**plan.__dict__, "fwd_code": 2, "fwd_params": np.array([2.0, 0.0])}))
+    loop = closed_loop(plan)
     N, hv, hd, out, y = _buffers(plan)
     with pytest.raises(ValueError, match="hist_val columns"):
         loop.advance_rk4(0, N, True, y, plan.t_grid, hv[:, :3].copy(), hd[:, :3].copy(),
@@ -192,7 +192,7 @@ def _adaptive(plan, core: bool, capacity=None, pauses=1):
     fctl = np.array([0.0, min(1e-3, plan.max_step, T)])
     ictl = np.zeros(8, dtype=np.int64)
     ictl[7] = -1
-    loop = planar_closed_loop(plan)
+    loop = closed_loop(plan)
     consts = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
               plan.phi, plan.shaping_code, plan.b, plan.ctrl, plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
               plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params, plan.op_x, plan.op_y, plan.env_code,
@@ -228,7 +228,7 @@ def _assert_same_adaptive(sc, **kwargs):
 def test_the_core_uses_the_python_ros34pw2_coefficients_to_the_last_bit():
     from bilateral.sim.rosenbrock import CC, EW, GAMMA, MW, A, C
 
-    a, cc, c, m, e, gamma = _core.PlanarClosedLoop.ros34pw2_tableau
+    a, cc, c, m, e, gamma = _core.ClosedLoop.ros34pw2_tableau
     assert gamma == GAMMA
     for core, python in ((a, A), (cc, CC), (c, C), (m, MW), (e, EW)):
         np.testing.assert_array_equal(np.array(core), python)
@@ -259,3 +259,67 @@ def test_core_adaptive_continues_bit_for_bit_over_pauses_and_a_growing_history()
     paused = _adaptive(plan, True, capacity=64, pauses=9)  # the history doubles several times
     assert whole[0] == paused[0] == K.STATUS_FINISHED
     np.testing.assert_array_equal(whole[2], paused[2])
+
+
+# ----------------------------------------------------------------------------- URDF robots
+DATA = __import__("pathlib").Path(__file__).parent / "data"
+
+
+def _urdf_numba(sc, plan):
+    from bilateral.sim import spatial
+
+    cols = trajectory_columns(plan.n, plan.m, sc.task_axes)
+    if plan.method == "rk4":
+        out = np.full((plan.record_index.shape[0], len(cols)), np.nan)
+        status, _, rec, events, *_ = spatial.run_spatial_plan(plan, sc.local.chain(), sc.remote.chain(), out)
+    else:
+        out = np.full((plan.record_times.shape[0], len(cols)), np.nan)
+        status, _, rec, events, *_ = spatial.run_spatial_adaptive_plan(plan, sc.local.chain(), sc.remote.chain(), out)
+    return status, events, out[:rec]
+
+
+def _urdf_core(sc, plan):
+    from bilateral.sim.run import run_urdf_adaptive_plan, run_urdf_plan
+
+    if plan.method == "rk4":
+        status, _, rows, _, _, events, _, _ = run_urdf_plan(sc, plan)
+    else:
+        outcome = run_urdf_adaptive_plan(sc, plan)
+        status, rows, events = outcome.status, outcome.rows, outcome.events
+    return {"finished": K.STATUS_FINISHED}.get(status, status), events, rows
+
+
+URDF_CASES = {
+    "panda-wall": (lambda: load_scenario("panda-wall").with_duration(24.0), True),  # onto the table at ~21 s
+    "paper-s1-urdf": (lambda: load_scenario(DATA / "paper-s1-urdf.toml").with_duration(4.0), False),
+    "haptic-haptic": (lambda: load_scenario(DATA / "haptic-haptic.toml").with_duration(3.0), False),
+    "panda-panda": (lambda: load_scenario(DATA / "panda-panda.toml").with_duration(3.0), False),
+}
+
+
+@pytest.mark.parametrize("method", ["rk4", "auto"])
+@pytest.mark.parametrize("case", sorted(URDF_CASES))
+def test_core_matches_the_numba_urdf_loops(case, method):
+    make, contact = URDF_CASES[case]
+    sc = make().with_changes({"solver.method": method})
+    plan = compile_plan(sc)
+    core = _urdf_core(sc, plan)
+    reference = _urdf_numba(sc, plan)
+    assert core[0] == reference[0] == K.STATUS_FINISHED
+    assert core[1] == reference[1]
+    if contact:
+        assert core[1] > 0  # the table was reached: contact events located, identically
+    assert core[2].shape == reference[2].shape and core[2].shape[0] > 10
+    tol = TOLERANCE if method == "rk4" else ADAPTIVE_TOLERANCE
+    np.testing.assert_allclose(core[2], reference[2], rtol=0.0, atol=tol)
+
+
+@pytest.mark.parametrize("kind", ["wave", "tdpa"])
+def test_core_matches_the_numba_urdf_loops_for_the_baselines(kind):
+    sc = controller_variant(load_scenario("panda-wall").with_duration(3.0), kind)
+    plan = compile_plan(sc)
+    core = _urdf_core(sc, plan)
+    reference = _urdf_numba(sc, plan)
+    assert core[0] == reference[0] == K.STATUS_FINISHED
+    np.testing.assert_allclose(core[2], reference[2], rtol=0.0,
+                               atol=TOLERANCE if plan.method == "rk4" else ADAPTIVE_TOLERANCE)

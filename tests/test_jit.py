@@ -81,8 +81,12 @@ def test_cli_help_works_when_the_requested_cache_folder_is_unwritable():
     assert "usage: bilateral" in out.stdout
 
 
-@pytest.mark.parametrize("name,method", [("paper-s1", "auto"), ("panda-wall", "auto"), ("panda-wall", "rk4")])
-def test_compile_time_is_reported_apart_from_kernel_time(name, method):
+@pytest.mark.parametrize("name,method", [("paper-s1", "auto"), ("paper-s1", "rk4"), ("panda-wall", "auto"),
+                                         ("panda-wall", "rk4")])
+def test_nothing_compiles_at_run_time_the_first_run_is_as_fast_as_the_second(name, method):
+    """The closed loop runs on the core built at install time: a fresh process reports no
+    compile time and its first run takes about what its second does (before: tens of seconds of
+    JIT on a cold cache)."""
     code = ("from bilateral.scenario import load_scenario; from bilateral.sim.run import simulate\n"
             f"sc = load_scenario('{name}').with_duration(0.5).with_changes({{'solver.method': '{method}'}})\n"
             "a = simulate(sc, progress=False); b = simulate(sc, progress=False)\n"
@@ -90,10 +94,5 @@ def test_compile_time_is_reported_apart_from_kernel_time(name, method):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     first_compile, first_kernel, second_compile, second_kernel = map(float, out.stdout.split())
-    # the first call compiles (cold cache: tens of seconds) or loads (warm: ~0.05 s, about what the
-    # first steps cost, so no ratio then); either way outside the kernel's time, the second not at all
-    assert first_compile > 0.0
-    if first_compile > 1.0:
-        assert first_compile > 5 * first_kernel
-    assert second_compile == 0.0
+    assert first_compile == 0.0 and second_compile == 0.0
     assert first_kernel < 0.5 and second_kernel < 0.5

@@ -1,7 +1,7 @@
 """bilateral's compiled core: everything that runs per time step (C++17)"""
 
 from collections.abc import Sequence
-from typing import Annotated
+from typing import Annotated, Final
 
 import numpy
 from numpy.typing import NDArray
@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 class SideModel:
     """One side's immutable model (planar chain), built from a plan's arrays."""
 
-    def __init__(self, *, geometry: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], gravity: float, is_remote: bool, torque_limit: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], subtask_code: int, Q: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], c: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], subtask_gain: float, environment: int, environment_params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], operator_force: Sequence[Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)]]) -> None: ...
+    def __init__(self, *, geometry: object | None, gravity: float, is_remote: bool, torque_limit: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], subtask_code: int, Q: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], c: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], subtask_gain: float, environment: int, environment_params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], operator_force: Sequence[Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)]], tree_constants: object | None = None, tree_indices: object | None = None, task_rows: object | None = None) -> None: ...
 
     @property
     def dof(self) -> int: ...
@@ -132,8 +132,10 @@ def row_slot_names() -> list[str]:
 def delay_value(code: int, params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], t: float) -> float:
     """d(t) [s] of an encoded delay profile, clipped at 0."""
 
-class PlanarClosedLoop:
-    """The offline closed loop of two planar chains over the delayed channel."""
+class ClosedLoop:
+    """
+    The offline closed loop of two robots (planar chains or kinematic trees) over the delayed channel.
+    """
 
     def __init__(self, *, local: SideModel, remote: SideModel, phi: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], local_sigma: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], remote_sigma: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], shaping: int, b: float, controller: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], forward_code: int, forward_params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], backward_code: int, backward_params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], dmax_forward: float, dmax_backward: float, rate_limit: float, state_offsets: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], history_offsets: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], aux_offsets: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], row_offsets: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)]) -> None: ...
 
@@ -158,3 +160,13 @@ class PlanarClosedLoop:
         """
         Classical RK4 over grid steps start .. stop - 1 (with final the state at t_grid[stop] too), y and the delay line in place, a row of out at each grid index of record_index; returns (status, step, rec_ptr, events).
         """
+
+    def advance_adaptive(self, y: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu')], fctl: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu')], ictl: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu')], t_grid: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu')], hist_val: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')], hist_der: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')], record_times: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], out: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')], knots: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], t_pause: float, rtol: float, atol: float, max_step: float) -> int:
+        """
+        Adaptive ROS34PW2 steps from t = fctl[0] (proposed step fctl[1]) until t >= t_pause, the end, a divergence or a full history (status 5: enlarge it and call again); ictl = [step index, rows, knot index, contact events, right-hand sides, accepted, rejected, contact regime] carries the counters.
+        """
+
+    ros34pw2_tableau: Final[tuple[list[list[float]], list[list[float]], list[float], list[float], list[float], float]] = ...
+    """
+    (a, cc, c, m, e, gamma): the transformed ROS34PW2 coefficients the core uses.
+    """

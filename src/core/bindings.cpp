@@ -48,18 +48,49 @@ View view(Matrix& m, nb::handle owner) {
   return View(m.data(), 2, shape, owner);
 }
 
-SideModel side_model(const In2& geometry, double gravity, bool is_remote, const In1& torque_limit, int subtask_code,
+using IndexIn1 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+
+/// A side's model: a planar chain from `geometry` (4 x n: length, lever, mass, inertia) and
+/// `gravity`, or a kinematic tree from `tree_constants` and `tree_indices` (the packing of
+/// bilateral.robots.tree_dynamics.pack_tree: [n, end body, parents..., kinds...]) with its task rows.
+SideModel side_model(nb::object geometry, double gravity, bool is_remote, const In1& torque_limit, int subtask_code,
                      const In2& Q, const In1& c, double subtask_gain, int environment, const In1& environment_params,
-                     const std::vector<In1>& operator_force) {
-  if (geometry.shape(0) != 4) throw std::invalid_argument("geometry: expected 4 rows (length, lever, mass, inertia)");
+                     const std::vector<In1>& operator_force, nb::object tree_constants, nb::object tree_indices,
+                     nb::object task_rows) {
   SideModel m;
-  const std::size_t n = geometry.shape(1);
-  const double* g = geometry.data();
-  m.robot.length.assign(g, g + n);
-  m.robot.lever.assign(g + n, g + 2 * n);
-  m.robot.mass.assign(g + 2 * n, g + 3 * n);
-  m.robot.inertia.assign(g + 3 * n, g + 4 * n);
-  m.robot.gravity = gravity;
+  if (!tree_constants.is_none()) {
+    if (!geometry.is_none()) throw std::invalid_argument("geometry and tree_constants: expected one robot, not both");
+    const In1 tf = nb::cast<In1>(tree_constants);
+    const IndexIn1 ti = nb::cast<IndexIn1>(tree_indices);
+    const std::int64_t* t = ti.data();
+    if (ti.shape(0) < 2 || t[0] < 1 || ti.shape(0) != static_cast<std::size_t>(2 + 2 * t[0]))
+      throw std::invalid_argument("tree_indices: expected [n, end body, n parents, n kinds]");
+    const std::size_t n = static_cast<std::size_t>(t[0]);
+    m.robot.kind = RobotKind::tree;
+    m.robot.tree.constants = vector_of(tf);
+    m.robot.tree.end_body = static_cast<int>(t[1]);
+    for (std::size_t i = 0; i < n; ++i) {
+      m.robot.tree.parent.push_back(static_cast<int>(t[2 + i]));
+      m.robot.tree.prismatic.push_back(static_cast<int>(t[2 + n + i]));
+    }
+    const IndexIn1 rows = nb::cast<IndexIn1>(task_rows);
+    m.robot.task_rows.clear();
+    for (std::size_t j = 0; j < rows.shape(0); ++j) {
+      if (rows.data()[j] < 0) throw std::invalid_argument("task_rows: expected axes 0, 1 or 2");
+      m.robot.task_rows.push_back(static_cast<std::size_t>(rows.data()[j]));
+    }
+  } else {
+    const In2 geo = nb::cast<In2>(geometry);
+    if (geo.shape(0) != 4) throw std::invalid_argument("geometry: expected 4 rows (length, lever, mass, inertia)");
+    const std::size_t n = geo.shape(1);
+    const double* g = geo.data();
+    PlanarModel& p = m.robot.planar;
+    p.length.assign(g, g + n);
+    p.lever.assign(g + n, g + 2 * n);
+    p.mass.assign(g + 2 * n, g + 3 * n);
+    p.inertia.assign(g + 3 * n, g + 4 * n);
+    p.gravity = gravity;
+  }
   m.is_remote = is_remote;
   m.torque_limit = vector_of(torque_limit);
   m.subtask.code = subtask_code;
@@ -91,7 +122,7 @@ std::vector<std::size_t> offsets_of(const Index1& a, const char* what) {
 }
 
 /// The delay line over the caller's arrays, checked against the loop's columns and the steps used.
-DelayLine delay_line(const PlanarClosedLoop& loop, const In1& t_grid, Out2& hist_val, Out2& hist_der,
+DelayLine delay_line(const ClosedLoop& loop, const In1& t_grid, Out2& hist_val, Out2& hist_der,
                      std::size_t last_index) {
   if (hist_val.shape(0) != hist_der.shape(0) || hist_val.shape(1) != hist_der.shape(1))
     throw std::invalid_argument("hist_val and hist_der: expected the same shape");
@@ -102,7 +133,7 @@ DelayLine delay_line(const PlanarClosedLoop& loop, const In1& t_grid, Out2& hist
   return DelayLine{t_grid.data(), hist_val.data(), hist_der.data(), loop.columns};
 }
 
-PlanarClosedLoop planar_closed_loop(const SideModel& local, const SideModel& remote, const In1& phi,
+ClosedLoop closed_loop(const SideModel& local, const SideModel& remote, const In1& phi,
                                     const In1& local_sigma, const In1& remote_sigma, int shaping, double b,
                                     const In1& controller, int forward_code, const In1& forward_params,
                                     int backward_code, const In1& backward_params, double dmax_forward,
@@ -113,7 +144,7 @@ PlanarClosedLoop planar_closed_loop(const SideModel& local, const SideModel& rem
   LawGains rg{vector_of(phi), vector_of(remote_sigma), shaping_of(shaping), b};
   Layouts at{offsets_of(state_offsets, "state"), offsets_of(history_offsets, "history"),
              offsets_of(aux_offsets, "aux"), offsets_of(row_offsets, "row")};
-  return PlanarClosedLoop(local, remote, lg, rg, Controller(vector_of(controller)),
+  return ClosedLoop(local, remote, lg, rg, Controller(vector_of(controller)),
                           DelayProfile(forward_code, vector_of(forward_params)),
                           DelayProfile(backward_code, vector_of(backward_params)), dmax_forward, dmax_backward,
                           rate_limit, at);
@@ -125,9 +156,11 @@ NB_MODULE(_core, m) {
   m.doc() = "bilateral's compiled core: everything that runs per time step (C++17)";
 
   nb::class_<SideModel>(m, "SideModel", "One side's immutable model (planar chain), built from a plan's arrays.")
-      .def(nb::new_(&side_model), nb::kw_only(), nb::arg("geometry"), nb::arg("gravity"), nb::arg("is_remote"),
+      .def(nb::new_(&side_model), nb::kw_only(), nb::arg("geometry").none(), nb::arg("gravity"), nb::arg("is_remote"),
            nb::arg("torque_limit"), nb::arg("subtask_code"), nb::arg("Q"), nb::arg("c"), nb::arg("subtask_gain"),
-           nb::arg("environment"), nb::arg("environment_params"), nb::arg("operator_force"))
+           nb::arg("environment"), nb::arg("environment_params"), nb::arg("operator_force"),
+           nb::arg("tree_constants").none() = nb::none(), nb::arg("tree_indices").none() = nb::none(),
+           nb::arg("task_rows").none() = nb::none())
       .def_prop_ro("dof", &SideModel::dof);
 
   nb::class_<PlanarLaw>(m, "PlanarLaw", "The law of eq. (7) for one planar side, its gains and last outputs.")
@@ -144,7 +177,7 @@ NB_MODULE(_core, m) {
             check_state("y", y.shape(0), 2 * s.model.dof());
             if (peer.is_none()) return s.outputs(t, y.data(), nullptr, false);
             const In1 p = nb::cast<In1>(peer);
-            check_state("peer", p.shape(0), SideModel::task_dim);
+            check_state("peer", p.shape(0), s.model.task_dim());
             return s.outputs(t, y.data(), p.data(), true);
           },
           nb::arg("t"), nb::arg("y"), nb::arg("peer").none(),
@@ -212,7 +245,7 @@ NB_MODULE(_core, m) {
               return;
             }
             const In1 p = nb::cast<In1>(peer);
-            check_state("peer", p.shape(0), SideModel::task_dim);
+            check_state("peer", p.shape(0), s.law->model.task_dim());
             s.step(t, y_side.data(), y_plant.data(), p.data(), true, has_energy, peer_energy);
           },
           nb::arg("t"), nb::arg("y_side").noconvert(), nb::arg("y_plant").noconvert(), nb::arg("peer").none(),
@@ -233,21 +266,22 @@ NB_MODULE(_core, m) {
       [](int code, const In1& params, double t) { return DelayProfile(code, vector_of(params)).value(t); },
       nb::arg("code"), nb::arg("params"), nb::arg("t"), "d(t) [s] of an encoded delay profile, clipped at 0.");
 
-  nb::class_<PlanarClosedLoop>(m, "PlanarClosedLoop",
-                               "The offline closed loop of two planar chains over the delayed channel.")
-      .def(nb::new_(&planar_closed_loop), nb::kw_only(), nb::arg("local"), nb::arg("remote"), nb::arg("phi"),
+  nb::class_<ClosedLoop>(m, "ClosedLoop",
+                         "The offline closed loop of two robots (planar chains or kinematic trees) over the delayed "
+                         "channel.")
+      .def(nb::new_(&closed_loop), nb::kw_only(), nb::arg("local"), nb::arg("remote"), nb::arg("phi"),
            nb::arg("local_sigma"), nb::arg("remote_sigma"), nb::arg("shaping"), nb::arg("b"), nb::arg("controller"),
            nb::arg("forward_code"), nb::arg("forward_params"), nb::arg("backward_code"), nb::arg("backward_params"),
            nb::arg("dmax_forward"), nb::arg("dmax_backward"), nb::arg("rate_limit"), nb::arg("state_offsets"),
            nb::arg("history_offsets"), nb::arg("aux_offsets"), nb::arg("row_offsets"))
-      .def_prop_ro("state_size", [](const PlanarClosedLoop& s) { return s.ny; })
-      .def_prop_ro("history_columns", [](const PlanarClosedLoop& s) { return s.columns; })
+      .def_prop_ro("state_size", [](const ClosedLoop& s) { return s.ny; })
+      .def_prop_ro("history_columns", [](const ClosedLoop& s) { return s.columns; })
       .def_prop_ro(
-          "aux", [](PlanarClosedLoop& s) { return view(s.aux, nb::find(&s)); }, nb::rv_policy::reference,
+          "aux", [](ClosedLoop& s) { return view(s.aux, nb::find(&s)); }, nb::rv_policy::reference,
           "The outputs of the last right-hand side (a view; bilateral.sim.layout.AUX).")
       .def(
           "rhs",
-          [](PlanarClosedLoop& s, double t, const In1& y, std::size_t nstep, bool store, const In1& t_grid,
+          [](ClosedLoop& s, double t, const In1& y, std::size_t nstep, bool store, const In1& t_grid,
              Out2 hist_val, Out2 hist_der) {
             check_state("y", y.shape(0), s.ny);
             DelayLine line = delay_line(s, t_grid, hist_val, hist_der, nstep);
@@ -263,7 +297,7 @@ NB_MODULE(_core, m) {
           "dy/dt at (t [s], y); with store the signals of y are written to the delay line at nstep first.")
       .def(
           "advance_rk4",
-          [](PlanarClosedLoop& s, std::size_t start, std::size_t stop, bool final, Out1 y, const In1& t_grid,
+          [](ClosedLoop& s, std::size_t start, std::size_t stop, bool final, Out1 y, const In1& t_grid,
              Out2 hist_val, Out2 hist_der, const Index1& record_index, std::size_t rec_ptr, Out2 out) {
             check_state("y", y.shape(0), s.ny);
             if (start > stop) throw std::invalid_argument("start: expected <= stop");
@@ -272,7 +306,7 @@ NB_MODULE(_core, m) {
             if (out.shape(0) != record_index.shape(0)) throw std::invalid_argument("out: expected one row per record");
             check_state("out columns", out.shape(1), row_size);
             if (rec_ptr > record_index.shape(0)) throw std::invalid_argument("rec_ptr: beyond the records");
-            Rk4<PlanarClosedLoop> rk4(s);
+            Rk4<ClosedLoop> rk4(s);
             Rk4Outcome o;
             {
               nb::gil_scoped_release release;
@@ -289,7 +323,7 @@ NB_MODULE(_core, m) {
           "events).")
       .def(
           "advance_adaptive",
-          [](PlanarClosedLoop& s, Out1 y, Out1 fctl, Counters1 ictl, Out1 t_grid, Out2 hist_val, Out2 hist_der,
+          [](ClosedLoop& s, Out1 y, Out1 fctl, Counters1 ictl, Out1 t_grid, Out2 hist_val, Out2 hist_der,
              const In1& record_times, Out2 out, const In1& knots, double t_pause, double rtol, double atol,
              double max_step) {
             check_state("y", y.shape(0), s.ny);
@@ -315,7 +349,7 @@ NB_MODULE(_core, m) {
               throw std::invalid_argument("ictl: the counters do not fit the history, the records or the knots");
             if (!(k.h > 0.0) || !std::isfinite(k.t)) throw std::invalid_argument("fctl: expected [t, h > 0]");
             DelayLine line{t_grid.data(), hist_val.data(), hist_der.data(), s.columns};
-            Ros34pw2<PlanarClosedLoop> method(s, rtol, atol, max_step);
+            Ros34pw2<ClosedLoop> method(s, rtol, atol, max_step);
             int status;
             {
               nb::gil_scoped_release release;

@@ -99,9 +99,9 @@ struct Layouts {
 enum Status { running = 0, finished = 1, nonfinite = 2, exploded = 3, step_too_small = 4, needs_room = 5 };
 
 /// The closed loop's model (the two sides, the law's gains, the controller, the channel and the
-/// limits) and the data of one right-hand side.
-struct PlanarClosedLoop {
-  static constexpr std::size_t z = 2;
+/// limits) and the data of one right-hand side; planar chains or kinematic trees, in a task space
+/// of z = 2 or 3 axes.
+struct ClosedLoop {
   SideModel local, remote;
   LawGains local_gains, remote_gains;  // phi, shaping and b shared; sigma per side
   Controller controller;
@@ -110,20 +110,23 @@ struct PlanarClosedLoop {
   double rate_limit;                   // a joint rate above it [rad/s] stops the run as diverged
   Layouts at;
 
-  std::size_t n, m, ny, columns;
+  std::size_t n, m, z, ny, columns;
   SideData l, r;
+  RobotTerms tip;  // the remote end effector at a step's end (contact events of a tree)
   Vector delayed_position, rates, delayed_joints, aux, buf;
 
-  PlanarClosedLoop(SideModel local_model, SideModel remote_model, LawGains lg, LawGains rg, Controller c,
+  ClosedLoop(SideModel local_model, SideModel remote_model, LawGains lg, LawGains rg, Controller c,
                    DelayProfile fwd, DelayProfile bwd, double dmax_f, double dmax_b, double rate, Layouts layouts)
       : local(std::move(local_model)), remote(std::move(remote_model)), local_gains(std::move(lg)),
         remote_gains(std::move(rg)), controller(c), forward(std::move(fwd)), backward(std::move(bwd)),
         dmax_forward(dmax_f), dmax_backward(dmax_b), rate_limit(rate), at(std::move(layouts)), n(local.dof()),
-        m(remote.dof()), ny(0), columns(0), l(n, z), r(m, z), delayed_position(z), rates(3 * z + 5),
-        delayed_joints(n + m), buf(z) {
+        m(remote.dof()), z(local.task_dim()), ny(0), columns(0), l(local), r(remote),
+        tip(m, z, remote.robot.kind == RobotKind::tree), delayed_position(z), rates(3 * z + 5), delayed_joints(n + m),
+        buf(z) {
     if (local.is_remote || !remote.is_remote) throw std::invalid_argument("sides: expected a local and a remote model");
     local.check();
     remote.check();
+    if (remote.task_dim() != z) throw std::invalid_argument("sides: expected the same task axes on both sides");
     at.check(n, m, z);
     if (local_gains.phi.size() != z || remote_gains.phi.size() != z || local_gains.sigma.size() != n ||
         remote_gains.sigma.size() != m)
@@ -384,15 +387,22 @@ struct PlanarClosedLoop {
     if (store) lyapunov_v1_v3();
   }
 
-  /// det(J J^T) of a 2 x n Jacobian [m^4].
+  /// det(J J^T) of a 2 x n or 3 x n Jacobian [m^4] or [m^6].
   static double gram_determinant(const Matrix& J) {
-    double g00 = 0.0, g01 = 0.0, g11 = 0.0;
+    double g00 = 0.0, g01 = 0.0, g02 = 0.0, g11 = 0.0, g12 = 0.0, g22 = 0.0;
+    const bool three = J.rows == 3;
     for (std::size_t i = 0; i < J.cols; ++i) {
       g00 += J(0, i) * J(0, i);
       g01 += J(0, i) * J(1, i);
       g11 += J(1, i) * J(1, i);
+      if (three) {
+        g02 += J(0, i) * J(2, i);
+        g12 += J(1, i) * J(2, i);
+        g22 += J(2, i) * J(2, i);
+      }
     }
-    return g00 * g11 - g01 * g01;
+    if (!three) return g00 * g11 - g01 * g01;
+    return (g00 * (g11 * g22 - g12 * g12) - g01 * (g01 * g22 - g12 * g02) + g02 * (g01 * g12 - g11 * g02));
   }
 
   /// The two-port's energy bookkeeping, every scheme: the rates of [E_ch, E_in_l, E_out_l,
@@ -474,22 +484,37 @@ struct PlanarClosedLoop {
     return Status::running;
   }
 
-  /// The wall penetration position - n . X_r [m] and its rate [m/s] at the state y.
-  void tip_penetration(const double* y, double& pen, double& pend) const {
-    const PlanarModel& g = remote.robot;
+  /// The wall penetration position - n . X_r [m] and its rate -n . Xdot_r [m/s] at the state y.
+  void tip_penetration(const double* y, double& pen, double& pend) {
     const Vector& e = remote.environment_params;
-    double th = 0.0, om = 0.0, x = 0.0, yy = 0.0, vx = 0.0, vy = 0.0;
-    for (std::size_t a = 0; a < m; ++a) {
-      th += y[so(s_remote_q) + a];
-      om += y[so(s_remote_qd) + a];
-      const double L = g.length[a], c = std::cos(th), s = std::sin(th);
-      x += L * c;
-      yy += L * s;
-      vx -= L * s * om;
-      vy += L * c * om;
+    if (remote.robot.kind == RobotKind::planar) {  // the tip in closed form
+      const PlanarModel& g = remote.robot.planar;
+      double th = 0.0, om = 0.0, x = 0.0, yy = 0.0, vx = 0.0, vy = 0.0;
+      for (std::size_t a = 0; a < m; ++a) {
+        th += y[so(s_remote_q) + a];
+        om += y[so(s_remote_qd) + a];
+        const double L = g.length[a], c = std::cos(th), s = std::sin(th);
+        x += L * c;
+        yy += L * s;
+        vx -= L * s * om;
+        vy += L * c * om;
+      }
+      pen = e[0] - (e[1] * x + e[2] * yy);
+      pend = -(e[1] * vx + e[2] * vy);
+      return;
     }
-    pen = e[0] - (e[1] * x + e[2] * yy);
-    pend = -(e[1] * vx + e[2] * vy);
+    const double* q = y + so(s_remote_q);
+    const double* qd = y + so(s_remote_qd);
+    robot_terms(remote.robot, q, qd, tip);
+    double nx = 0.0, nv = 0.0;
+    for (std::size_t j = 0; j < z; ++j) {
+      double xd = 0.0;
+      for (std::size_t i = 0; i < m; ++i) xd += tip.J(j, i) * qd[i];
+      nx += e[1 + j] * tip.X[j];
+      nv += e[1 + j] * xd;
+    }
+    pen = e[0] - nx;
+    pend = -nv;
   }
 };
 

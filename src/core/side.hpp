@@ -19,7 +19,7 @@
 #include "law/shaping.hpp"
 #include "law/subtask.hpp"
 #include "matrix.hpp"
-#include "model/planar.hpp"
+#include "model/robot.hpp"
 
 namespace bilateral {
 
@@ -30,7 +30,7 @@ enum class Environment { none = 0, wall = 1 };
 /// it is, its torque limits B [N m] (eq. 2), its sub-task (the remote's, eqs. 5 and 45), its
 /// environment (remote) and its operator's force profile per task axis (local).
 struct SideModel {
-  PlanarModel robot;
+  RobotModel robot;
   bool is_remote = false;
   Vector torque_limit;
   SubtaskModel subtask;
@@ -39,7 +39,7 @@ struct SideModel {
   std::vector<ForceProfile> operator_force;
 
   std::size_t dof() const { return robot.dof(); }
-  static constexpr std::size_t task_dim = 2;
+  std::size_t task_dim() const { return robot.task_dim(); }
 
   void check() const {
     robot.check();
@@ -48,10 +48,12 @@ struct SideModel {
     for (double b : torque_limit)
       if (!(b > 0.0)) throw std::invalid_argument("torque_limit: expected every entry > 0 [N m]");
     if (is_remote) subtask.check(n);  // the local robot has no sub-task
-    if (environment == Environment::wall && environment_params.size() != 3 + task_dim)
-      throw std::invalid_argument("wall: expected [position, normal (2), stiffness, damping]");
-    if (operator_force.size() != task_dim)
-      throw std::invalid_argument("operator force: expected one profile per task axis (2)");
+    if (environment == Environment::wall && environment_params.size() != 3 + task_dim())
+      throw std::invalid_argument("wall: expected [position, normal (" + std::to_string(task_dim()) +
+                                  "), stiffness, damping]");
+    if (operator_force.size() != task_dim())
+      throw std::invalid_argument("operator force: expected one profile per task axis (" +
+                                  std::to_string(task_dim()) + ")");
   }
 };
 
@@ -65,15 +67,18 @@ struct LawGains {
 
 /// The outputs and scratch of one evaluation of a side (the Data of its Model).
 struct SideData {
-  PlanarTerms terms;
+  RobotTerms terms;
   Vector q, qd, Xdot, e, psi, psid, grad, zeta, zetad, ste, tau_cmd, tau, coordination, F, rhs, qdd, zero,
       cost_work;
   Matrix hess, chol;
   NullSpaceWork null_space;
 
-  explicit SideData(std::size_t n, std::size_t z = 2)
-      : terms(n), q(n), qd(n), Xdot(z), e(z), psi(n), psid(n), grad(n), zeta(n), zetad(n), ste(n), tau_cmd(n),
-        tau(n), coordination(z), F(z), rhs(n), qdd(n), zero(n), cost_work(4 * n + 4), hess(n, n), chol(n, n),
+  explicit SideData(const SideModel& model)
+      : SideData(model.dof(), model.task_dim(), model.robot.kind == RobotKind::tree) {}
+
+  SideData(std::size_t n, std::size_t z, bool tree)
+      : terms(n, z, tree), q(n), qd(n), Xdot(z), e(z), psi(n), psid(n), grad(n), zeta(n), zetad(n), ste(n), tau_cmd(n),
+        tau(n), coordination(z), F(z), rhs(n), qdd(n), zero(n), cost_work(subtask_work_size(n)), hess(n, n), chol(n, n),
         null_space(z, n) {}
 };
 
@@ -84,8 +89,8 @@ inline void side_terms(const SideModel& model, const double* y, SideData& d) {
     d.q[i] = y[i];
     d.qd[i] = y[n + i];
   }
-  planar_terms(model.robot, d.q.data(), d.qd.data(), d.terms);
-  for (std::size_t j = 0; j < SideModel::task_dim; ++j) {
+  robot_terms(model.robot, d.q.data(), d.qd.data(), d.terms);
+  for (std::size_t j = 0; j < model.task_dim(); ++j) {
     double a = 0.0;
     for (std::size_t i = 0; i < n; ++i) a += d.terms.J(j, i) * d.qd[i];
     d.Xdot[j] = a;
@@ -94,7 +99,7 @@ inline void side_terms(const SideModel& model, const double* y, SideData& d) {
 
 /// The side's external force [N] at t [s]: the operator's (local) or the wall's (remote).
 inline void side_force(const SideModel& model, double t, SideData& d) {
-  const std::size_t z = SideModel::task_dim;
+  const std::size_t z = model.task_dim();
   if (!model.is_remote) {
     for (std::size_t j = 0; j < z; ++j) d.F[j] = model.operator_force[j].value(t);
   } else if (model.environment == Environment::wall) {
@@ -106,7 +111,7 @@ inline void side_force(const SideModel& model, double t, SideData& d) {
 
 /// Eq. (1): M qdd = tau + J^T F - C qd - G, solved for qdd; dy = [qd, qdd].
 inline void plant_acceleration(const SideModel& model, const double* tau, SideData& d, double* dy) {
-  const std::size_t n = model.dof(), z = SideModel::task_dim;
+  const std::size_t n = model.dof(), z = model.task_dim();
   for (std::size_t i = 0; i < n; ++i) {
     double a = tau[i] - d.terms.G[i];
     for (std::size_t j = 0; j < z; ++j) a += d.terms.J(j, i) * d.F[j];
@@ -124,8 +129,7 @@ inline void plant_acceleration(const SideModel& model, const double* tau, SideDa
 /// gradient and Hessian first: Psi = -grad f, Psidot = -Hess f qd. Returns det(J J^T) [m^4].
 inline double remote_subtask(const SideModel& model, SideData& d) {
   const std::size_t n = model.dof();
-  cost_gradient_hessian(model.subtask, model.robot, d.q.data(), d.terms.J, d.grad.data(), d.hess,
-                        d.cost_work.data());
+  subtask_cost(model.subtask, model.robot, d.terms, d.q.data(), d.grad.data(), d.hess, d.cost_work.data());
   for (std::size_t i = 0; i < n; ++i) {
     d.psi[i] = -d.grad[i];
     double a = 0.0;
@@ -171,7 +175,7 @@ inline void saturate(const Vector& torque_limit, SideData& d) {
 /// and the side's force, into d. Returns the dissipation term of Remark 5 [N m].
 inline double side_law(const SideModel& model, const LawGains& g, double t, const double* y, const double* peer,
                        bool coupled, SideData& d) {
-  const std::size_t z = SideModel::task_dim;
+  const std::size_t z = model.task_dim();
   side_terms(model, y, d);
   for (std::size_t j = 0; j < z; ++j) d.e[j] = coupled ? d.terms.X[j] - peer[j] : 0.0;
   const double* zeta = d.zero.data();
@@ -196,7 +200,7 @@ struct SimulatedPlanar {
   Vector k1, k2, k3, k4, ys;
 
   explicit SimulatedPlanar(SideModel m)
-      : model(std::move(m)), data(model.dof()), k1(2 * model.dof()), k2(2 * model.dof()), k3(2 * model.dof()),
+      : model(std::move(m)), data(model), k1(2 * model.dof()), k2(2 * model.dof()), k3(2 * model.dof()),
         k4(2 * model.dof()), ys(2 * model.dof()) {
     model.check();
   }
@@ -226,9 +230,9 @@ struct PlanarLaw {
   LawGains gains;
   SideData data;
 
-  PlanarLaw(SideModel m, LawGains g) : model(std::move(m)), gains(std::move(g)), data(model.dof()) {
+  PlanarLaw(SideModel m, LawGains g) : model(std::move(m)), gains(std::move(g)), data(model) {
     model.check();
-    if (gains.phi.size() != SideModel::task_dim || gains.sigma.size() != model.dof())
+    if (gains.phi.size() != model.task_dim() || gains.sigma.size() != model.dof())
       throw std::invalid_argument("gains: expected phi per task axis and sigma per joint");
   }
 

@@ -9,24 +9,32 @@ from __future__ import annotations
 
 import numpy as np
 
-from bilateral._core import PlanarClosedLoop, PlanarLaw, SideModel
+from bilateral._core import ClosedLoop, PlanarLaw, SideModel
+from bilateral.robots.tree_dynamics import pack_tree
 from bilateral.sim.layout import kernel_index
 
-__all__ = ["planar_closed_loop", "planar_law", "side_model"]
+__all__ = ["closed_loop", "planar_law", "side_model"]
 
 
 def _array(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=float)
 
 
-def side_model(plan, which: str, operator_encodings) -> SideModel:
+def side_model(plan, which: str, operator_encodings, tree=None) -> SideModel:
     """The core's model of side ``which`` (``"local"`` or ``"remote"``) of a compiled ``plan``
     (:func:`bilateral.sim.plan.compile_plan`), with the operator's force profile per task axis
-    in ``operator_encodings`` (:func:`bilateral.forces.encode_axis`)."""
+    in ``operator_encodings`` (:func:`bilateral.forces.encode_axis`): the plan's planar chain,
+    or the :class:`bilateral.robots.kinematic_tree.KinematicTree` ``tree`` in the plan's task
+    rows."""
     remote = which == "remote"
     geometry, gravity, torque_limit = ((plan.rgeom, plan.rgrav, plan.rB) if remote
                                        else (plan.lgeom, plan.lgrav, plan.lB))
-    return SideModel(geometry=_array(geometry), gravity=float(gravity), is_remote=remote,
+    robot: dict = {"geometry": _array(geometry)}
+    if tree is not None:
+        tf, ti = pack_tree(tree)
+        robot = {"geometry": None, "tree_constants": tf, "tree_indices": ti,
+                 "task_rows": np.array(plan.task_rows, dtype=np.int64)}
+    return SideModel(**robot, gravity=float(gravity), is_remote=remote,
                            torque_limit=_array(torque_limit), subtask_code=int(plan.sub_code), Q=_array(plan.Q),
                            c=_array(plan.cvec), subtask_gain=float(plan.sub_gain), environment=int(plan.env_code),
                            environment_params=_array(plan.env_params),
@@ -40,14 +48,16 @@ def planar_law(plan, which: str, operator_encodings) -> PlanarLaw:
                            sigma=_array(sigma), shaping=int(plan.shaping_code), b=float(plan.b))
 
 
-def planar_closed_loop(plan) -> PlanarClosedLoop:
-    """The core's offline closed loop of a planar ``plan``: both sides, the law's gains, the
-    controller (its encoding ``plan.ctrl``), the two delay profiles, the run's limits and the
-    layouts of :mod:`bilateral.sim.layout` evaluated for the plan's ``(n, m, z = 2)``."""
-    operator = (plan.op_x, plan.op_y)
-    at = kernel_index(plan.n, plan.m, 2)
-    return PlanarClosedLoop(
-        local=side_model(plan, "local", operator), remote=side_model(plan, "remote", operator),
+def closed_loop(plan, local_tree=None, remote_tree=None) -> ClosedLoop:
+    """The core's offline closed loop of a ``plan``: both sides (the plan's planar chains, or the
+    kinematic trees ``local_tree``, ``remote_tree`` of URDF robots:
+    :meth:`bilateral.robots.urdf.UrdfChain.kinematic_tree`), the law's gains, the controller (its
+    encoding ``plan.ctrl``), the two delay profiles, the run's limits and the layouts of
+    :mod:`bilateral.sim.layout` evaluated for the plan's ``(n, m, z)``."""
+    operator = tuple(plan.ops[:plan.z])
+    at = kernel_index(plan.n, plan.m, plan.z)
+    return ClosedLoop(
+        local=side_model(plan, "local", operator, local_tree), remote=side_model(plan, "remote", operator, remote_tree),
         phi=_array(plan.phi), local_sigma=_array(plan.lsigma), remote_sigma=_array(plan.rsigma),
         shaping=int(plan.shaping_code), b=float(plan.b), controller=_array(plan.ctrl),
         forward_code=int(plan.fwd_code), forward_params=_array(plan.fwd_params), backward_code=int(plan.bwd_code),

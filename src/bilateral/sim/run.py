@@ -14,7 +14,7 @@ import numpy as np
 from bilateral.scenario import Scenario, ScenarioError
 from bilateral.sim import budget
 from bilateral.sim import kernel as K
-from bilateral.sim.core_structures import planar_closed_loop
+from bilateral.sim.core_structures import closed_loop
 from bilateral.sim.layout import HISTORY
 from bilateral.sim.plan import Plan, check_controller_and_method, compile_plan, default_step, fastest_modes
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
@@ -96,6 +96,11 @@ class RunResult:
         return save_run(self, out, figures=figures)
 
 
+def _axes(plan: Plan) -> tuple[str, ...]:
+    """The task axes of a plan (its task rows)."""
+    return tuple("xyz"[r] for r in plan.task_rows)
+
+
 def _pauses(chunks: int | None, bar, shown: int) -> int:
     """How many calls a driver splits its run into: ``chunks`` if given, else ``shown`` when a
     progress bar is shown and one when not (a pause costs ~0.1 ms: the loop's scratch is
@@ -115,18 +120,19 @@ def _progress_bar(total: int, enabled: bool | None):
     return tqdm(total=total, unit="step", unit_scale=True, file=sys.stderr, leave=False)
 
 
-def run_plan(plan: Plan, *, progress: bool | None = None,
-             chunks: int | None = None) -> tuple[str, str, np.ndarray, int, float, int, float]:
+def run_plan(plan: Plan, *, progress: bool | None = None, chunks: int | None = None,
+             trees: tuple = (None, None)) -> tuple[str, str, np.ndarray, int, float, int, float]:
     """Integrate a planar plan with classical RK4 on the compiled core
-    (:class:`bilateral._core.PlanarClosedLoop`); returns ``(status, message, rows, steps,
+    (:class:`bilateral._core.ClosedLoop`); returns ``(status, message, rows, steps,
     seconds, contact_events, compile_seconds)``: ``seconds`` is the core's time,
     ``compile_seconds`` 0 (the core is built when the package is installed). The core runs in
-    ``chunks`` calls (default: 50 when a progress bar is shown, else one)."""
+    ``chunks`` calls (default: 50 when a progress bar is shown, else one). ``trees``: both
+    robots' kinematic trees for a plan of URDF robots (:func:`run_urdf_plan`)."""
     N = plan.t_grid.shape[0] - 1
-    columns = HISTORY.size(plan.n, plan.m, 2)  # the planar loop's task space is (x, y)
+    columns = HISTORY.size(plan.n, plan.m, plan.z)
     hist_val = np.zeros((N + 1, columns))
     hist_der = np.zeros((N + 1, columns))
-    cols = trajectory_columns(plan.n, plan.m)
+    cols = trajectory_columns(plan.n, plan.m, _axes(plan))
     out = np.full((plan.record_index.shape[0], len(cols)), np.nan)
     y = plan.y0.copy()
     record_index = np.ascontiguousarray(plan.record_index, dtype=np.int64)
@@ -138,7 +144,7 @@ def run_plan(plan: Plan, *, progress: bool | None = None,
     where = 0
     events = 0
     t0 = time.perf_counter()
-    loop = planar_closed_loop(plan)
+    loop = closed_loop(plan, *trees)
     try:
         while True:
             stop = min(N, start + chunk)
@@ -182,23 +188,25 @@ INITIAL_STEP = 1e-3  # s; the controller grows it by up to 5x per step
 
 
 def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int | None = None,
-                      max_memory: int | None = None, capacity: int | None = None) -> AdaptiveOutcome:
+                      max_memory: int | None = None, capacity: int | None = None,
+                      trees: tuple = (None, None)) -> AdaptiveOutcome:
     """Integrate a planar plan with the adaptive method on the compiled core
-    (:meth:`bilateral._core.PlanarClosedLoop.advance_adaptive`, ROS34PW2: :mod:`bilateral.sim.rosenbrock`)
+    (:meth:`bilateral._core.ClosedLoop.advance_adaptive`, ROS34PW2: :mod:`bilateral.sim.rosenbrock`)
     in ``chunks`` pauses of simulated time (default: 50 when the progress bar is shown, else
     none); the step history starts with room for one step per output interval and doubles when
     full, up to ``max_memory`` bytes (default :func:`bilateral.sim.budget.default_memory_limit`).
-    ``capacity``: the history's first size in steps (tests)."""
+    ``capacity``: the history's first size in steps (tests); ``trees``: both robots' kinematic
+    trees for a plan of URDF robots (:func:`run_urdf_adaptive_plan`)."""
     from bilateral.sim import rosenbrock as R
 
     assert plan.knots is not None and plan.record_times is not None
     T = float(plan.knots[-1])
-    columns = HISTORY.size(plan.n, plan.m, 2)
+    columns = HISTORY.size(plan.n, plan.m, plan.z)
     cap = capacity if capacity is not None else max(1024, plan.record_times.shape[0] + 16)
     t_grid = np.zeros(cap)
     hist_val = np.zeros((cap, columns))
     hist_der = np.zeros((cap, columns))
-    cols = trajectory_columns(plan.n, plan.m)
+    cols = trajectory_columns(plan.n, plan.m, _axes(plan))
     out = np.full((plan.record_times.shape[0], len(cols)), np.nan)
     y = plan.y0.copy()
     fctl = np.array([0.0, min(INITIAL_STEP, plan.max_step, T)])
@@ -209,7 +217,7 @@ def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int |
     knots = np.ascontiguousarray(plan.knots, dtype=float)
     bar = _progress_bar(1000, progress)
     t0 = time.perf_counter()
-    loop = planar_closed_loop(plan)
+    loop = closed_loop(plan, *trees)
 
     def advance(t_grid, hist_val, hist_der, pause):
         return loop.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, record_times, out, knots, pause,
@@ -244,51 +252,25 @@ def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int |
                            t_grid[:nstep + 1].copy())
 
 
-def run_urdf_adaptive_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None) -> AdaptiveOutcome:
-    """Integrate a plan of two URDF robots with the adaptive method
-    (:func:`bilateral.sim.spatial.run_spatial_adaptive_plan`)."""
-    from bilateral.sim.spatial import run_spatial_adaptive_plan
-
-    assert plan.record_times is not None and plan.knots is not None
-    cols = trajectory_columns(plan.n, plan.m, sc.task_axes)
-    out = np.full((plan.record_times.shape[0], len(cols)), np.nan)
-    bar = _progress_bar(200, progress)
-    try:
-        status, steps, rec_ptr, events, seconds, nfev, rejected, t_end, last, compile_seconds = (
-            run_spatial_adaptive_plan(plan, sc.local.chain(), sc.remote.chain(), out, bar,
-                                      chunks=_pauses(None, bar, 50)))
-    finally:
-        if bar is not None:
-            bar.close()
-    if status == K.STATUS_FINISHED:
-        name, message = "finished", f"finished at t = {float(plan.knots[-1]):g} s"
-    else:
-        name, message = "diverged", f"diverged at t = {t_end:.6g} s: {_divergence_cause(status, plan, last)}"
-    return AdaptiveOutcome(name, message, out[:rec_ptr], steps, rejected, nfev, events, seconds, compile_seconds,
-                           np.zeros(0))
+def run_urdf_adaptive_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None,
+                           max_memory: int | None = None) -> AdaptiveOutcome:
+    """Integrate a plan of URDF robots with the adaptive method: :func:`run_adaptive_plan` over
+    both robots' kinematic trees (:meth:`bilateral.robots.urdf.UrdfChain.kinematic_tree`)."""
+    return run_adaptive_plan(plan, progress=progress, max_memory=max_memory, trees=_trees(sc))
 
 
 def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
-    """Integrate a plan of two URDF robots (:mod:`bilateral.sim.spatial`); returns
-    ``(status, message, rows, steps, seconds, contact_events, nfev, compile_seconds)``."""
-    from bilateral.sim.spatial import run_spatial_plan
+    """Integrate a plan of URDF robots with RK4 (:func:`run_plan` over both robots' kinematic
+    trees); returns ``(status, message, rows, steps, seconds, contact_events, nfev,
+    compile_seconds)``."""
+    status, message, rows, steps, seconds, events, compile_seconds = run_plan(plan, progress=progress,
+                                                                              trees=_trees(sc))
+    return status, message, rows, steps, seconds, events, 4 * steps + 5 * events + len(rows), compile_seconds
 
-    N = plan.t_grid.shape[0] - 1
-    cols = trajectory_columns(plan.n, plan.m, sc.task_axes)
-    out = np.full((plan.record_index.shape[0], len(cols)), np.nan)
-    bar = _progress_bar(N, progress)
-    try:
-        status, where, rec_ptr, events, seconds, nfev, compile_seconds = run_spatial_plan(
-            plan, sc.local.chain(), sc.remote.chain(), out, bar, chunks=_pauses(None, bar, 200))
-    finally:
-        if bar is not None:
-            bar.close()
-    rows = out[:rec_ptr]
-    if status == K.STATUS_FINISHED:
-        return "finished", f"finished at t = {plan.t_grid[-1]:g} s", rows, N, seconds, events, nfev, compile_seconds
-    cause = _divergence_cause(status, plan)
-    return ("diverged", f"diverged at t = {plan.t_grid[where]:.6g} s: {cause}", rows, where, seconds, events,
-            nfev, compile_seconds)
+
+def _trees(sc: Scenario) -> tuple:
+    """Both robots' kinematic trees (a planar chain of a URDF run as one too)."""
+    return sc.local.chain().kinematic_tree(), sc.remote.chain().kinematic_tree()
 
 
 def _check_runnable(sc: Scenario) -> None:
@@ -329,7 +311,7 @@ def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = 
         plan = compile_plan(sc, modes)
     if adaptive:
         if sc.uses_urdf:
-            res = run_urdf_adaptive_plan(sc, plan, progress=progress)
+            res = run_urdf_adaptive_plan(sc, plan, progress=progress, max_memory=max_memory)
         else:
             res = run_adaptive_plan(plan, progress=progress, max_memory=max_memory)
         traj = Trajectory(trajectory_columns(plan.n, plan.m, sc.task_axes), res.rows)

@@ -62,7 +62,8 @@ struct Rk4 {
       const double h = line.t_grid[i + 1] - t;
       for (std::size_t a = 0; a < ny; ++a) y0s[a] = y[a];
       const double pen0 = loop.aux[loop.ao(a_penetration)];
-      const double pend0 = -(env[1] * loop.r.Xdot[0] + env[2] * loop.r.Xdot[1]);  // stage 1: -n . Xdot_r
+      double pend0 = 0.0;  // stage 1: -n . Xdot_r
+      for (std::size_t j = 0; j < loop.z; ++j) pend0 -= env[1 + j] * loop.r.Xdot[j];
       finish(t, h, i, y, line);
       if (wall) {  // a contact event: split the step where the penetration changes sign
         double pen1, pend1;

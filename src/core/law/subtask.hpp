@@ -10,6 +10,8 @@
 
 #include "../matrix.hpp"
 #include "../model/planar.hpp"
+#include "../model/robot.hpp"
+#include "spatial_manipulability.hpp"
 #include "linear_algebra.hpp"
 
 namespace bilateral {
@@ -35,10 +37,10 @@ struct SubtaskModel {
   }
 };
 
-/// f(q), its gradient `grad` and Hessian `hess` (work: at least 4m + 4 doubles).
+/// f(q), its gradient `grad` and Hessian `hess` of a planar chain (work: at least 4m + 4 doubles).
 inline double cost_gradient_hessian(const SubtaskModel& s, const PlanarModel& model, const double* q,
                                     const Matrix& J, double* grad, Matrix& hess, double* work) {
-  const std::size_t m = model.dof();
+  const std::size_t m = J.cols;
   if (s.code == 0) {
     double val = 0.0;
     for (std::size_t i = 0; i < m; ++i) {
@@ -121,6 +123,18 @@ inline double cost_gradient_hessian(const SubtaskModel& s, const PlanarModel& mo
     }
   }
   return -s.gain * wv;
+}
+
+/// Doubles of scratch subtask_cost needs for a robot of m joints.
+inline std::size_t subtask_work_size(std::size_t m) { return std::max(4 * m + 4, spatial_manipulability_work_size(m)); }
+
+/// The sub-task cost of any robot at its terms: the quadratic family for every kind, the
+/// manipulability of a planar chain in closed form or of a tree from its frame Jacobian.
+inline double subtask_cost(const SubtaskModel& s, const RobotModel& robot, const RobotTerms& t, const double* q,
+                           double* grad, Matrix& hess, double* work) {
+  if (robot.kind == RobotKind::tree && s.code == 1)
+    return spatial_manipulability(s.gain, t.tree.J6, robot.task_rows, grad, hess, work);
+  return cost_gradient_hessian(s, robot.planar, q, t.J, grad, hess, work);
 }
 
 /// Scratch of the null-space terms for a z x m Jacobian.

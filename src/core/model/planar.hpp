@@ -29,19 +29,12 @@ struct PlanarModel {
   }
 };
 
-/// The terms of a planar chain at one state: M, C [kg m^2, kg m^2/s], G [N m], the tip's
-/// X [m], J [m/rad], Jdot [m/(rad s)], and scratch.
-struct PlanarTerms {
-  Matrix M, C, J, Jdot;
-  Vector G, X, work;
-
-  explicit PlanarTerms(std::size_t n) : M(n, n), C(n, n), J(2, n), Jdot(2, n), G(n), X(2), work(7 * n) {}
-};
-
-/// The terms at (q, qd) [rad, rad/s] into `out`.
-inline void planar_terms(const PlanarModel& model, const double* q, const double* qd, PlanarTerms& out) {
+/// The terms at (q, qd) [rad, rad/s]: M, C [kg m^2, kg m^2/s], G [N m], the tip's X [m], J [m/rad],
+/// Jdot [m/(rad s)] (2 rows); work holds 7 n doubles.
+inline void planar_terms(const PlanarModel& model, const double* q, const double* qd, Matrix& M, Matrix& C, Vector& G,
+                         Vector& X, Matrix& J, Matrix& Jdot, Vector& work) {
   const std::size_t n = model.dof();
-  double* w = out.work.data();
+  double* w = work.data();
   double* cs = w;
   double* sn = w + n;
   double* om = w + 2 * n;
@@ -58,10 +51,10 @@ inline void planar_terms(const PlanarModel& model, const double* q, const double
     om[a] = omega;
   }
   for (std::size_t i = 0; i < n; ++i) {
-    out.G[i] = 0.0;
+    G[i] = 0.0;
     for (std::size_t j = 0; j < n; ++j) {
-      out.M(i, j) = 0.0;
-      out.C(i, j) = 0.0;
+      M(i, j) = 0.0;
+      C(i, j) = 0.0;
     }
   }
   for (std::size_t k = 0; k < n; ++k) {  // the mass points: columns i <= k of their Jacobians
@@ -82,10 +75,10 @@ inline void planar_terms(const PlanarModel& model, const double* q, const double
     }
     const double mk = model.mass[k], ik = model.inertia[k];
     for (std::size_t i = 0; i <= k; ++i) {
-      out.G[i] += model.gravity * mk * jy[i];
+      G[i] += model.gravity * mk * jy[i];
       for (std::size_t j = 0; j <= k; ++j) {
-        out.M(i, j) += mk * (jx[i] * jx[j] + jy[i] * jy[j]) + ik;
-        out.C(i, j) += mk * (jx[i] * jdx[j] + jy[i] * jdy[j]);
+        M(i, j) += mk * (jx[i] * jx[j] + jy[i] * jy[j]) + ik;
+        C(i, j) += mk * (jx[i] * jdx[j] + jy[i] * jdy[j]);
       }
     }
   }
@@ -98,13 +91,13 @@ inline void planar_terms(const PlanarModel& model, const double* q, const double
     ay += L * cs[ii];
     adx -= L * cs[ii] * om[ii];
     ady -= L * sn[ii] * om[ii];
-    out.J(0, ii) = ax;
-    out.J(1, ii) = ay;
-    out.Jdot(0, ii) = adx;
-    out.Jdot(1, ii) = ady;
+    J(0, ii) = ax;
+    J(1, ii) = ay;
+    Jdot(0, ii) = adx;
+    Jdot(1, ii) = ady;
   }
-  out.X[0] = ex;
-  out.X[1] = ey;
+  X[0] = ex;
+  X[1] = ey;
 }
 
 }  // namespace bilateral
