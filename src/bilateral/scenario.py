@@ -260,7 +260,7 @@ class Scenario:
 
     @property
     def uses_urdf(self) -> bool:
-        """Whether a robot comes from a URDF (simulated by :mod:`bilateral.sim.spatial`)."""
+        """Whether a robot comes from a URDF (its kinematic tree simulated by the core)."""
         return self.local.model == "urdf" or self.remote.model == "urdf"
 
     def with_step(self, step: float | None) -> Scenario:

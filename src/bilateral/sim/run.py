@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bilateral.scenario import Scenario, ScenarioError
+from bilateral.scenario import Scenario, ScenarioError, UrdfRobotSpec
 from bilateral.sim import budget
 from bilateral.sim import kernel as K
 from bilateral.sim.core_structures import closed_loop
@@ -269,8 +269,9 @@ def run_urdf_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None):
 
 
 def _trees(sc: Scenario) -> tuple:
-    """Both robots' kinematic trees (a planar chain of a URDF run as one too)."""
-    return sc.local.chain().kinematic_tree(), sc.remote.chain().kinematic_tree()
+    """Both robots' kinematic trees (None for a planar chain: the core runs it in closed form)."""
+    return tuple(spec.chain().kinematic_tree() if isinstance(spec, UrdfRobotSpec) else None
+                 for spec in (sc.local, sc.remote))
 
 
 def _check_runnable(sc: Scenario) -> None:
