@@ -117,6 +117,19 @@ class PlanarTick:
         [energy_in, energy_out, peer_energy_in, observed, damper] (a view): the observer's [J] and its damper [N s/m].
         """
 
+def planar_terms(geometry: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], gravity: float, q: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], qd: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)]) -> tuple[NDArray[numpy.float64], NDArray[numpy.float64], NDArray[numpy.float64], NDArray[numpy.float64], NDArray[numpy.float64], NDArray[numpy.float64]]:
+    """
+    A planar chain's terms at each row of q, qd (samples x n) [rad, rad/s]: (M, C, G, X, J, Jdot) with a leading samples axis (eqs. 1, 3).
+    """
+
+def tree_terms(tree_constants: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], tree_indices: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], q: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)], qd: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu', writable=False)]) -> tuple[NDArray[numpy.float64], NDArray[numpy.float64], NDArray[numpy.float64], NDArray[numpy.float64], NDArray[numpy.float64], NDArray[numpy.float64]]:
+    """
+    A kinematic tree's terms (bilateral.robots.tree_dynamics.pack_tree) at each row of q, qd: (M, C, g, X3, J6, Jd6) with a leading samples axis, Pinocchio's layout (J6 linear rows 0-2, angular 3-5, world aligned).
+    """
+
+def delay_values(code: int, params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], t: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)]) -> NDArray[numpy.float64]:
+    """d(t) [s] of an encoded delay profile at each time, clipped at 0."""
+
 def state_slot_names() -> list[str]:
     """The core's state slots, in order (bilateral.sim.layout.STATE)."""
 

@@ -257,6 +257,91 @@ NB_MODULE(_core, m) {
           "[energy_in, energy_out, peer_energy_in, observed, damper] (a view): the observer's [J] and its damper "
           "[N s/m].");
 
+  m.def(
+      "planar_terms",
+      [](const In2& geometry, double gravity, const In2& q, const In2& qd) {
+        if (geometry.shape(0) != 4) throw std::invalid_argument("geometry: expected 4 rows (length, lever, mass, inertia)");
+        const std::size_t n = geometry.shape(1), k = q.shape(0);
+        if (n == 0 || q.shape(1) != n || qd.shape(0) != k || qd.shape(1) != n)
+          throw std::invalid_argument("q, qd: expected (samples, " + std::to_string(n) + ") each");
+        PlanarModel model;
+        const double* g = geometry.data();
+        model.length.assign(g, g + n);
+        model.lever.assign(g + n, g + 2 * n);
+        model.mass.assign(g + 2 * n, g + 3 * n);
+        model.inertia.assign(g + 3 * n, g + 4 * n);
+        model.gravity = gravity;
+        model.check();
+        RobotTerms t(n, 2, false);
+        auto* out = new Vector(k * (2 * n * n + n + 2 + 4 * n));
+        double* o = out->data();
+        double *M = o, *C = M + k * n * n, *G = C + k * n * n, *X = G + k * n, *J = X + k * 2, *Jd = J + k * 2 * n;
+        for (std::size_t s = 0; s < k; ++s) {
+          planar_terms(model, q.data() + s * n, qd.data() + s * n, t.M, t.C, t.G, t.X, t.J, t.Jdot, t.work);
+          std::copy(t.M.v.begin(), t.M.v.end(), M + s * n * n);
+          std::copy(t.C.v.begin(), t.C.v.end(), C + s * n * n);
+          std::copy(t.G.begin(), t.G.end(), G + s * n);
+          std::copy(t.X.begin(), t.X.end(), X + s * 2);
+          std::copy(t.J.v.begin(), t.J.v.end(), J + s * 2 * n);
+          std::copy(t.Jdot.v.begin(), t.Jdot.v.end(), Jd + s * 2 * n);
+        }
+        nb::capsule owner(out, [](void* p) noexcept { delete static_cast<Vector*>(p); });
+        const std::size_t sm[3] = {k, n, n}, sv[2] = {k, n}, sx[2] = {k, 2}, sj[3] = {k, 2, n};
+        return std::make_tuple(View(M, 3, sm, owner), View(C, 3, sm, owner), View(G, 2, sv, owner),
+                               View(X, 2, sx, owner), View(J, 3, sj, owner), View(Jd, 3, sj, owner));
+      },
+      nb::arg("geometry"), nb::arg("gravity"), nb::arg("q"), nb::arg("qd"),
+      "A planar chain's terms at each row of q, qd (samples x n) [rad, rad/s]: (M, C, G, X, J, Jdot) with a "
+      "leading samples axis (eqs. 1, 3).");
+  m.def(
+      "tree_terms",
+      [](const In1& tree_constants, const IndexIn1& tree_indices, const In2& q, const In2& qd) {
+        const std::int64_t* t = tree_indices.data();
+        if (tree_indices.shape(0) < 2 || t[0] < 1 || tree_indices.shape(0) != static_cast<std::size_t>(2 + 2 * t[0]))
+          throw std::invalid_argument("tree_indices: expected [n, end body, n parents, n kinds]");
+        const std::size_t n = static_cast<std::size_t>(t[0]), k = q.shape(0);
+        TreeModel model;
+        model.constants = vector_of(tree_constants);
+        model.end_body = static_cast<int>(t[1]);
+        for (std::size_t i = 0; i < n; ++i) {
+          model.parent.push_back(static_cast<int>(t[2 + i]));
+          model.prismatic.push_back(static_cast<int>(t[2 + n + i]));
+        }
+        model.check();
+        if (q.shape(1) != n || qd.shape(0) != k || qd.shape(1) != n)
+          throw std::invalid_argument("q, qd: expected (samples, " + std::to_string(n) + ") each");
+        TreeTerms d(n);
+        auto* out = new Vector(k * (2 * n * n + n + 3 + 12 * n));
+        double* o = out->data();
+        double *M = o, *C = M + k * n * n, *G = C + k * n * n, *X = G + k * n, *J = X + k * 3, *Jd = J + k * 6 * n;
+        for (std::size_t s = 0; s < k; ++s) {
+          tree_terms(model, q.data() + s * n, qd.data() + s * n, d);
+          std::copy(d.M.v.begin(), d.M.v.end(), M + s * n * n);
+          std::copy(d.C.v.begin(), d.C.v.end(), C + s * n * n);
+          std::copy(d.G.begin(), d.G.end(), G + s * n);
+          std::copy(d.X3.begin(), d.X3.end(), X + s * 3);
+          std::copy(d.J6.v.begin(), d.J6.v.end(), J + s * 6 * n);
+          std::copy(d.Jd6.v.begin(), d.Jd6.v.end(), Jd + s * 6 * n);
+        }
+        nb::capsule owner(out, [](void* p) noexcept { delete static_cast<Vector*>(p); });
+        const std::size_t sm[3] = {k, n, n}, sv[2] = {k, n}, sx[2] = {k, 3}, sj[3] = {k, 6, n};
+        return std::make_tuple(View(M, 3, sm, owner), View(C, 3, sm, owner), View(G, 2, sv, owner),
+                               View(X, 2, sx, owner), View(J, 3, sj, owner), View(Jd, 3, sj, owner));
+      },
+      nb::arg("tree_constants"), nb::arg("tree_indices"), nb::arg("q"), nb::arg("qd"),
+      "A kinematic tree's terms (bilateral.robots.tree_dynamics.pack_tree) at each row of q, qd: (M, C, g, X3, "
+      "J6, Jd6) with a leading samples axis, Pinocchio's layout (J6 linear rows 0-2, angular 3-5, world aligned).");
+  m.def(
+      "delay_values",
+      [](int code, const In1& params, const In1& t) {
+        const DelayProfile profile(code, vector_of(params));
+        auto* out = new Vector(t.shape(0));
+        for (std::size_t k = 0; k < t.shape(0); ++k) (*out)[k] = profile.value(t.data()[k]);
+        nb::capsule owner(out, [](void* p) noexcept { delete static_cast<Vector*>(p); });
+        const std::size_t shape[1] = {t.shape(0)};
+        return View(out->data(), 1, shape, owner);
+      },
+      nb::arg("code"), nb::arg("params"), nb::arg("t"), "d(t) [s] of an encoded delay profile at each time, clipped at 0.");
   m.def("state_slot_names", &state_slot_names, "The core's state slots, in order (bilateral.sim.layout.STATE).");
   m.def("history_slot_names", &history_slot_names, "The delay line's slots (bilateral.sim.layout.HISTORY).");
   m.def("aux_slot_names", &aux_slot_names, "The outputs' slots (bilateral.sim.layout.AUX).");
