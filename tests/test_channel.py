@@ -7,13 +7,17 @@ Reference: the paper's Section 6 delay ``d(t) = 0.1 + 0.1 sin(t)`` s, i.e. ``d_m
 
 from __future__ import annotations
 
+import ast
+import inspect
 import math
+import re
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bilateral import channel
 from bilateral.channel import (
     DELAY_PROFILES,
     ConstantDelay,
@@ -23,15 +27,19 @@ from bilateral.channel import (
     SinusoidDelay,
     TraceDelay,
     delay_value,
+    delay_value_into,
     evaluate_delay,
+    table_value,
 )
+from bilateral.expression import OP_CONST, OP_MUL, OP_T
 
 HYP = settings(max_examples=50, deadline=None, derandomize=True, database=None)
 T_GRID = np.linspace(0.0, 30.0, 3001)
 
 
 def _kernel(profile, t):
-    """``d(t)`` through the numba kernel entry point on the profile's own encoding."""
+    """``d(t)`` through the compiled core's per-time entry point on the profile's own
+    encoding."""
     code, params = profile.encode()
     return np.array([delay_value(code, params, float(x)) for x in np.atleast_1d(t)])
 
@@ -266,3 +274,103 @@ def test_trace_csv_with_a_third_column_is_refused(tmp_path):
     path.write_text("0.0,0.1\n1.0,0.2,7\n")
     with pytest.raises(ValueError, match=r"trace\.csv:2: expected two columns"):
         TraceDelay.from_csv(path)
+
+
+# ------------------------------------------------------------- the core's evaluators
+EVERY_KIND = [
+    ConstantDelay(0.12),
+    SinusoidDelay(0.1, 0.1, 1.0, 0.3),
+    RandomDelay(0.2, 0.1, bandwidth=2.0, seed=3),
+    PiecewiseLinearDelay(((0.0, 0.1), (1.0, 0.3), (2.0, 0.3), (4.0, 0.0))),
+    PiecewiseLinearDelay(((1.0, 0.25),)),
+    ExpressionDelay("0.05 + 0.05*abs(sin(0.7*t)) + 0.01*exp(-t)"),
+    ExpressionDelay("t - 1"),  # clipped at 0 before t = 1
+]
+
+
+@pytest.mark.parametrize("profile", EVERY_KIND, ids=lambda p: type(p).__name__)
+def test_evaluate_delay_equals_the_per_time_value_to_the_last_bit(profile):
+    t = np.concatenate([T_GRID[::7], [-1.0, 0.0, 1.0, 2.0, 4.0, 1e6]])
+    got = evaluate_delay(profile, t)
+    assert got.dtype == np.float64 and got.shape == t.shape and got.flags.writeable
+    assert np.array_equal(got, _kernel(profile, t))
+    assert np.all(got >= 0.0)
+
+
+def test_evaluate_delay_keeps_the_shape_of_the_times_and_makes_a_scalar_one_element():
+    d = SinusoidDelay(0.1, 0.1, 1.0)
+    grid = np.linspace(0.0, 5.0, 12).reshape(3, 4)
+    out = evaluate_delay(d, grid)
+    assert out.shape == (3, 4)
+    np.testing.assert_array_equal(out.ravel(), evaluate_delay(d, grid.ravel()))
+    scalar = evaluate_delay(d, 0.5)
+    assert scalar.shape == (1,) and scalar[0] == delay_value(*d.encode(), 0.5)
+    assert evaluate_delay(d, [0.5, 1.5]).tolist() == [delay_value(*d.encode(), 0.5), delay_value(*d.encode(), 1.5)]
+    assert evaluate_delay(d, np.arange(10.0)[::3]).shape == (4,)  # a non-contiguous view
+    assert evaluate_delay(d, np.empty(0)).shape == (0,)
+
+
+MALFORMED = [
+    # (code, params, the start of the core's message); the numba kernel returned nan (or read
+    # the parameters as another kind's) for these, the core refuses them by name
+    (5, [0.1, 0.0], "delay code 5: expected 0 (sinusoids), 1 (table) or 2 (expression)"),
+    (-1, [0.1, 0.0], "delay code -1: expected 0 (sinusoids), 1 (table) or 2 (expression)"),
+    (0, [0.1, 2.0, 0.1, 1.0, 0.0], "delay sinusoids: expected [offset, n, (a, w, p) * n]"),
+    (0, [0.1], "delay sinusoids: expected"),
+    (1, [0.0], "delay table: expected [K, t_1..t_K, d_1..d_K] with K >= 1"),
+    (1, [2.0, 0.0, 1.0, 0.1], "delay table: expected"),
+    (2, [OP_MUL, 0.0], "expression program: a binary operation without two operands"),
+    (2, [OP_T, 0.0, OP_T, 0.0], "expression program: leaves 2 results, not 1"),
+    (2, [99.0, 0.0], "expression program: opcode 99"),
+    (2, [OP_T, 0.0, OP_CONST], "expression program: expected (opcode, argument) pairs, got 3 numbers"),
+]
+
+
+@pytest.mark.parametrize(("code", "params", "message"), MALFORMED, ids=[m[2][:40] for m in MALFORMED])
+def test_a_malformed_encoding_is_refused_naming_the_problem(code, params, message):
+    params = np.array(params, dtype=np.float64)
+
+    class Encoded:
+        def encode(self):
+            return code, params
+
+    pattern = "^" + re.escape(message)
+    with pytest.raises(ValueError, match=pattern):
+        delay_value(code, params, 0.5)
+    with pytest.raises(ValueError, match=pattern):
+        delay_value_into(code, params, 0.5, np.empty(64))
+    with pytest.raises(ValueError, match=pattern):
+        evaluate_delay(Encoded(), [0.0, 0.5])
+
+
+def test_delay_value_accepts_any_float_sequence_and_numpy_scalars():
+    code, params = SinusoidDelay(0.1, 0.1, 1.0).encode()
+    want = delay_value(code, params, 0.5)
+    assert isinstance(want, float)
+    assert delay_value(np.int64(code), params.tolist(), np.float64(0.5)) == want
+    assert delay_value(code, np.repeat(params, 2)[::2], 0.5) == want  # a non-contiguous view
+    assert delay_value_into(code, params, 0.5) == want  # the scratch stack is optional and unused
+
+
+def test_table_value_is_the_cores_interpolation_to_the_last_bit():
+    tables = [PiecewiseLinearDelay(((0.0, 0.1), (0.3, 0.7), (1.0, 0.3), (2.0, 0.3), (4.0, 0.05), (4.5, 1.0))),
+              PiecewiseLinearDelay(((1.0, 0.25),)), PiecewiseLinearDelay(((-1.0, 0.2), (3.0, 0.9)))]
+    t = np.concatenate([np.linspace(-2.0, 6.0, 801), [0.3, 1.0, 2.0, 4.0, 4.5, -1.0, 3.0]])
+    for profile in tables:
+        params = profile.encode()[1]
+        values = [table_value(params, float(x)) for x in t]
+        assert all(isinstance(v, float) for v in values)
+        np.testing.assert_array_equal(values, _kernel(profile, t))  # every value here is >= 0
+    # a force profile's table is a slice of a longer encoding (bilateral.forces)
+    enc = np.array([9.0, 2.0, 0.0, 1.0, 5.0, -5.0, 9.0])
+    assert table_value(enc[1:6], 0.25) == -5.0 * 0.25 + 5.0 * 0.75
+    assert table_value(enc[1:6], -1.0) == 5.0 and table_value(enc[1:6], 2.0) == -5.0
+
+
+def test_channel_module_is_plain_python_without_numba():
+    tree = ast.parse(inspect.getsource(channel))
+    modules = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+    modules |= {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
+    assert not {"numba", "bilateral.jit"} & modules
+    for fn in (table_value, delay_value, delay_value_into, channel.evaluate_delay):
+        assert inspect.isfunction(fn), fn  # not a compiled dispatcher

@@ -1,5 +1,5 @@
 """Tests of the safe delay-profile expression language (front end
-``bilateral.expression_parser``, compiled evaluator ``bilateral.expression``)."""
+``bilateral.expression_parser``, vectorised NumPy evaluator ``bilateral.expression``)."""
 
 from __future__ import annotations
 
@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from numba import njit
 
 from bilateral import expression as ex
 from bilateral import expression_parser
 from bilateral.expression import (
+    BLOCK,
     MAX_LENGTH,
     MAX_NESTING,
     MAX_STACK,
@@ -30,7 +30,9 @@ from bilateral.expression import (
     Expression,
     ExpressionError,
     evaluate_program,
+    evaluate_program_array,
     evaluate_program_with_derivative,
+    evaluate_program_with_derivative_array,
     parse_expression,
 )
 
@@ -111,7 +113,7 @@ NUMPY_TABLE = [
 def test_expression_agrees_with_numpy_over_many_times(source, reference, ts):
     expr = parse_expression(source)
     np.testing.assert_allclose(expr(ts), reference(ts), rtol=1e-12, atol=1e-15)
-    # The scalar path and the per-step kernel entry point give the same values.
+    # The scalar call and the module's scalar entry point give the same values.
     for t in ts[::20]:
         value = expr(float(t))
         assert isinstance(value, float)
@@ -210,7 +212,7 @@ BINARY_OPS = ["+", "-", "*", "/", "^", "**"]
 
 
 def _ieee(math_fn, numpy_fn, *args):
-    """``math_fn`` (the C library, as the compiled code uses); IEEE result where it raises."""
+    """``math_fn`` (the C library, as the compiled core uses); IEEE result where it raises."""
     try:
         return float(math_fn(*args))
     except (ValueError, OverflowError, ZeroDivisionError):
@@ -808,21 +810,455 @@ def test_malformed_programs_evaluate_to_nan_instead_of_reading_out_of_bounds():
         assert all(math.isnan(x) for x in evaluate_program_with_derivative(program, 1.0))
 
 
-@njit
-def _kernel_like_loop(program, dt, n):
-    total = 0.0
-    slope = 0.0
-    for k in range(n):
-        total += evaluate_program(program, k * dt)
-        slope += evaluate_program_with_derivative(program, k * dt)[1]
-    return total, slope
+def _deep_sum(n: int) -> list[float]:
+    """``1 + 1 + ... + 1`` (``n`` ones) written with all ``n`` constants pushed first: a
+    stack of depth ``n``."""
+    return [OP_CONST, 1.0] * n + [ex.OP_ADD, 0.0] * (n - 1)
 
 
-def test_evaluators_are_callable_from_other_njit_functions():
-    expr = parse_expression("0.05 + 0.05*abs(sin(0.7*t))")
-    ts = np.arange(100) * 0.01
-    total, slope = _kernel_like_loop(expr.program, 0.01, 100)
-    assert total == pytest.approx(expr(ts).sum(), rel=1e-14)
-    assert slope == pytest.approx(expr.derivative(ts).sum(), rel=1e-14)
-    writable = np.array(expr.program)  # writable and read-only arrays both accepted
-    assert _kernel_like_loop(writable, 0.01, 100) == (total, slope)
+@pytest.mark.parametrize(
+    "bad",
+    [
+        pytest.param([OP_T, 0.0, ex.OP_SIN], id="odd-length"),
+        pytest.param([0.5, 1.0], id="fractional-opcode"),
+        pytest.param([OP_T, 0.0, 8.5, 0.0], id="fractional-unary-opcode"),
+        pytest.param([math.nan, 0.0], id="nan-opcode"),
+        pytest.param([math.inf, 0.0], id="inf-opcode"),
+        pytest.param([24.0, 0.0], id="opcode-24"),
+        pytest.param([OP_T, 0.0, ex.OP_ADD, 0.0], id="binary-underflow"),
+        pytest.param([ex.OP_SIN, 0.0], id="unary-underflow"),
+        pytest.param([OP_T, 0.0, ex.OP_ADD, 0.0, OP_T, 0.0], id="binary-underflow-then-one-result"),
+        pytest.param([ex.OP_SIN, 0.0, OP_T, 0.0], id="unary-underflow-then-one-result"),
+        pytest.param(_deep_sum(MAX_STACK + 1), id="deeper-than-max-stack"),
+    ],
+)
+def test_every_malformed_program_is_nan_at_every_time_on_both_paths(bad):
+    program = np.array(bad, dtype=np.float64)
+    ts = np.array([[0.0, 1.0, -2.5], [math.nan, math.inf, 3.0]])
+    assert math.isnan(evaluate_program(program, 1.0))
+    assert all(math.isnan(x) for x in evaluate_program_with_derivative(program, 1.0))
+    values = evaluate_program_array(program, ts)
+    value, slope = evaluate_program_with_derivative_array(program, ts)
+    for out in (values, value, slope):
+        assert out.shape == ts.shape and np.isnan(out).all()
+
+
+def test_the_stack_may_be_exactly_max_stack_deep():
+    assert evaluate_program(np.array(_deep_sum(MAX_STACK)), 0.0) == float(MAX_STACK)
+    assert evaluate_program_with_derivative(np.array(_deep_sum(MAX_STACK)), 0.0) == (float(MAX_STACK), 0.0)
+
+
+def test_a_program_that_is_not_one_dimensional_is_a_value_error():
+    with pytest.raises(ValueError, match=r"1-D array of \(opcode, operand\) pairs, got shape \(1, 2\)"):
+        evaluate_program(np.array([[OP_T, 0.0]]), 1.0)
+    with pytest.raises(ValueError, match="1-D array"):
+        evaluate_program_array(np.array([[OP_T, 0.0]]), [1.0])
+
+
+# ------------------------------------------- the NumPy evaluator against a point-by-point one
+def _ieee_div(a: float, b: float) -> float:
+    """``a / b`` with IEEE results where Python raises ZeroDivisionError."""
+    try:
+        return a / b
+    except ZeroDivisionError:
+        if math.isnan(a) or a == 0.0:
+            return math.nan
+        return math.copysign(math.inf, a) * math.copysign(1.0, b)
+
+
+def _math_ieee(fn):
+    """``fn`` of the math module with IEEE results (nan, +-inf) where it raises."""
+    special = {math.sqrt: np.sqrt, math.log: np.log, math.asin: np.arcsin, math.acos: np.arccos,
+               math.exp: np.exp, math.sinh: np.sinh, math.cosh: np.cosh, math.pow: np.power,
+               math.tan: np.tan, math.sin: np.sin, math.cos: np.cos}
+
+    def call(*args: float) -> float:
+        try:
+            return float(fn(*args))
+        except (ValueError, OverflowError):
+            with np.errstate(all="ignore"):  # the IEEE special value only, no rounding question
+                return float(special[fn](*(np.float64(a) for a in args)))
+
+    return call
+
+
+MATH_UNARY = {
+    ex.OP_NEG: lambda a: -a, ex.OP_SIN: _math_ieee(math.sin), ex.OP_COS: _math_ieee(math.cos),
+    ex.OP_TAN: _math_ieee(math.tan), ex.OP_ASIN: _math_ieee(math.asin), ex.OP_ACOS: _math_ieee(math.acos),
+    ex.OP_ATAN: math.atan, ex.OP_SINH: _math_ieee(math.sinh), ex.OP_COSH: _math_ieee(math.cosh),
+    ex.OP_TANH: math.tanh, ex.OP_EXP: _math_ieee(math.exp), ex.OP_LOG: _math_ieee(math.log),
+    ex.OP_SQRT: _math_ieee(math.sqrt), ex.OP_ABS: abs,
+}  # fmt: skip
+MATH_BINARY = {
+    ex.OP_ADD: lambda a, b: a + b, ex.OP_SUB: lambda a, b: a - b, ex.OP_MUL: lambda a, b: a * b,
+    ex.OP_DIV: _ieee_div, ex.OP_POW: _math_ieee(math.pow), ex.OP_ATAN2: math.atan2,
+    ex.OP_MIN: lambda a, b: _pick(a, b, a <= b), ex.OP_MAX: lambda a, b: _pick(a, b, a >= b),
+}  # fmt: skip
+
+
+def math_value(program: np.ndarray, t: float) -> float:
+    """The program run point by point with Python floats and the math module."""
+    stack: list[float] = []
+    for op, operand in zip(program[0::2].astype(int).tolist(), program[1::2].tolist(), strict=True):
+        if op in (OP_CONST, OP_T):
+            stack.append(operand if op == OP_CONST else t)
+        elif op in MATH_BINARY:
+            b = stack.pop()
+            stack.append(MATH_BINARY[op](stack.pop(), b))
+        else:
+            stack.append(MATH_UNARY[op](stack.pop()))
+    (value,) = stack
+    return value
+
+
+def _chain(local: float, dx: float) -> float:
+    return 0.0 if dx == 0.0 else local * dx
+
+
+def _sign(a: float) -> float:
+    return 1.0 if a > 0.0 else -1.0 if a < 0.0 else a  # +-0 and nan are their own sign
+
+
+def _np1(fn):
+    """NumPy's ``fn`` on one-element arrays (its array loops; NumPy's scalar math differs,
+    e.g. ``np.power(np.float64(-inf), 0.5)`` is nan where the loops and C give inf)."""
+
+    def call(*args: float) -> float:
+        with np.errstate(all="ignore"):
+            return float(fn(*(np.array([x], dtype=np.float64) for x in args))[0])
+
+    return call
+
+
+# The elementary functions of a reference evaluation: the math module's (C library), or NumPy's.
+MATH_FUNCTIONS = {
+    "sin": MATH_UNARY[ex.OP_SIN], "cos": MATH_UNARY[ex.OP_COS], "tan": MATH_UNARY[ex.OP_TAN],
+    "asin": MATH_UNARY[ex.OP_ASIN], "acos": MATH_UNARY[ex.OP_ACOS], "atan": math.atan,
+    "sinh": MATH_UNARY[ex.OP_SINH], "cosh": MATH_UNARY[ex.OP_COSH], "tanh": math.tanh,
+    "exp": MATH_UNARY[ex.OP_EXP], "log": MATH_UNARY[ex.OP_LOG], "sqrt": MATH_UNARY[ex.OP_SQRT],
+    "pow": MATH_BINARY[ex.OP_POW], "atan2": math.atan2,
+}  # fmt: skip
+NUMPY_FUNCTIONS = {
+    "sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos,
+    "atan": np.arctan, "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp,
+    "log": np.log, "sqrt": np.sqrt, "pow": np.power, "atan2": np.arctan2,
+}  # fmt: skip
+NUMPY_FUNCTIONS = {name: _np1(fn) for name, fn in NUMPY_FUNCTIONS.items()}
+
+
+def _dual_unary(op: int, a: float, da: float, f) -> tuple[float, float]:
+    if op == ex.OP_NEG:
+        return -a, -da
+    if op == ex.OP_ABS:
+        return abs(a), _chain(_sign(a), da)
+    name = _OP_NAMES[op]
+    v = f[name](a)
+    local = {
+        "sin": lambda: f["cos"](a),
+        "cos": lambda: -f["sin"](a),
+        "tan": lambda: _ieee_div(1.0, f["cos"](a) * f["cos"](a)),
+        "asin": lambda: _ieee_div(1.0, f["sqrt"](1.0 - a * a)),
+        "acos": lambda: _ieee_div(-1.0, f["sqrt"](1.0 - a * a)),
+        "atan": lambda: _ieee_div(1.0, 1.0 + a * a),
+        "sinh": lambda: f["cosh"](a),
+        "cosh": lambda: f["sinh"](a),
+        "tanh": lambda: 1.0 - v * v,
+        "exp": lambda: v,
+        "log": lambda: _ieee_div(1.0, a),
+        "sqrt": lambda: _ieee_div(0.5, v),
+    }[name]()
+    return v, _chain(local, da)
+
+
+def _dual_binary(op: int, a: float, da: float, b: float, db: float, f) -> tuple[float, float]:
+    if op == ex.OP_ADD:
+        return a + b, da + db
+    if op == ex.OP_SUB:
+        return a - b, da - db
+    if op == ex.OP_MUL:
+        return a * b, _chain(b, da) + _chain(a, db)
+    if op == ex.OP_DIV:
+        v = _ieee_div(a, b)
+        return v, _ieee_div(da - _chain(v, db), b)
+    if op == ex.OP_POW:
+        v, d = f["pow"](a, b), 0.0
+        if da != 0.0 and b != 0.0:
+            d += b * f["pow"](a, b - 1.0) * da
+        if db != 0.0:
+            d += v * f["log"](a) * db
+        return v, d
+    if op == ex.OP_ATAN2:
+        return f["atan2"](a, b), _ieee_div(_chain(b, da) - _chain(a, db), a * a + b * b)
+    if math.isnan(a) or math.isnan(b):
+        return math.nan, math.nan
+    first = a <= b if op == ex.OP_MIN else a >= b
+    return (a, da) if first else (b, db)
+
+
+def reference_dual(program: np.ndarray, t: float, functions=MATH_FUNCTIONS) -> tuple[float, float]:
+    """(value, d/dt) point by point with Python floats and the given elementary functions,
+    by the documented conventions (an input with derivative 0 contributes exactly 0, the
+    selected argument's derivative for min/max, sign(x) for abs, the power rule's terms
+    omitted for a constant base or exponent)."""
+    stack: list[tuple[float, float]] = []
+    for op, operand in zip(program[0::2].astype(int).tolist(), program[1::2].tolist(), strict=True):
+        if op in (OP_CONST, OP_T):
+            stack.append((operand, 0.0) if op == OP_CONST else (t, 1.0))
+        elif op in MATH_BINARY:
+            (b, db), (a, da) = stack.pop(), stack.pop()
+            stack.append(_dual_binary(op, a, da, b, db, functions))
+        else:
+            a, da = stack.pop()
+            stack.append(_dual_unary(op, a, da, functions))
+    (dual,) = stack
+    return dual
+
+
+def _same_bits(got: np.ndarray, want: np.ndarray) -> np.ndarray:
+    """Elementwise: both nan, or equal with the same sign (so +0 and -0 differ)."""
+    got, want = np.asarray(got, dtype=np.float64), np.asarray(want, dtype=np.float64)
+    return (np.isnan(got) & np.isnan(want)) | ((got == want) & (np.signbit(got) == np.signbit(want)))
+
+
+SPECIAL_TIMES = np.array([
+    -4.0, -2.0, -1.0, -0.5, -0.0, 0.0, 0.5, 1.0, 2.0, 4.0, 1e-300, -1e-300, 5e-324, 1e300, -1e300,
+    math.inf, -math.inf, math.nan, *np.linspace(-3.0, 3.0, 25),
+])  # fmt: skip
+
+# Programs of the correctly rounded operations only (+ - * / sqrt, and neg, abs, min, max,
+# which involve no rounding): NumPy and the math module must agree to the last bit. Ties
+# between +0 and -0 (min(t, -t) at t = 0) show which argument was taken; overflow, inf - inf,
+# 0/0 and sqrt of negatives give the nan and inf cases.
+EXACT_SOURCES = [
+    "t", "-t", "abs(t)", "-abs(t)", "sqrt(t)", "sqrt(-abs(t))", "t*t - 2*t + 1", "(t + 1)/(t - 1)",
+    "1/t", "-1/t", "t/t", "t - t", "0*t", "sqrt(t*t - 4)", "min(t, 0.5)", "max(t, -t/2)",
+    "min(t, t)", "max(t, t)", "min(t, -t)", "max(t, -t)", "min(-t, t)", "max(-t, t)",
+    "min(0*t, -0*t)", "max(-0*t, 0*t)", "min(t, sqrt(t))", "max(sqrt(t), t)", "min(1/t, -1/t)",
+    "max(1/t, -1/t)", "t*1e308*10 - t*1e308*10", "min(t*1e308*10, 1)", "abs(t - 1) + min(t, 1)/max(t, 1)",
+    "sqrt(1 + t*t)/(2 + abs(t))", "min(max(t, -1), 1)", "(t - 1)*(t - 1)*(t - 1)", "1/(t*t - 1)",
+]  # fmt: skip
+EXACT_OPS = {OP_CONST, OP_T, ex.OP_ADD, ex.OP_SUB, ex.OP_MUL, ex.OP_DIV, ex.OP_NEG, ex.OP_SQRT,
+             ex.OP_ABS, ex.OP_MIN, ex.OP_MAX}
+
+
+@pytest.mark.parametrize("source", EXACT_SOURCES)
+def test_numpy_evaluator_equals_a_point_by_point_math_evaluation_to_the_last_bit(source):
+    program = parse_expression(source).program
+    assert set(program[0::2].astype(int).tolist()) <= EXACT_OPS
+    want = np.array([math_value(program, float(t)) for t in SPECIAL_TIMES])
+    got = evaluate_program_array(program, SPECIAL_TIMES)
+    bad = ~_same_bits(got, want)
+    assert not bad.any(), f"{source!r} at t={SPECIAL_TIMES[bad]}: got {got[bad]}, math {want[bad]}"
+
+
+@pytest.mark.parametrize("source", EXACT_SOURCES)
+def test_numpy_derivative_equals_a_point_by_point_dual_evaluation_to_the_last_bit(source):
+    program = parse_expression(source).program
+    want = np.array([reference_dual(program, float(t)) for t in SPECIAL_TIMES])
+    value, slope = evaluate_program_with_derivative_array(program, SPECIAL_TIMES)
+    for got, ref, what in ((value, want[:, 0], "value"), (slope, want[:, 1], "derivative")):
+        bad = ~_same_bits(got, ref)
+        assert not bad.any(), f"{source!r} {what} at t={SPECIAL_TIMES[bad]}: got {got[bad]}, math {ref[bad]}"
+
+
+RAW_TIES = [
+    # (program, t, value): min/max select the first argument on ties, nan wins
+    ([OP_CONST, 0.0, OP_CONST, -0.0, ex.OP_MIN, 0.0], 0.0, 0.0),
+    ([OP_CONST, -0.0, OP_CONST, 0.0, ex.OP_MIN, 0.0], 0.0, -0.0),
+    ([OP_CONST, 0.0, OP_CONST, -0.0, ex.OP_MAX, 0.0], 0.0, 0.0),
+    ([OP_CONST, -0.0, OP_CONST, 0.0, ex.OP_MAX, 0.0], 0.0, -0.0),
+    ([OP_T, 0.0, OP_CONST, -0.0, ex.OP_MIN, 0.0], 0.0, 0.0),
+    ([OP_T, 0.0, OP_CONST, -0.0, ex.OP_MAX, 0.0], 0.0, 0.0),
+    ([OP_CONST, -0.0, OP_T, 0.0, ex.OP_MAX, 0.0], 0.0, -0.0),
+    ([OP_T, 0.0, OP_CONST, math.nan, ex.OP_MIN, 0.0], 1.0, math.nan),
+    ([OP_CONST, math.nan, OP_T, 0.0, ex.OP_MIN, 0.0], 1.0, math.nan),
+    ([OP_T, 0.0, OP_CONST, math.nan, ex.OP_MAX, 0.0], 1.0, math.nan),
+    ([OP_CONST, math.nan, OP_T, 0.0, ex.OP_MAX, 0.0], 1.0, math.nan),
+    ([OP_T, 0.0, OP_CONST, 1.0, ex.OP_MIN, 0.0], math.nan, math.nan),
+    ([OP_CONST, 1.0, OP_T, 0.0, ex.OP_MAX, 0.0], math.nan, math.nan),
+    ([OP_T, 0.0, OP_CONST, math.inf, ex.OP_MIN, 0.0], math.inf, math.inf),
+    ([OP_CONST, -math.inf, OP_T, 0.0, ex.OP_MAX, 0.0], -math.inf, -math.inf),
+]
+
+
+@pytest.mark.parametrize(("program", "t", "value"), RAW_TIES)
+def test_min_and_max_take_the_first_argument_on_ties_and_propagate_nan(program, t, value):
+    program = np.array(program)
+    assert _same_bits(math_value(program, t), value)  # the reference itself
+    assert _same_bits(evaluate_program(program, t), value)
+    assert _same_bits(evaluate_program_array(program, [t, t])[1], value)
+    got, slope = evaluate_program_with_derivative(program, t)
+    assert _same_bits(got, value)
+    assert _same_bits(slope, reference_dual(program, t)[1])
+    if math.isnan(value):
+        assert math.isnan(slope)  # a nan argument makes the derivative nan too
+
+
+@pytest.mark.parametrize("source", [row[0] for row in SMOOTH_TABLE] + [row[0] for row in NUMPY_TABLE])
+def test_derivative_of_every_operation_equals_a_point_by_point_dual_with_numpys_functions(source):
+    """Every operation's chain rule, to the last bit: the same elementary functions (NumPy's),
+    combined point by point in Python floats."""
+    program = parse_expression(source).program
+    ts = np.concatenate([SPECIAL_TIMES, np.linspace(-3.7, 3.7, 23)])
+    want = np.array([reference_dual(program, float(t), NUMPY_FUNCTIONS) for t in ts])
+    value, slope = evaluate_program_with_derivative_array(program, ts)
+    for got, ref, what in ((value, want[:, 0], "value"), (slope, want[:, 1], "derivative")):
+        bad = ~_same_bits(got, ref)
+        assert not bad.any(), f"{source!r} {what} at t={ts[bad]}: got {got[bad]}, reference {ref[bad]}"
+
+
+@pytest.mark.parametrize(
+    ("source", "t", "slope"),
+    [
+        ("t^2", -0.0, 0.0),  # 2 (-0)^1 = -0, accumulated into +0
+        ("t^3", -0.0, 0.0),
+        ("abs(t)", -0.0, -0.0),  # sign(-0) = -0
+        ("abs(t)", 0.0, 0.0),
+        ("abs(-t)", 0.0, 0.0),  # sign(-0) * -1
+        ("min(t, -t)", 0.0, 1.0),  # the first argument on the tie 0 == -0
+        ("max(-t, t)", 0.0, -1.0),
+        ("0*t", 1.0, 0.0),
+        ("-(0*t)", 1.0, -0.0),
+    ],
+)
+def test_derivative_zeros_carry_the_documented_sign(source, t, slope):
+    got = parse_expression(source).derivative(t)
+    assert _same_bits(got, slope), f"{source!r} at t={t!r}: got {got!r}, want {slope!r}"
+
+
+# The elementary functions: NumPy's may be SIMD versions (SVML on AVX-512) that differ from
+# the C library in the last place, so these compare to a few units in the last place, with
+# the same nan and inf cases.
+TRANSCENDENTAL_TABLE = [
+    # (program, times [s])
+    ([OP_T, 0.0, ex.OP_SIN, 0.0], np.linspace(-30.0, 30.0, 601)),
+    ([OP_T, 0.0, ex.OP_COS, 0.0], np.linspace(-30.0, 30.0, 601)),
+    ([OP_T, 0.0, ex.OP_TAN, 0.0], np.linspace(-1.5, 1.5, 301)),
+    ([OP_T, 0.0, ex.OP_ASIN, 0.0], np.linspace(-1.2, 1.2, 241)),
+    ([OP_T, 0.0, ex.OP_ACOS, 0.0], np.linspace(-1.2, 1.2, 241)),
+    ([OP_T, 0.0, ex.OP_ATAN, 0.0], np.linspace(-30.0, 30.0, 601)),
+    ([OP_T, 0.0, ex.OP_SINH, 0.0], np.linspace(-20.0, 20.0, 401)),
+    ([OP_T, 0.0, ex.OP_COSH, 0.0], np.linspace(-20.0, 20.0, 401)),
+    ([OP_T, 0.0, ex.OP_TANH, 0.0], np.linspace(-5.0, 5.0, 401)),
+    ([OP_T, 0.0, ex.OP_EXP, 0.0], np.linspace(-30.0, 30.0, 601)),
+    ([OP_T, 0.0, ex.OP_LOG, 0.0], np.linspace(-1.0, 30.0, 311)),
+    ([OP_T, 0.0, OP_CONST, 1.5, ex.OP_POW, 0.0], np.linspace(-2.0, 6.0, 321)),
+    ([OP_CONST, 1.5, OP_T, 0.0, ex.OP_POW, 0.0], np.linspace(-30.0, 30.0, 601)),
+    ([OP_T, 0.0, OP_T, 0.0, ex.OP_POW, 0.0], np.linspace(-2.0, 6.0, 321)),
+    ([OP_T, 0.0, OP_CONST, -0.5, ex.OP_ATAN2, 0.0], np.linspace(-6.0, 6.0, 241)),
+    ([OP_CONST, 0.5, OP_T, 0.0, ex.OP_ATAN2, 0.0], np.linspace(-6.0, 6.0, 241)),
+]
+
+
+_OP_NAMES = {getattr(ex, name): name[3:].lower() for name in dir(ex) if name.startswith("OP_")}
+TRANSCENDENTAL_IDS = [f"{_OP_NAMES[int(row[0][-2])]}-{i}" for i, row in enumerate(TRANSCENDENTAL_TABLE)]
+
+
+@pytest.mark.parametrize(("program", "ts"), TRANSCENDENTAL_TABLE, ids=TRANSCENDENTAL_IDS)
+def test_elementary_functions_equal_the_math_module_to_a_few_units_in_the_last_place(program, ts):
+    program = np.array(program)
+    ts = np.concatenate([ts, [0.0, -0.0, 1.0, math.inf, -math.inf, math.nan]])
+    want = np.array([math_value(program, float(t)) for t in ts])
+    got = evaluate_program_array(program, ts)
+    assert np.array_equal(np.isnan(got), np.isnan(want))
+    assert np.array_equal(got[np.isinf(want)], want[np.isinf(want)])
+    finite = np.isfinite(want)
+    ulps = np.abs(got[finite] - want[finite]) / np.spacing(np.abs(want[finite]))
+    assert ulps.max() <= 4.0, f"{ulps.max()} ulp at t={ts[finite][np.argmax(ulps)]}"
+
+
+def _array_and_scalar_agree(program: np.ndarray, ts: np.ndarray) -> None:
+    values = evaluate_program_array(program, ts)
+    value, slope = evaluate_program_with_derivative_array(program, ts)
+    assert values.shape == value.shape == slope.shape == ts.shape
+    scalar = np.array([evaluate_program(program, float(t)) for t in ts])
+    dual = np.array([evaluate_program_with_derivative(program, float(t)) for t in ts]).reshape(-1, 2)
+    assert _same_bits(values, scalar).all()
+    assert _same_bits(value, values).all()  # the dual's value is the plain value
+    assert _same_bits(dual[:, 0], scalar).all()
+    assert _same_bits(slope, dual[:, 1]).all()
+
+
+ALL_SOURCES = [row[0] for row in NUMPY_TABLE] + [row[0] for row in SMOOTH_TABLE] + EXACT_SOURCES
+
+
+@pytest.mark.parametrize("source", ALL_SOURCES)
+def test_array_path_equals_scalar_path_elementwise(source):
+    program = parse_expression(source).program
+    _array_and_scalar_agree(program, np.concatenate([SPECIAL_TIMES, np.linspace(-7.0, 7.0, 57)]))
+
+
+@pytest.mark.parametrize(("program", "ts"), TRANSCENDENTAL_TABLE, ids=TRANSCENDENTAL_IDS)
+def test_array_path_equals_scalar_path_for_raw_programs(program, ts):
+    _array_and_scalar_agree(np.array(program), ts[::3])
+
+
+@HYPOTHESIS
+@given(tree=TREES, ts=st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=6))
+def test_array_path_equals_scalar_path_for_random_trees_at_any_times(tree, ts):
+    _array_and_scalar_agree(parse_expression(render(tree)[0]).program, np.array(ts, dtype=np.float64))
+
+
+def test_arrays_longer_than_a_block_equal_the_scalar_path_across_block_boundaries():
+    program = parse_expression("0.05 + 0.05*abs(sin(0.7*t)) + exp(-t^2/2)*tanh(t)").program
+    ts = np.linspace(-9.0, 9.0, 2 * BLOCK + 7).reshape(-1, 1)  # not 1-D either
+    values = evaluate_program_array(program, ts)
+    value, slope = evaluate_program_with_derivative_array(program, ts)
+    assert values.shape == ts.shape
+    picks = [0, 1, BLOCK - 1, BLOCK, BLOCK + 1, 2 * BLOCK - 1, 2 * BLOCK, 2 * BLOCK + 6, 12345, 23456]
+    for i in picks:
+        t = float(ts[i, 0])
+        assert _same_bits(values[i, 0], evaluate_program(program, t))
+        assert _same_bits(np.array([value[i, 0], slope[i, 0]]), evaluate_program_with_derivative(program, t)).all()
+    assert _same_bits(value, values).all()
+
+
+def test_evaluation_never_warns_or_raises_even_when_numpy_errors_are_raised():
+    programs = [parse_expression(s).program for s in ("log(t)", "1/t", "sqrt(t)", "exp(1000*t)", "t^-0.5",
+                                                      "asin(t) + acos(t)", "0*log(t)", "atan2(t, t)")]
+    ts = np.array([-1.0, 0.0, 1.0, math.nan, math.inf])
+    with np.errstate(all="raise"):
+        for program in programs:
+            evaluate_program_array(program, ts)
+            evaluate_program_with_derivative_array(program, ts)
+            evaluate_program(program, 0.0)
+            evaluate_program_with_derivative(program, -1.0)
+        assert np.geterr()["divide"] == "raise"  # the caller's setting is left as it was
+        with pytest.raises(FloatingPointError):
+            np.log(np.zeros(1))
+
+
+def test_results_are_new_arrays_never_views_of_the_input():
+    ts = np.array([1.0, 2.0, 3.0])
+    expr = parse_expression("t")
+    out = expr(ts)
+    assert out is not ts and not np.shares_memory(out, ts)
+    out[0] = 99.0
+    assert ts[0] == 1.0
+    value, slope = evaluate_program_with_derivative_array(expr.program, ts)
+    assert not np.shares_memory(value, ts) and slope.tolist() == [1.0, 1.0, 1.0]
+
+
+def test_a_long_expression_is_evaluated_in_one_program_pass_not_once_per_time(monkeypatch):
+    """Each operation is one NumPy call over all the times of a block: counting np.sin calls
+    over 3 blocks of times gives 3, not one per time."""
+    calls = []
+    original = ex._UNARY[ex.OP_SIN]
+    monkeypatch.setitem(ex._UNARY, ex.OP_SIN, lambda a: calls.append(a.shape) or original(a))
+    expr = parse_expression("0.1 + 0.1*sin(t)")
+    ts = np.linspace(0.0, 20.0, 3 * BLOCK)
+    np.testing.assert_array_equal(expr(ts), 0.1 + 0.1 * np.sin(ts))
+    assert calls == [(BLOCK,)] * 3
+
+
+def test_the_language_modules_and_the_channel_import_without_numba():
+    code = ("import sys; import bilateral.expression, bilateral.expression_parser, bilateral.channel; "
+            "assert 'numba' not in sys.modules, 'numba was imported'")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, check=False)
+    assert out.returncode == 0, out.stderr
+    for module in (ex, expression_parser):
+        imported = {alias.name for node in ast.walk(ast.parse(inspect.getsource(module)))
+                    if isinstance(node, ast.Import | ast.ImportFrom) for alias in node.names}
+        modules = {node.module for node in ast.walk(ast.parse(inspect.getsource(module)))
+                   if isinstance(node, ast.ImportFrom)}
+        assert not ({"numba", "njit"} & imported) and not ({"numba", "bilateral.jit"} & modules)

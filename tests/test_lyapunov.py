@@ -1,4 +1,4 @@
-"""The kernel's Lyapunov-Krasovskii functional against an independent evaluation."""
+"""The core's Lyapunov-Krasovskii functional against an independent evaluation."""
 
 from __future__ import annotations
 

@@ -92,7 +92,7 @@ def npd_inputs(draw):
 
 @HYP
 @given(args=npd_inputs())
-def test_numba_and_numpy_versions_agree(args):
+def test_loop_and_numpy_versions_agree(args):
     tau, _, _ = _npd(**args)
     ref = npd_torque_numpy(**{("shaping" if k == "kind" else k): v for k, v in args.items()})
     scale = 1.0 + sum(float(np.abs(v).max()) ** 2 for k, v in args.items() if isinstance(v, np.ndarray))

@@ -30,3 +30,23 @@ def test_workspace_modes_are_computed_once_across_sweep_points():
     hits = _fastest_modes.cache_info().hits
     assert fastest_modes(b) is modes
     assert _fastest_modes.cache_info().hits == hits + 1
+
+
+def test_workspace_sampling_fills_the_mass_matrices_and_jacobians_of_every_sample():
+    """``_mass_and_jacobians`` (the core's batch, at rest and without gravity) writes ``M(q)``
+    and ``J(q)`` of every row, the very bits of :func:`bilateral.robots.planar.planar_terms`."""
+    import numpy as np
+
+    from bilateral.robots.planar import PlanarChain, planar_terms
+    from bilateral.sim.plan import _mass_and_jacobians
+
+    chain = PlanarChain((0.5, 0.3, 0.2), (1.0, 0.5, 0.7), 9.81, "planar-rods")
+    n = chain.dof
+    qs = np.random.default_rng(8).uniform(-np.pi, np.pi, (50, n))
+    Ms, Js = np.full((50, n, n), np.nan), np.full((50, 2, n), np.nan)
+    _mass_and_jacobians(chain.geometry, qs, Ms, Js)
+    M, C, G, X, J, Jd = np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty(2), np.empty((2, n)), np.empty((2, n))
+    for k in range(len(qs)):
+        planar_terms(chain.geometry, 0.0, qs[k], np.zeros(n), np.empty(7 * n), M, C, G, X, J, Jd)
+        np.testing.assert_array_equal(Ms[k], M)
+        np.testing.assert_array_equal(Js[k], J)

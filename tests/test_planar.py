@@ -3,7 +3,9 @@
 References: the paper's Properties 1, 2 and 4 (Section 3), the closed-form Jacobians of
 the Appendix (A.19)-(A.26), and the parameters of Section 6 (0.3 kg, 0.38 m, g = 9.81).
 Everything the dynamics must satisfy is checked against an independent derivation
-(Lagrangian by finite differences, point-by-point mass integration) rather than snapshots.
+(Lagrangian by finite differences, point-by-point mass integration) rather than snapshots,
+through :meth:`PlanarChain.terms` (the compiled core); the plain-Python
+:func:`planar_terms` is checked to be bit-identical to it.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bilateral.robots.planar import PlanarChain, planar_terms
+from bilateral import _core
+from bilateral.robots.planar import PlanarChain, planar_forward_kinematics, planar_terms
 
 KINDS = ("planar", "planar-rods")
 G0 = 9.81
@@ -289,18 +292,9 @@ def test_three_link_jacobian_matches_appendix_a22_to_a25(q, lengths, kind):
 # --------------------------------------------------------------- energy conservation
 def _rk4_energy_drift(chain, q0, qd0, step=1e-4, duration=1.0):
     """Integrate ``M qdd = -C qd - G`` (no torque, no damping) with classical RK4."""
-    n = chain.dof
-    M = np.empty((n, n))
-    C = np.empty((n, n))
-    G = np.empty(n)
-    X = np.empty(2)
-    J = np.empty((2, n))
-    Jd = np.empty((2, n))
-    work = np.empty(7 * n)
-    geom = chain.geometry
 
     def accel(q, qd):
-        planar_terms(geom, G0, q, qd, work, M, C, G, X, J, Jd)
+        M, C, G, *_ = chain.terms(q, qd)
         return np.linalg.solve(M, -C @ qd - G)
 
     def energy(q, qd):
@@ -356,19 +350,10 @@ def test_gravity_bounds_match_paper_section_6():
 
 
 def _sample_terms(chain, n_samples, seed):
+    """``G`` and ``J`` at random poses, in one batched call of the core."""
     rng = np.random.default_rng(seed)
-    n = chain.dof
-    Q = rng.uniform(-math.pi, math.pi, (n_samples, n))
-    Gs = np.empty((n_samples, n))
-    Js = np.empty((n_samples, 2, n))
-    M = np.empty((n, n))
-    C = np.empty((n, n))
-    X = np.empty(2)
-    Jd = np.empty((2, n))
-    work = np.empty(7 * n)
-    zero = np.zeros(n)
-    for k in range(n_samples):
-        planar_terms(chain.geometry, chain.gravity, Q[k], zero, work, M, C, Gs[k], X, Js[k], Jd)
+    Q = rng.uniform(-math.pi, math.pi, (n_samples, chain.dof))
+    _, _, Gs, _, Js, _ = _core.planar_terms(chain.geometry, chain.gravity, Q, np.zeros_like(Q))
     return Gs, Js
 
 
@@ -405,3 +390,45 @@ def test_jacobian_bounds_are_a21_a26_never_exceeded_and_attained(chain):
     J0 = chain.terms(np.zeros(chain.dof), np.zeros(chain.dof))[4]
     assert abs(J0[1, 0]) == pytest.approx(J_max, rel=1e-14)
     assert (J0.T @ J0)[0, 0] == pytest.approx(J2_max, rel=1e-14)
+
+
+# ------------------------------------------------------------ the Python terms and the core's
+@pytest.mark.parametrize(("n", "kind"), PARAMS)
+def test_planar_terms_is_bit_identical_to_the_core_and_writes_every_output(n, kind):
+    """:func:`planar_terms` (plain Python, the documented algorithm) gives the very bits of the
+    core's batched ``planar_terms`` and of :meth:`PlanarChain.terms` at random states; every
+    output is written (NaN-filled buffers and scratch come back finite)."""
+    rng = np.random.default_rng(100 + n)
+    chain = PlanarChain(tuple(rng.uniform(0.1, 1.0, n)), tuple(rng.uniform(0.1, 2.0, n)), 3.7, kind)
+    Q = rng.uniform(-math.pi, math.pi, (25, n))
+    Qd = rng.uniform(-3.0, 3.0, (25, n))
+    batch = _core.planar_terms(chain.geometry, chain.gravity, Q, Qd)
+    for k in range(len(Q)):
+        out = (np.full((n, n), np.nan), np.full((n, n), np.nan), np.full(n, np.nan), np.full(2, np.nan),
+               np.full((2, n), np.nan), np.full((2, n), np.nan))
+        planar_terms(chain.geometry, chain.gravity, Q[k], Qd[k], np.full(7 * n, np.nan), *out)
+        one_call = chain.terms(Q[k], Qd[k])
+        for name, mine, core, one in zip(["M", "C", "G", "X", "J", "Jdot"], out, batch, one_call, strict=True):
+            assert np.isfinite(mine).all(), name
+            np.testing.assert_array_equal(mine, core[k], err_msg=name)
+            np.testing.assert_array_equal(one, core[k], err_msg=name)
+
+
+def test_chain_terms_takes_lists_and_rejects_a_wrong_joint_count():
+    chain = _paper_chain(3)
+    M, *_ = chain.terms([0.1, 0.2, 0.3], [0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(M, chain.terms(np.array([0.1, 0.2, 0.3]), np.zeros(3))[0])
+    with pytest.raises(ValueError):
+        chain.terms([0.1, 0.2], [0.0, 0.0])
+
+
+@pytest.mark.parametrize("n", [1, 3, 5])
+def test_forward_kinematics_writes_the_cumulative_link_ends(n):
+    rng = np.random.default_rng(n)
+    lengths = rng.uniform(0.1, 1.0, n)
+    q = rng.uniform(-math.pi, math.pi, n)
+    pts = np.full((n + 1, 2), np.nan)
+    planar_forward_kinematics(lengths, q, pts)
+    th = np.cumsum(q)
+    ref = np.concatenate([[[0.0, 0.0]], np.cumsum(lengths[:, None] * np.stack([np.cos(th), np.sin(th)], 1), 0)])
+    np.testing.assert_allclose(pts, ref, rtol=0, atol=1e-15)

@@ -115,3 +115,25 @@ def test_shaping_bound_is_the_supremum():
         shaping_bound("sigmoid", 1.0)
     with pytest.raises(ValueError, match="tanh"):
         shape("sigmoid", 1.0, 0.5)
+
+
+@pytest.mark.parametrize("code", [0, 1, 2], ids=["atan", "tanh", "linear"])
+def test_shape_integral_of_an_array_is_the_scalar_one_elementwise(code):
+    """The array form keeps the scalar formulas (overflow-safe branches included) and the
+    shape of its argument; NumPy's elementwise functions may round a last bit differently
+    (the tanh formula cancels near 0: there the agreement is absolute, a few 1e-16 b)."""
+    b = 0.8
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.normal(0.0, 2.0, 5000), 10.0 ** rng.uniform(-8, 3, 2000),
+                        [0.0, -0.0, 1.0, -1.0, 1.0 + 1e-15, 1e150, -1e155, 1e300, -1e300]])
+    if code == 2:  # b x^2 / 2: overflows beyond 1.3e154, as the scalar form does
+        x = x[np.abs(x) < 1e150]
+    grid = x.reshape(-1, 1)
+    vec = shape_integral(code, b, grid)
+    assert isinstance(vec, np.ndarray) and vec.shape == grid.shape
+    ref = np.array([shape_integral(code, b, float(v)) for v in x]).reshape(grid.shape)
+    assert np.isfinite(vec).all() and (vec >= 0.0).all()
+    np.testing.assert_allclose(vec, ref, rtol=1e-15, atol=4e-16 * b)
+    assert isinstance(shape_integral(code, b, np.float64(0.5)), float)  # a scalar stays a float
+    pair = shape_integral(code, b, [0.5, -0.5])  # a list is an array, and the integral even
+    assert pair.shape == (2,) and pair[0] == pair[1]

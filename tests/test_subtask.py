@@ -283,7 +283,7 @@ def test_singular_jacobian_gives_zero_determinant_and_zero_zeta_without_nan(q):
     _, _, _, _, J, Jdot = chain.terms(q, qd)
     psi = np.array([0.1, -0.2, 0.1])
     out = _nst(J, Jdot, psi, np.array([0.01, 0.02, -0.03]), qd)
-    assert abs(out["det"]) <= 1e-14  # the kernel's singularity threshold [m^4]
+    assert abs(out["det"]) <= 1e-14  # the singularity threshold SINGULAR_DET [m^4]
     for key in ("N", "Nd", "zeta", "zetad", "ste"):
         assert np.all(np.isfinite(out[key])), key
     np.testing.assert_array_equal(out["zeta"], 0.0)

@@ -170,7 +170,7 @@ def test_cost_is_minus_gain_sqrt_det_and_hessian_symmetric(generic7, rows):
         assert np.all(np.isfinite(grad)) and np.all(np.isfinite(hess))
 
 
-def test_allocation_free_kernel_matches_wrapper_and_accepts_fortran_order(generic7):
+def test_into_form_matches_wrapper_and_accepts_fortran_order(generic7):
     rows = np.array([0, 1, 2], dtype=np.int64)
     q = _random_poses(generic7, rows, 1, seed=4)[0]
     J6 = generic7(q)

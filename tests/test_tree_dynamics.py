@@ -1,5 +1,6 @@
-"""The compiled rigid-body terms of a revolute/prismatic tree (bilateral.robots.tree_dynamics)
-against Pinocchio, the planar closed forms and finite differences."""
+"""The rigid-body terms of a revolute/prismatic tree (bilateral.robots.tree_dynamics) against
+Pinocchio, the planar closed forms and finite differences, and the compiled core's against
+them bit for bit."""
 
 from __future__ import annotations
 
@@ -135,3 +136,30 @@ def test_jacobian_and_its_time_variation_are_the_derivatives_of_the_point(which,
         assert np.abs((plus[3] - minus[3]) / (2 * eps) - J6[:3] @ qd).max() < 1e-8
         assert np.abs((plus[4] - minus[4]) / (2 * eps) - Jd6).max() < 1e-7
         assert np.abs((plus[0] - minus[0]) / (2 * eps) - C - C.T).max() < 1e-7 * max(1.0, np.abs(M).max())
+
+
+# ----------------------------------------------------------------- the Python terms and the core's
+@pytest.mark.parametrize("which", ["panda", "odd", "branched"])
+def test_tree_terms_evaluator_and_core_are_bit_identical_to_tree_terms_into(which, chains):
+    # TreeTerms.evaluate (the core on one sample), the core's batch and the plain-Python
+    # tree_terms_into give the same bits; evaluate returns its own buffers, overwritten
+    from bilateral import _core
+    from bilateral.robots.tree_dynamics import TreeTerms
+
+    tree = chains[which].kinematic_tree()
+    tf, ti = pack_tree(tree)
+    evaluator = TreeTerms(tree)
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(tree.lower, tree.upper, (10, tree.dof))
+    Qd = rng.uniform(-3.0, 3.0, (10, tree.dof))
+    batch = _core.tree_terms(tf, ti, Q, Qd)
+    first = evaluator.evaluate(Q[0], Qd[0])
+    assert first is evaluator.buffers
+    for k in range(len(Q)):
+        mine = _terms(tree, Q[k], Qd[k])
+        one = evaluator.evaluate(list(Q[k]), list(Qd[k]))
+        for name, a, b, c in zip(["M", "C", "g", "X3", "J6", "Jd6"], mine, batch, one, strict=True):
+            assert np.isfinite(a).all(), name
+            np.testing.assert_array_equal(a, b[k], err_msg=name)
+            np.testing.assert_array_equal(c, b[k], err_msg=name)
+    np.testing.assert_array_equal(first[0], batch[0][-1])  # the buffers hold the last state

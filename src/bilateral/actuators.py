@@ -1,16 +1,17 @@
-"""Actuator saturation ``S(tau)``, eq. (2)."""
+"""Actuator saturation ``S(tau)``, eq. (2).
+
+Plain NumPy, for the tests, the reference loop and analysis; the simulation saturates in the
+compiled core (``src/core/side.hpp``).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from bilateral.jit import njit
-
 __all__ = ["saturate", "saturate_into"]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def saturate_into(tau, torque_limit, out):
+def saturate_into(tau, torque_limit, out) -> None:
     """Per-joint saturation ``s_i(tau_i) = clip(tau_i, -B_i, B_i)``, eq. (2).
 
     Parameters
@@ -22,14 +23,8 @@ def saturate_into(tau, torque_limit, out):
     out : (n,) float array, written
         Applied torques [N m]. May alias ``tau``.
     """
-    for i in range(tau.shape[0]):
-        b = torque_limit[i]
-        v = tau[i]
-        if v > b:
-            v = b
-        elif v < -b:
-            v = -b
-        out[i] = v
+    # B where tau > B, -B where tau < -B, tau otherwise (a NaN torque stays NaN)
+    np.copyto(out, np.where(tau > torque_limit, torque_limit, np.where(tau < -torque_limit, -torque_limit, tau)))
 
 
 def saturate(tau, torque_limit) -> np.ndarray:
@@ -39,5 +34,5 @@ def saturate(tau, torque_limit) -> np.ndarray:
     if np.any(limit <= 0):
         raise ValueError(f"torque_limit must be > 0, got {limit.tolist()}")
     out = np.empty_like(tau)
-    saturate_into(np.ascontiguousarray(tau), limit, out)
+    saturate_into(tau, limit, out)
     return out

@@ -13,10 +13,16 @@ The forward delay ``d_l(t)`` (local -> remote) and the backward delay ``d_r(t)``
 ``"expression"``          a safe math expression of ``t`` (:mod:`bilateral.expression`)
 ========================  =============================================================
 
-Every profile is encoded for the kernel as ``(code, params)``: code 0 is a sum of
+Every profile is encoded for the compiled core as ``(code, params)``: code 0 is a sum of
 sinusoids ``[offset, n, (a, w, p) * n]`` (constant, sinusoid, random), code 1 a linear table
 ``[K, t_0..t_{K-1}, d_0..d_{K-1}]`` (piecewise-linear, trace), code 2 an expression program.
 Times in s, delays in s, frequencies in rad/s.
+
+The delay ``d(t)`` of an encoding is the core's own (``src/core/channel/delay.hpp``), through
+:func:`delay_value` (one time) and :func:`evaluate_delay` (many): what Python reports is
+what the simulation uses. The core refuses a malformed encoding with a :class:`ValueError`
+naming the problem. The sampled bounds of an expression use the vectorised NumPy evaluator
+of :mod:`bilateral.expression`.
 """
 
 from __future__ import annotations
@@ -28,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bilateral.expression import MAX_STACK, Expression, evaluate_program_into, parse_expression
-from bilateral.jit import njit
+from bilateral import _core
+from bilateral.expression import Expression, parse_expression
 
 __all__ = [
     "DELAY_PROFILES",
@@ -42,6 +48,7 @@ __all__ = [
     "TraceDelay",
     "delay_value",
     "delay_value_into",
+    "evaluate_delay",
     "table_value",
 ]
 
@@ -50,14 +57,29 @@ CODE_TABLE = 1
 CODE_EXPRESSION = 2
 
 
-@njit(cache=True, error_model="numpy")
-def table_value(params, t):
-    """Linear interpolation in a table ``[K, t..., v...]``, held constant outside."""
+def table_value(params, t: float) -> float:
+    """Linear interpolation in a table, held constant outside.
+
+    The arithmetic of the core's ``table_value`` (``src/core/forces/forces.hpp``): a
+    bisection for the interval, then ``v0 + (v1 - v0) (t - t0) / (t1 - t0)``.
+
+    Parameters
+    ----------
+    params : (2 K + 1,) float array
+        ``[K, t_0..t_{K-1}, v_0..v_{K-1}]`` with increasing times ``t_i`` [s] and ``K >= 1``.
+    t : float
+        Time [s].
+
+    Returns
+    -------
+    float
+        The interpolated value (the unit of ``v``: s for a delay table, N for a force).
+    """
     K = int(params[0])
     if t <= params[1]:
-        return params[1 + K]
+        return float(params[1 + K])
     if t >= params[K]:
-        return params[2 * K]
+        return float(params[2 * K])
     lo = 0
     hi = K - 1
     while hi - lo > 1:
@@ -66,32 +88,47 @@ def table_value(params, t):
             lo = mid
         else:
             hi = mid
-    t0 = params[1 + lo]
-    t1 = params[1 + hi]
-    v0 = params[1 + K + lo]
-    v1 = params[1 + K + hi]
+    t0 = float(params[1 + lo])
+    t1 = float(params[1 + hi])
+    v0 = float(params[1 + K + lo])
+    v1 = float(params[1 + K + hi])
     return v0 + (v1 - v0) * (t - t0) / (t1 - t0)
 
 
-@njit(cache=True, error_model="numpy")
-def delay_value(code, params, t):
-    """Delay ``d(t)`` [s] of an encoded profile, clipped at 0."""
-    return delay_value_into(code, params, t, np.empty(MAX_STACK))
+def _params(params) -> np.ndarray:
+    return np.ascontiguousarray(params, dtype=np.float64)
 
 
-@njit(cache=True, error_model="numpy")
-def delay_value_into(code, params, t, stack):
-    """:func:`delay_value` with a caller-provided expression stack (allocation-free)."""
-    if code == 0:
-        d = params[0]
-        n = int(params[1])
-        for i in range(n):
-            d += params[2 + 3 * i] * math.sin(params[3 + 3 * i] * t + params[4 + 3 * i])
-    elif code == 1:
-        d = table_value(params, t)
-    else:
-        d = evaluate_program_into(params, t, stack)
-    return max(0.0, d)
+def delay_value(code: int, params, t: float) -> float:
+    """Delay ``d(t)`` [s] of an encoded profile, clipped at 0, by the compiled core.
+
+    Parameters
+    ----------
+    code : int
+        0 (sum of sinusoids), 1 (table) or 2 (expression program), see the module docstring.
+    params : (k,) float array
+        The encoding's parameters (``profile.encode()[1]``).
+    t : float
+        Time [s].
+
+    Returns
+    -------
+    float
+        ``max(0, d(t))`` [s].
+
+    Raises
+    ------
+    ValueError
+        For an unknown code or a malformed encoding, naming the problem (e.g. ``"delay code
+        5: expected 0 (sinusoids), 1 (table) or 2 (expression)"``).
+    """
+    return _core.delay_value(int(code), _params(params), float(t))
+
+
+def delay_value_into(code: int, params, t: float, stack=None) -> float:
+    """:func:`delay_value`, for callers written against the former allocation-free kernel
+    entry point: ``stack`` (a scratch array the evaluator once used) is ignored."""
+    return delay_value(code, params, t)
 
 
 @dataclass(frozen=True)
@@ -292,7 +329,27 @@ DELAY_PROFILES = {
 
 
 def evaluate_delay(profile, t) -> np.ndarray:
-    """Vectorised ``d(t)`` [s] of any profile, through the kernel's own evaluator."""
+    """Vectorised ``d(t)`` [s] of any profile, by the compiled core's own evaluator.
+
+    Parameters
+    ----------
+    profile : delay profile
+        Anything with ``encode() -> (code, params)`` (the classes of :data:`DELAY_PROFILES`).
+    t : float or array_like
+        Time(s) [s].
+
+    Returns
+    -------
+    numpy.ndarray
+        ``max(0, d(t))`` [s] at each time: a new ``float64`` array of ``t``'s shape, or of
+        shape ``(1,)`` for a scalar ``t``.
+
+    Raises
+    ------
+    ValueError
+        For a malformed encoding, naming the problem (see :func:`delay_value`).
+    """
     code, params = profile.encode()
-    t = np.atleast_1d(np.asarray(t, dtype=float))
-    return np.array([delay_value(code, params, float(x)) for x in t])
+    ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    flat = np.ascontiguousarray(ts).reshape(-1)
+    return np.asarray(_core.delay_values(int(code), _params(params), flat)).reshape(ts.shape)

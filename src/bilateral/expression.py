@@ -1,29 +1,42 @@
-"""Compiled evaluation of delay-profile expressions: the opcode table and the numba stack
-machine that runs a postfix program without any Python per evaluation.
+"""Evaluation of delay-profile expressions: the opcode table and a vectorised NumPy stack
+machine that runs a postfix program over a whole array of times at once.
 
 The front end that turns text such as ``"0.05 + 0.05*abs(sin(0.7*t))"`` into a program
 (whitelist, parser, :class:`~bilateral.expression_parser.Expression`,
 :func:`~bilateral.expression_parser.parse_expression`, :class:`ExpressionError`) lives in
-the pure-Python module :mod:`bilateral.expression_parser`; its names stay importable from
-here. This module holds only what the simulation kernel compiles, so editing the front end
-recompiles nothing (see :mod:`bilateral.jit`).
+:mod:`bilateral.expression_parser`; its names stay importable from here.
 
-Program encoding (relied upon by the simulation kernel): a read-only 1-D
-``float64`` array of pairs ``[opcode0, operand0, opcode1, operand1, ...]``; the
-operand is the pushed value for ``OP_CONST`` and ``0.0`` otherwise. Binary
-operators pop ``b`` (top) then ``a`` and push ``a op b``; ``OP_ATAN2`` pushes
-``atan2(a, b)``. Evaluation follows IEEE/numpy conventions: domain errors give
-``nan``, division by zero gives ``inf``/``nan``, and no exception is ever raised
-inside the compiled code.
+The evaluator here is plain NumPy: each stack slot holds an array with one entry per time, so
+a program is interpreted once per call (once per block of :data:`BLOCK` times), whatever the
+number of times. It serves analysis (the sampled bounds of
+:class:`~bilateral.channel.ExpressionDelay`, ``Expression.__call__`` and
+``Expression.derivative``, constant folding in the parser). The
+simulation's per-step evaluator is the compiled core's (``src/core/channel/expression.hpp``,
+reached through :mod:`bilateral._core`); both read the same programs with the same
+semantics. The elementary functions are NumPy's (``np.sin``, ``np.power``, ``np.arctan2``,
+...), which on some CPUs are SIMD versions that may differ from the C library's in the last
+unit in the last place; the core uses the C library.
+
+Program encoding (shared with the core): a 1-D ``float64`` array of pairs
+``[opcode0, operand0, opcode1, operand1, ...]``; the operand is the pushed value for
+``OP_CONST`` and ``0.0`` otherwise. Binary operators pop ``b`` (top) then ``a`` and push
+``a op b``; ``OP_ATAN2`` pushes ``atan2(a, b)``. ``min``/``max`` give ``nan`` when either
+argument is ``nan`` and the first argument on ties. Evaluation follows IEEE/NumPy
+conventions: domain errors give ``nan``, division by zero gives ``inf``/``nan``, and nothing
+is raised or warned. A malformed program (an odd number of entries, an opcode that is not
+an integer in ``0..23``, a stack under- or overflow, a stack deeper than :data:`MAX_STACK`,
+not exactly one result) evaluates to ``nan`` at every time; the core refuses such a program
+by name when a profile is built.
 """
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
-
-from bilateral.jit import njit
+from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
     from bilateral.expression_parser import (
@@ -35,6 +48,7 @@ if TYPE_CHECKING:
     )
 
 __all__ = [
+    "BLOCK",
     "MAX_LENGTH",
     "MAX_NESTING",
     "MAX_STACK",
@@ -65,8 +79,9 @@ __all__ = [
     "Expression",
     "ExpressionError",
     "evaluate_program",
-    "evaluate_program_into",
+    "evaluate_program_array",
     "evaluate_program_with_derivative",
+    "evaluate_program_with_derivative_array",
     "parse_expression",
 ]
 
@@ -99,155 +114,60 @@ OP_ATAN2 = 23
 MAX_STACK = 64
 """Evaluation stack size; programs needing a deeper stack are rejected."""
 
+BLOCK = 16384
+"""Times evaluated together: longer arrays are run block by block, so the stack holds at
+most ``MAX_STACK`` arrays of this many ``float64`` (8 MiB) whatever the input's size."""
 
-# ------------------------------------------------------------------ compiled evaluator
-@njit(cache=True, error_model="numpy")
-def _apply_unary(op, a):
-    """Value of unary opcode ``op`` at ``a`` (``nan`` for an unknown opcode)."""
-    if op == OP_NEG:
-        return -a
-    if op == OP_SIN:
-        return np.sin(a)
-    if op == OP_COS:
-        return np.cos(a)
-    if op == OP_TAN:
-        return np.tan(a)
-    if op == OP_ASIN:
-        return np.arcsin(a)
-    if op == OP_ACOS:
-        return np.arccos(a)
-    if op == OP_ATAN:
-        return np.arctan(a)
-    if op == OP_SINH:
-        return np.sinh(a)
-    if op == OP_COSH:
-        return np.cosh(a)
-    if op == OP_TANH:
-        return np.tanh(a)
-    if op == OP_EXP:
-        return np.exp(a)
-    if op == OP_LOG:
-        return np.log(a)
-    if op == OP_SQRT:
-        return np.sqrt(a)
-    if op == OP_ABS:
-        return abs(a)
-    return np.nan
+_Array = NDArray[np.float64]
+_Dual = tuple[_Array, _Array]
 
 
-@njit(cache=True, error_model="numpy")
-def _apply_binary(op, a, b):
-    """Value of binary opcode ``op`` at ``(a, b)`` (``nan`` for an unknown opcode)."""
-    if op == OP_ADD:
-        return a + b
-    if op == OP_SUB:
-        return a - b
-    if op == OP_MUL:
-        return a * b
-    if op == OP_DIV:
-        return a / b
-    if op == OP_POW:
-        return a**b
-    if op == OP_MIN:
-        if np.isnan(a) or np.isnan(b):
-            return np.nan
-        if a <= b:  # the first argument on ties
-            return a
-        return b
-    if op == OP_MAX:
-        if np.isnan(a) or np.isnan(b):
-            return np.nan
-        if a >= b:  # the first argument on ties
-            return a
-        return b
-    if op == OP_ATAN2:
-        return np.arctan2(a, b)
-    return np.nan
+# ------------------------------------------------------------------------ operations
+def _min(a: _Array, b: _Array) -> _Array:
+    """``min(a, b)``: ``nan`` if either is ``nan``, else the first argument on ties."""
+    return np.where(np.isnan(a) | np.isnan(b), np.nan, np.where(a <= b, a, b))
 
 
-@njit(cache=True, error_model="numpy")
-def _is_binary(op):
-    return (OP_ADD <= op <= OP_POW) or (OP_MIN <= op <= OP_ATAN2)
+def _max(a: _Array, b: _Array) -> _Array:
+    """``max(a, b)``: ``nan`` if either is ``nan``, else the first argument on ties."""
+    return np.where(np.isnan(a) | np.isnan(b), np.nan, np.where(a >= b, a, b))
 
 
-@njit(cache=True, error_model="numpy")
-def _is_unary(op):
-    return OP_NEG <= op <= OP_ABS
+_UNARY: dict[int, Callable[[_Array], _Array]] = {
+    OP_NEG: np.negative,
+    OP_SIN: np.sin,
+    OP_COS: np.cos,
+    OP_TAN: np.tan,
+    OP_ASIN: np.arcsin,
+    OP_ACOS: np.arccos,
+    OP_ATAN: np.arctan,
+    OP_SINH: np.sinh,
+    OP_COSH: np.cosh,
+    OP_TANH: np.tanh,
+    OP_EXP: np.exp,
+    OP_LOG: np.log,
+    OP_SQRT: np.sqrt,
+    OP_ABS: np.abs,
+}
+_BINARY: dict[int, Callable[[_Array, _Array], _Array]] = {
+    OP_ADD: np.add,
+    OP_SUB: np.subtract,
+    OP_MUL: np.multiply,
+    OP_DIV: np.divide,
+    OP_POW: np.power,
+    OP_MIN: _min,
+    OP_MAX: _max,
+    OP_ATAN2: np.arctan2,
+}
 
 
-@njit(cache=True, error_model="numpy")
-def _run(program, t, stack):
-    """Run ``program`` at time ``t`` using the caller's ``stack`` (>= MAX_STACK)."""
-    sp = 0
-    for k in range(program.shape[0] // 2):
-        code = program[2 * k]
-        if not (0.0 <= code <= OP_ATAN2):
-            return np.nan
-        op = int(code)
-        if op in (OP_CONST, OP_T):
-            if sp >= MAX_STACK:
-                return np.nan
-            stack[sp] = program[2 * k + 1] if op == OP_CONST else t
-            sp += 1
-        elif _is_binary(op):
-            if sp < 2:
-                return np.nan
-            sp -= 1
-            stack[sp - 1] = _apply_binary(op, stack[sp - 1], stack[sp])
-        elif _is_unary(op):
-            if sp < 1:
-                return np.nan
-            stack[sp - 1] = _apply_unary(op, stack[sp - 1])
-        else:
-            return np.nan
-    if sp != 1:
-        return np.nan
-    return stack[0]
+def _chain(local: _Array, dx: _Array) -> _Array:
+    """``local * dx``, with an inactive input (``dx == 0``) contributing exactly 0 (no
+    ``0 * inf``)."""
+    return np.where(dx == 0.0, 0.0, local * dx)
 
 
-@njit(cache=True, error_model="numpy")
-def evaluate_program(program, t):
-    """Evaluate a compiled expression program at one time.
-
-    Callable from other ``@njit`` functions; the only allocation is one
-    ``MAX_STACK``-element stack per call.
-
-    Parameters
-    ----------
-    program : numpy.ndarray
-        1-D ``float64`` postfix program as produced by :func:`parse_expression`
-        (``Expression.program``).
-    t : float
-        Time [s].
-
-    Returns
-    -------
-    float
-        The expression's value at ``t`` (seconds for a delay profile). A
-        malformed program (unknown opcode, stack under- or overflow, not exactly
-        one result) yields ``nan`` instead of reading out of bounds.
-    """
-    stack = np.empty(MAX_STACK, dtype=np.float64)
-    return _run(program, t, stack)
-
-
-@njit(cache=True, error_model="numpy")
-def evaluate_program_into(program, t, stack):
-    """:func:`evaluate_program` with a caller-provided stack (>= ``MAX_STACK`` floats), so
-    an allocation-free kernel can call it."""
-    return _run(program, t, stack)
-
-
-@njit(cache=True, error_model="numpy")
-def _chain(local, dx):
-    """``local * dx`` with an inactive input (``dx == 0``) contributing exactly 0."""
-    if dx == 0.0:
-        return 0.0
-    return local * dx
-
-
-@njit(cache=True, error_model="numpy")
-def _dual_unary(op, a, da):
+def _dual_unary(op: int, a: _Array, da: _Array) -> _Dual:
     """(value, derivative) of unary opcode ``op`` applied to the dual ``(a, da)``."""
     if op == OP_NEG:
         return -a, -da
@@ -279,14 +199,13 @@ def _dual_unary(op, a, da):
     if op == OP_SQRT:
         v = np.sqrt(a)
         return v, _chain(0.5 / v, da)
-    if op == OP_ABS:
-        return abs(a), _chain(np.sign(a), da)
-    return np.nan, np.nan
+    if op == OP_ABS:  # d|a|/da = sign(a): +-1, the zero itself at +-0, nan at nan
+        return np.abs(a), _chain(np.where(a == 0.0, a, np.sign(a)), da)
+    raise AssertionError(f"opcode {op} is not unary")  # _decode admits no other
 
 
-@njit(cache=True, error_model="numpy")
-def _dual_binary(op, a, da, b, db):
-    """(value, derivative) of binary opcode ``op`` on duals ``(a, da)``, ``(b, db)``."""
+def _dual_binary(op: int, a: _Array, da: _Array, b: _Array, db: _Array) -> _Dual:
+    """(value, derivative) of binary opcode ``op`` on the duals ``(a, da)``, ``(b, db)``."""
     if op == OP_ADD:
         return a + b, da + db
     if op == OP_SUB:
@@ -297,86 +216,221 @@ def _dual_binary(op, a, da, b, db):
         v = a / b
         return v, (da - _chain(v, db)) / b
     if op == OP_POW:
-        v = a**b
-        d = 0.0
-        if da != 0.0 and b != 0.0:  # d/da a^b = b a^(b-1); exactly 0 for b == 0
-            d += b * a ** (b - 1.0) * da
-        if db != 0.0:  # d/db a^b = a^b ln a; skipped for constant exponents
-            d += v * np.log(a) * db
-        return v, d
-    if op == OP_MIN:
-        if np.isnan(a) or np.isnan(b):
-            return np.nan, np.nan
-        if a <= b:
-            return a, da
-        return b, db
-    if op == OP_MAX:
-        if np.isnan(a) or np.isnan(b):
-            return np.nan, np.nan
-        if a >= b:
-            return a, da
-        return b, db
+        v = np.power(a, b)
+        # d/da a^b = b a^(b-1): omitted (exactly 0) for a constant base or b == 0; the 0.0 +
+        # turns a -0.0 term into +0.0, as accumulating into d = 0.0 does
+        d = np.where((da != 0.0) & (b != 0.0), 0.0 + b * np.power(a, b - 1.0) * da, 0.0)
+        # d/db a^b = a^b ln a: omitted for a constant exponent
+        return v, np.where(db != 0.0, d + v * np.log(a) * db, d)
+    if op in (OP_MIN, OP_MAX):
+        nan = np.isnan(a) | np.isnan(b)
+        first = (a <= b) if op == OP_MIN else (a >= b)
+        return (np.where(nan, np.nan, np.where(first, a, b)),
+                np.where(nan, np.nan, np.where(first, da, db)))
     if op == OP_ATAN2:
         r2 = a * a + b * b
         return np.arctan2(a, b), (_chain(b, da) - _chain(a, db)) / r2
-    return np.nan, np.nan
+    raise AssertionError(f"opcode {op} is not binary")  # _decode admits no other
 
 
-@njit(cache=True, error_model="numpy")
-def _run_dual(program, t, stack):
-    """Forward-mode run; ``stack[:MAX_STACK]`` values, ``stack[MAX_STACK:]`` d/dt."""
+# ---------------------------------------------------------------------- interpreter
+_Code = tuple[tuple[int, float], ...]
+
+
+@functools.lru_cache(maxsize=1024)
+def _decode_bytes(raw: bytes) -> _Code | None:
+    """The (opcode, operand) pairs of a well-formed program's bytes, or None if malformed."""
+    values = np.frombuffer(raw, dtype=np.float64).tolist()
+    if len(values) % 2:
+        return None
+    code: list[tuple[int, float]] = []
     sp = 0
-    for k in range(program.shape[0] // 2):
-        code = program[2 * k]
-        if not (0.0 <= code <= OP_ATAN2):
-            return np.nan, np.nan
-        op = int(code)
+    for k in range(0, len(values), 2):
+        opcode = values[k]
+        if not (OP_CONST <= opcode <= OP_ATAN2 and opcode == int(opcode)):  # nan fails too
+            return None
+        op = int(opcode)
         if op in (OP_CONST, OP_T):
             if sp >= MAX_STACK:
-                return np.nan, np.nan
-            if op == OP_CONST:
-                stack[sp] = program[2 * k + 1]
-                stack[MAX_STACK + sp] = 0.0
-            else:
-                stack[sp] = t
-                stack[MAX_STACK + sp] = 1.0
+                return None
             sp += 1
-        elif _is_binary(op):
+        elif op in _BINARY:
             if sp < 2:
-                return np.nan, np.nan
+                return None
             sp -= 1
-            v, d = _dual_binary(
-                op, stack[sp - 1], stack[MAX_STACK + sp - 1], stack[sp], stack[MAX_STACK + sp]
-            )
-            stack[sp - 1] = v
-            stack[MAX_STACK + sp - 1] = d
-        elif _is_unary(op):
-            if sp < 1:
-                return np.nan, np.nan
-            v, d = _dual_unary(op, stack[sp - 1], stack[MAX_STACK + sp - 1])
-            stack[sp - 1] = v
-            stack[MAX_STACK + sp - 1] = d
+        elif sp < 1:  # unary
+            return None
+        code.append((op, values[k + 1]))
+    return tuple(code) if sp == 1 else None
+
+
+def _decode(program: ArrayLike) -> _Code | None:
+    """Check a program once: its (opcode, operand) pairs, or None if it is malformed."""
+    array = np.ascontiguousarray(program, dtype=np.float64)
+    if array.ndim != 1:
+        raise ValueError(f"program must be a 1-D array of (opcode, operand) pairs, got shape {array.shape}")
+    return _decode_bytes(array.tobytes())
+
+
+def _run(code: _Code, t: _Array) -> _Array:
+    """Values of a checked program at the 1-D contiguous times ``t`` (``t`` itself for the
+    program ``t``: the caller copies the result out)."""
+    stack: list[_Array] = []
+    for op, operand in code:
+        if op == OP_CONST:
+            stack.append(np.full(t.shape, operand))
+        elif op == OP_T:
+            stack.append(t)
+        elif op in _BINARY:
+            b = stack.pop()
+            stack.append(_BINARY[op](stack.pop(), b))
         else:
-            return np.nan, np.nan
-    if sp != 1:
-        return np.nan, np.nan
-    return stack[0], stack[MAX_STACK]
+            stack.append(_UNARY[op](stack.pop()))
+    return stack[0]
 
 
-@njit(cache=True, error_model="numpy")
-def evaluate_program_with_derivative(program, t):
-    """Evaluate a compiled expression and its exact time derivative.
+def _run_dual(code: _Code, t: _Array) -> _Dual:
+    """(values, d/dt) of a checked program at the 1-D contiguous times ``t`` (the caller
+    copies them out, as for :func:`_run`)."""
+    stack: list[_Dual] = []
+    for op, operand in code:
+        if op == OP_CONST:
+            stack.append((np.full(t.shape, operand), np.zeros(t.shape)))
+        elif op == OP_T:
+            stack.append((t, np.ones(t.shape)))
+        elif op in _BINARY:
+            b, db = stack.pop()
+            a, da = stack.pop()
+            stack.append(_dual_binary(op, a, da, b, db))
+        else:
+            a, da = stack.pop()
+            stack.append(_dual_unary(op, a, da))
+    return stack[0]
 
-    Forward-mode automatic differentiation: every stack slot carries a dual
-    number ``(value, d/dt)``. Conventions: ``d|x|/dx = sign(x)`` (0 at 0);
-    ``min``/``max`` take the derivative of the selected argument (the first one
-    on ties); ``a**b`` uses ``b a**(b-1) a' + a**b ln(a) b'`` with each term
-    omitted when its input is constant, so ``(t-1)**2`` at ``t = 1`` gives 0.
-    An input whose derivative is exactly 0 contributes exactly 0 (no ``0*inf``).
+
+def _times(t: ArrayLike) -> _Array:
+    """``t`` [s] as a flat contiguous ``float64`` array."""
+    return np.ascontiguousarray(t, dtype=np.float64).reshape(-1)
+
+
+# ------------------------------------------------------------------------ public API
+def evaluate_program_array(program: ArrayLike, t: ArrayLike) -> _Array:
+    """Evaluate a program at many times at once.
+
+    The program is checked once and run once per block of :data:`BLOCK` times, each
+    operation one NumPy call over the block.
 
     Parameters
     ----------
-    program : numpy.ndarray
+    program : array_like
+        1-D ``float64`` postfix program as produced by :func:`parse_expression`
+        (``Expression.program``).
+    t : array_like
+        Times [s], any shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        A new ``float64`` array of ``t``'s shape: the expression at each time (seconds for
+        a delay profile); ``nan`` everywhere for a malformed program.
+
+    Raises
+    ------
+    ValueError
+        If ``program`` is not 1-D.
+    """
+    code = _decode(program)
+    ts = np.asarray(t, dtype=np.float64)
+    flat = _times(ts)
+    out = np.empty(flat.shape[0], dtype=np.float64)
+    if code is None:
+        out.fill(np.nan)
+    else:
+        with np.errstate(all="ignore"):
+            for start in range(0, flat.shape[0], BLOCK):
+                out[start:start + BLOCK] = _run(code, flat[start:start + BLOCK])
+    return out.reshape(ts.shape)
+
+
+def evaluate_program_with_derivative_array(program: ArrayLike, t: ArrayLike) -> tuple[_Array, _Array]:
+    """Evaluate a program and its exact time derivative at many times at once.
+
+    Forward-mode automatic differentiation over arrays; conventions as in
+    :func:`evaluate_program_with_derivative`.
+
+    Parameters
+    ----------
+    program : array_like
+        1-D ``float64`` postfix program (``Expression.program``).
+    t : array_like
+        Times [s], any shape.
+
+    Returns
+    -------
+    value : numpy.ndarray
+        The expression at each time (seconds for a delay profile), of ``t``'s shape.
+    derivative : numpy.ndarray
+        Its derivative with respect to ``t`` at each time (s/s for a delay profile).
+        Both are ``nan`` everywhere for a malformed program.
+
+    Raises
+    ------
+    ValueError
+        If ``program`` is not 1-D.
+    """
+    code = _decode(program)
+    ts = np.asarray(t, dtype=np.float64)
+    flat = _times(ts)
+    value = np.empty(flat.shape[0], dtype=np.float64)
+    slope = np.empty(flat.shape[0], dtype=np.float64)
+    if code is None:
+        value.fill(np.nan)
+        slope.fill(np.nan)
+    else:
+        with np.errstate(all="ignore"):
+            for start in range(0, flat.shape[0], BLOCK):
+                block = slice(start, start + BLOCK)
+                value[block], slope[block] = _run_dual(code, flat[block])
+    return value.reshape(ts.shape), slope.reshape(ts.shape)
+
+
+def evaluate_program(program: ArrayLike, t: float) -> float:
+    """Evaluate a program at one time.
+
+    The same computation as :func:`evaluate_program_array` on a one-element array, so the
+    scalar and the array results agree to the last bit.
+
+    Parameters
+    ----------
+    program : array_like
+        1-D ``float64`` postfix program as produced by :func:`parse_expression`
+        (``Expression.program``).
+    t : float
+        Time [s].
+
+    Returns
+    -------
+    float
+        The expression's value at ``t`` (seconds for a delay profile). A malformed program
+        (see the module docstring) yields ``nan``; nothing is read out of bounds.
+    """
+    return float(evaluate_program_array(program, np.array([float(t)]))[0])
+
+
+def evaluate_program_with_derivative(program: ArrayLike, t: float) -> tuple[float, float]:
+    """Evaluate a program and its exact time derivative at one time.
+
+    Forward-mode automatic differentiation: every stack slot carries a dual number
+    ``(value, d/dt)``. Conventions: ``d|x|/dx = sign(x)`` (0 at 0); ``min``/``max`` take
+    the derivative of the selected argument (the first one on ties; ``nan`` with a ``nan``
+    argument); ``a**b`` uses ``b a**(b-1) a' + a**b ln(a) b'`` with each term omitted when
+    its input is constant, so ``(t-1)**2`` at ``t = 1`` gives 0. An input whose derivative is
+    exactly 0 contributes exactly 0 (no ``0*inf``). The same computation as
+    :func:`evaluate_program_with_derivative_array` on a one-element array.
+
+    Parameters
+    ----------
+    program : array_like
         1-D ``float64`` postfix program (``Expression.program``).
     t : float
         Time [s].
@@ -386,27 +440,11 @@ def evaluate_program_with_derivative(program, t):
     value : float
         The expression at ``t`` (seconds for a delay profile).
     derivative : float
-        Its derivative with respect to ``t`` (dimensionless for a delay
-        profile, s/s). Both are ``nan`` for a malformed program.
+        Its derivative with respect to ``t`` (dimensionless for a delay profile, s/s).
+        Both are ``nan`` for a malformed program.
     """
-    stack = np.empty(2 * MAX_STACK, dtype=np.float64)
-    return _run_dual(program, t, stack)
-
-
-@njit(cache=True, error_model="numpy")
-def _evaluate_many(program, ts, out):
-    """``out[i] = value at ts[i]`` [s] for a 1-D ``ts``, reusing one stack."""
-    stack = np.empty(MAX_STACK, dtype=np.float64)
-    for i in range(ts.shape[0]):
-        out[i] = _run(program, ts[i], stack)
-
-
-@njit(cache=True, error_model="numpy")
-def _derivative_many(program, ts, out):
-    """``out[i] = d/dt at ts[i]`` for a 1-D ``ts``, reusing one stack."""
-    stack = np.empty(2 * MAX_STACK, dtype=np.float64)
-    for i in range(ts.shape[0]):
-        out[i] = _run_dual(program, ts[i], stack)[1]
+    value, slope = evaluate_program_with_derivative_array(program, np.array([float(t)]))
+    return float(value[0]), float(slope[0])
 
 
 # ------------------------------------------------------- front-end names, kept importable

@@ -19,9 +19,10 @@ offending construct and its 0-based character position, as do text longer than
 ``MAX_LENGTH``, nesting deeper than ``MAX_NESTING`` and programs needing a stack deeper
 than ``MAX_STACK``.
 
-The program (format in :mod:`bilateral.expression`) is evaluated by the compiled stack
-machine there. Subexpressions that do not involve ``t`` are folded to a single
-``OP_CONST`` using that evaluator itself, so folded and unfolded programs agree.
+The program (format in :mod:`bilateral.expression`) is evaluated by the vectorised NumPy
+stack machine there (the simulation's per-step evaluator is the compiled core's).
+Subexpressions that do not involve ``t`` are folded to a single ``OP_CONST`` using that
+NumPy evaluator itself, so folded and unfolded programs agree under it.
 """
 
 from __future__ import annotations
@@ -59,10 +60,9 @@ from bilateral.expression import (
     OP_T,
     OP_TAN,
     OP_TANH,
-    _derivative_many,
-    _evaluate_many,
     evaluate_program,
-    evaluate_program_with_derivative,
+    evaluate_program_array,
+    evaluate_program_with_derivative_array,
 )
 
 __all__ = ["MAX_LENGTH", "MAX_NESTING", "MAX_STACK", "Expression", "ExpressionError", "parse_expression"]
@@ -402,12 +402,8 @@ class Expression:
             otherwise a ``float64`` array of ``t``'s shape.
         """
         ts = np.asarray(t, dtype=np.float64)
-        if ts.ndim == 0:
-            return float(evaluate_program(self.program, float(ts)))
-        flat = np.ascontiguousarray(ts).reshape(-1)
-        out = np.empty(flat.shape[0], dtype=np.float64)
-        _evaluate_many(self.program, flat, out)
-        return out.reshape(ts.shape)
+        values = evaluate_program_array(self.program, ts)  # one program pass over all of ts
+        return float(values) if ts.ndim == 0 else values
 
     def derivative(self, t: float | np.ndarray) -> float | np.ndarray:
         """Exact time derivative at time(s) ``t`` (forward-mode dual numbers).
@@ -422,16 +418,12 @@ class Expression:
         float or numpy.ndarray
             ``d expr / dt`` (s/s for a delay profile): a float for scalar ``t``,
             otherwise a ``float64`` array of ``t``'s shape. See
-            :func:`evaluate_program_with_derivative` for the conventions at
-            kinks (``abs``, ``min``, ``max``).
+            :func:`~bilateral.expression.evaluate_program_with_derivative` for the
+            conventions at kinks (``abs``, ``min``, ``max``).
         """
         ts = np.asarray(t, dtype=np.float64)
-        if ts.ndim == 0:
-            return float(evaluate_program_with_derivative(self.program, float(ts))[1])
-        flat = np.ascontiguousarray(ts).reshape(-1)
-        out = np.empty(flat.shape[0], dtype=np.float64)
-        _derivative_many(self.program, flat, out)
-        return out.reshape(ts.shape)
+        slopes = evaluate_program_with_derivative_array(self.program, ts)[1]
+        return float(slopes) if ts.ndim == 0 else slopes
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Expression):

@@ -8,11 +8,16 @@ Operator force per task axis, by name (N, s):
   zero outside;
 * ``"sum"``: the sum of ``terms``.
 
-Each axis is encoded for the kernel as ``[n_terms, (kind, n_params, params...) ...]``.
+Each axis is encoded for the compiled core as ``[n_terms, (kind, n_params, params...) ...]``.
 
 Environments: ``"none"``, or ``"wall"`` -- a stiff spring-damper half-space acting only while
 penetrated: with penetration ``delta = position - normal . X > 0`` it pushes along ``normal``
 with ``max(0, stiffness delta - damping normal . Xdot)`` [N] (unilateral, so passive).
+
+:func:`force_value` and :func:`wall_force` are plain Python on NumPy arrays, for the tests,
+the NumPy reference loop (:mod:`bilateral.sim.reference`) and analysis; the simulation's
+per-step versions are the compiled core's (``src/core/forces/forces.hpp``), which reads the
+same encodings.
 """
 
 from __future__ import annotations
@@ -23,7 +28,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from bilateral.channel import table_value
-from bilateral.jit import njit
 
 __all__ = [
     "FORCE_PROFILES",
@@ -118,24 +122,35 @@ def encode_axis(profile) -> np.ndarray:
     return np.array(out)
 
 
-@njit(cache=True, error_model="numpy")
-def force_value(enc, t):
-    """Force [N] at time ``t`` [s] of an axis encoded by :func:`encode_axis`."""
+def force_value(enc, t) -> float:
+    """Force [N] at time ``t`` [s] of an axis encoded by :func:`encode_axis`.
+
+    Parameters
+    ----------
+    enc : (k,) float array
+        The axis' encoding ``[n_terms, (kind, n_params, params...) ...]``.
+    t : float
+        Time [s].
+
+    Returns
+    -------
+    float
+        The sum of the terms' forces [N].
+    """
     n = int(enc[0])
     pos = 1
     total = 0.0
     for _ in range(n):
         kind = int(enc[pos])
         npar = int(enc[pos + 1])
-        p = enc[pos + 2 : pos + 2 + npar]
-        if kind == 0:
-            total += p[0]
-        elif kind == 1:
-            total += table_value(p, t)
+        if kind == KIND_CONSTANT:
+            total += float(enc[pos + 2])
+        elif kind == KIND_TABLE:
+            total += float(table_value(enc[pos + 2 : pos + 2 + npar], t))
         else:
-            amp = p[0]
-            start = p[1]
-            width = p[2]
+            amp = float(enc[pos + 2])
+            start = float(enc[pos + 3])
+            width = float(enc[pos + 4])
             if start <= t <= start + width:
                 sv = math.sin(math.pi * (t - start) / width)
                 total += amp * sv * sv
@@ -170,21 +185,32 @@ class Wall:
         return np.array([self.position, *n, self.stiffness, self.damping])
 
 
-@njit(cache=True, error_model="numpy")
-def wall_force(params, X, Xd, F):
+def wall_force(params, X, Xd, F) -> float:
     """Wall force on the end-effector [N], written into ``F``; returns the penetration [m].
 
-    ``params = [position, n_1..n_z, stiffness, damping]``.
+    Parameters
+    ----------
+    params : (z + 3,) float array
+        ``[position, n_1..n_z, stiffness, damping]`` (:meth:`Wall.encode`) [m, 1, N/m, N s/m].
+    X, Xd : (z,) float arrays
+        End-effector position [m] and velocity [m/s].
+    F : (z,) float array, written
+        The wall's force on the end effector [N], along the normal, zero outside the wall.
+
+    Returns
+    -------
+    float
+        The penetration ``delta = position - normal . X`` [m] (positive inside).
     """
     z = X.shape[0]
-    pos = params[0]
-    k = params[1 + z]
-    c = params[2 + z]
+    pos = float(params[0])
+    k = float(params[1 + z])
+    c = float(params[2 + z])
     nx = 0.0
     nv = 0.0
     for j in range(z):
-        nx += params[1 + j] * X[j]
-        nv += params[1 + j] * Xd[j]
+        nx += float(params[1 + j]) * float(X[j])
+        nv += float(params[1 + j]) * float(Xd[j])
     delta = pos - nx
     mag = 0.0
     if delta > 0.0:

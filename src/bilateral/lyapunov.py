@@ -1,10 +1,10 @@
 """The Lyapunov-Krasovskii functional ``V = V1 + V2 + V3 + V4`` (eqs. 15-18) along a run.
 
-The kernel evaluates V at every output sample from its own quadratures (see
-:mod:`bilateral.sim.kernel`); this module checks it: an independent NumPy evaluation of
-``V1`` and ``V3`` from the recorded states, and the monotonicity measure used in tests and
-sweeps. ``V2`` starts at 0 (the constants ``vartheta_k`` of eq. (16) are dropped: they do
-not change ``Vdot``).
+The compiled core evaluates V at every output sample from its own quadratures
+(``src/core/closed_loop.hpp``); this module checks it: an independent NumPy evaluation of
+``V1`` and ``V3`` from the recorded states (``V3`` vectorised over the samples), and the
+monotonicity measure used in tests and sweeps. ``V2`` starts at 0 (the constants
+``vartheta_k`` of eq. (16) are dropped: they do not change ``Vdot``).
 """
 
 from __future__ import annotations
@@ -53,5 +53,5 @@ def reference_v1_v3(sc: Scenario, traj: Trajectory) -> tuple[np.ndarray, np.ndar
     dx = traj.positions("local") - traj.positions("remote")
     v3 = np.zeros(len(traj))
     for j, phi in enumerate(sc.controller.phi):
-        v3 += phi * np.array([shape_integral(code, sc.controller.b, x) for x in dx[:, j]])
+        v3 += phi * shape_integral(code, sc.controller.b, dx[:, j])
     return v1, v3

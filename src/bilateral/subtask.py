@@ -13,6 +13,14 @@ Costs ``f(q)`` (registered by name) have exact gradient and Hessian:
 ``Psi = -grad f``; ``zeta = (I - J^+ J) Psi`` with ``J^+ = J^T (J J^T)^{-1}``; and the exact
 ``zetadot = Ndot Psi + N Psidot`` with ``Psidot = -hess f qd``,
 ``d(J^+)/dt = Jdot^T A^{-1} - J^T A^{-1} (Jdot J^T + J Jdot^T) A^{-1}``, ``A = J J^T``.
+
+The functions here are the documented algorithms in plain Python, writing into the caller's
+arrays (the ``_into`` forms take their scratch from the caller too), for the tests and
+analysis; they cost tens of microseconds to a few milliseconds a call (7 joints), fine once
+per analysis sample but not per time step. The simulation runs the same arithmetic, in the
+same order, in the compiled core at every step: ``src/core/law/subtask.hpp`` (the costs,
+:func:`null_space_velocity`, the Gauss-Jordan inverse of ``src/core/law/linear_algebra.hpp``)
+and ``src/core/law/spatial_manipulability.hpp``.
 """
 
 from __future__ import annotations
@@ -20,8 +28,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from bilateral.jit import njit
 
 __all__ = [
     "SUBTASK_CODES",
@@ -40,10 +46,9 @@ __all__ = [
 SUBTASK_CODES = {"quadratic": 0, "joint-centering": 0, "none": 0, "manipulability": 1}
 
 
-@njit(cache=True, error_model="numpy")
 def small_inverse_into(A, out):
-    """Inverse of a small square matrix by Gauss-Jordan with partial pivoting, in place:
-    ``A`` is destroyed (allocation-free). Returns the determinant (0.0 when singular;
+    """Inverse of a small square matrix by Gauss-Jordan with partial pivoting, into ``out``:
+    ``A`` is destroyed (used as scratch). Returns the determinant (0.0 when singular;
     ``out`` is then undefined)."""
     z = A.shape[0]
     if z == 2:
@@ -91,22 +96,19 @@ def small_inverse_into(A, out):
     return det
 
 
-@njit(cache=True, error_model="numpy")
 def small_inverse(A, out):
     """Inverse of a small square matrix (``A`` is kept). Returns the determinant (0.0 when
     singular; ``out`` is then undefined)."""
     return small_inverse_into(A.copy(), out)
 
 
-@njit(cache=True, error_model="numpy")
 def cost_gradient_hessian(code, Q, cvec, gain, geometry, q, J, grad, hess):
     """Gradient and Hessian of the sub-task cost ``f(q)``; see :func:`cost_gradient_hessian_into`."""
     return cost_gradient_hessian_into(code, Q, cvec, gain, geometry, q, J, grad, hess, np.empty(4 * q.shape[0] + 4))
 
 
-@njit(cache=True, error_model="numpy")
 def cost_gradient_hessian_into(code, Q, cvec, gain, geometry, q, J, grad, hess, work):
-    """Gradient and Hessian of the sub-task cost ``f(q)`` (allocation-free).
+    """Gradient and Hessian of the sub-task cost ``f(q)``, into ``grad`` and ``hess``.
 
     Parameters
     ----------
@@ -236,7 +238,6 @@ def cost_gradient_hessian_into(code, Q, cvec, gain, geometry, q, J, grad, hess, 
 SINGULAR_DET = 1e-14  # m^4: det(J J^T) at or below this is treated as a singularity
 
 
-@njit(cache=True, error_model="numpy")
 def gram_inverse(J, A, Ai):
     """``Ai = (J J^T)^{-1}`` (``A`` is scratch, destroyed); returns ``det(J J^T)``."""
     z = J.shape[0]
@@ -250,7 +251,6 @@ def gram_inverse(J, A, Ai):
     return small_inverse_into(A, Ai)
 
 
-@njit(cache=True, error_model="numpy")
 def null_space_terms(J, Jdot, psi, psid, qd, A, Ai, Jp, Jpd, Nmat, Nd, zeta, zetad, ste):
     """Null-space projector, ``zeta``, ``zetadot`` and the sub-task tracking error.
 
@@ -349,10 +349,8 @@ def quadratic_cost_matrices(kind: str, m: int, params: dict) -> tuple[np.ndarray
     raise ValueError(f"subtask kind {kind!r} is not a quadratic-family cost")
 
 
-
-@njit(cache=True, error_model="numpy", inline="always")
 def null_space_velocity(J, Jdot, psi, psid, qd, A, Ai, work, zeta, zetad, ste):
-    """``zeta``, ``zetadot`` and the STE by matrix-vector products (the kernel's path).
+    """``zeta``, ``zetadot`` and the STE by matrix-vector products (the compiled core's path).
 
     Same results as :func:`null_space_terms` without forming ``N`` or ``Ndot``:
     ``zeta = Psi - J^T u`` with ``u = A^{-1} J Psi``, ``A = J J^T``;
@@ -430,10 +428,9 @@ def spatial_manipulability_work_size(m: int, z: int = 3) -> int:
     return 6 * m * m + 12 * m + 18
 
 
-@njit(cache=True, error_model="numpy")
 def spatial_manipulability_into(gain, J6, rows, grad, hess, work):
     """Manipulability cost ``f = -gain sqrt(det(J J^T))`` of any serial revolute chain, with
-    its exact gradient and Hessian (allocation-free).
+    its exact gradient and Hessian, into ``grad`` and ``hess``.
 
     Parameters
     ----------

@@ -1,5 +1,5 @@
 """The field's baseline teleoperation schemes, beside the paper's nP+D law (eq. 7), run by the
-same kernel under the same delays, saturation and contact.
+same closed loop (the compiled core) under the same delays, saturation and contact.
 
 Every scheme is written as ``tau_k = -Theta_k + J_k^T f_k - Sigma_k phi_k`` (task-space
 schemes) or ``tau_k = G_k + tau_c,k - B_k qd_k`` (joint-space P+d), where ``f_k`` [N] is the
@@ -60,6 +60,11 @@ the continuous-time form of the sampled controller, ``W_k`` never decreases thro
 The energy bookkeeping is kept for every scheme, nP+D included (:func:`port_powers_npd`): the
 two-port between the robots gets ``E_ch = int (p_l + p_r) dt`` [J] (energy into it: negative
 values are energy the channel generated) and the four energies of the passivity observers.
+
+The scalar laws here (:func:`wave_transform`, :func:`wave_local`, :func:`wave_remote`,
+:func:`passivity_gate`, :func:`delay_rate`) are plain Python, for the tests and analysis; the
+simulation runs them in the compiled core (``src/core/law/controller.hpp``, the registry built
+from :func:`encode_controller`).
 """
 
 from __future__ import annotations
@@ -68,9 +73,8 @@ import math
 
 import numpy as np
 
-from bilateral.channel import delay_value_into
+from bilateral.channel import delay_value
 from bilateral.controllers import UnknownControllerError, unknown_controller_message
-from bilateral.jit import njit
 
 __all__ = [
     "CONTROLLER_CODES",
@@ -91,15 +95,15 @@ CTRL_NPD = 0  # the nP+D law and the classical P+D (eq. 7): bilateral.controller
 CTRL_WAVE = 1
 CTRL_TDPA = 2
 CTRL_PD_JOINT = 3
-#: ``controller.kind`` -> the code the kernel reads in ``ctrl[0]`` (the kinds of
-#: :data:`bilateral.controllers.CONTROLLERS`; the kernel turns any other code into a NaN torque).
+#: ``controller.kind`` -> the code the core reads in ``ctrl[0]`` (the kinds of
+#: :data:`bilateral.controllers.CONTROLLERS`; the core refuses to build a closed loop with any other code).
 CONTROLLER_CODES = {"npd": CTRL_NPD, "pd": CTRL_NPD, "wave": CTRL_WAVE, "tdpa": CTRL_TDPA, "pd-joint": CTRL_PD_JOINT}
 CTRL_SIZE = 6
 DELAY_RATE_STEP = 1e-6  # s: the central difference that gives d'(t) of any encoded profile
 
 
 def controller_code(kind: object) -> int:
-    """The kernel's code of a controller kind (:data:`CONTROLLER_CODES`).
+    """The core's code of a controller kind (:data:`CONTROLLER_CODES`).
 
     Raises
     ------
@@ -113,7 +117,7 @@ def controller_code(kind: object) -> int:
 
 
 def encode_controller(spec) -> np.ndarray:
-    """The kernel's ``ctrl`` array of a :class:`bilateral.scenario.ControllerSpec`:
+    """The core's ``ctrl`` array of a :class:`bilateral.scenario.ControllerSpec`:
     ``[code, ...]`` with, for ``"wave"``, ``[b, drift_gain, kp, kd, scaling]``, for ``"tdpa"``
     ``[energy_margin]`` and for ``"pd-joint"`` ``[joint_kp]`` (SI units, see the module
     docstring); nothing more for ``"npd"`` and ``"pd"``.
@@ -121,7 +125,7 @@ def encode_controller(spec) -> np.ndarray:
     Raises
     ------
     bilateral.controllers.UnknownControllerError
-        If ``spec.kind`` is not a known kind: a plan never carries a code the kernel does not run.
+        If ``spec.kind`` is not a known kind: a plan never carries a code the core does not run.
     """
     out = np.zeros(CTRL_SIZE)
     code = controller_code(spec.kind)
@@ -139,16 +143,14 @@ def encode_controller(spec) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the laws
-@njit(cache=True, error_model="numpy")
-def wave_transform(b, Xd, F):
+def wave_transform(b: float, Xd: float, F: float) -> tuple[float, float]:
     """``(u, v) = ((b Xd + F) / sqrt(2 b), (b Xd - F) / sqrt(2 b))`` of one axis (Niemeyer &
     Slotine 1991): ``b`` [N s/m], ``Xd`` [m/s], ``F`` [N]; ``u, v`` in sqrt(W)."""
     r = math.sqrt(2.0 * b)
     return (b * Xd + F) / r, (b * Xd - F) / r
 
 
-@njit(cache=True, error_model="numpy")
-def wave_local(b, Xd, v):
+def wave_local(b: float, Xd: float, v: float) -> tuple[float, float]:
     """The local (velocity-in, force-out) end of the wave channel on one axis: given the
     measured ``Xd`` [m/s] and the received ``v``, the force ``F`` [N] the robot applies to the
     channel (it feels ``-F``) and the wave ``u`` it sends: ``(F, u)``."""
@@ -157,8 +159,8 @@ def wave_local(b, Xd, v):
     return F, r * Xd - v
 
 
-@njit(cache=True, error_model="numpy")
-def wave_remote(b, kp, kd, u, Xd, position_error):
+def wave_remote(b: float, kp: float, kd: float, u: float, Xd: float,
+                position_error: float) -> tuple[float, float, float]:
     """The remote end of the wave channel on one axis with the PD that tracks its velocity
     command: given the received ``u``, the robot's ``Xd`` [m/s] and ``X_rd - X_r`` [m], the PD
     force ``F`` [N] on the robot, the command ``Xd_rd`` [m/s] and the wave ``v`` it sends:
@@ -171,8 +173,7 @@ def wave_remote(b, kp, kd, u, Xd, position_error):
     return F, Xd_cmd, u - s * F
 
 
-@njit(cache=True, error_model="numpy")
-def passivity_gate(W, eps):
+def passivity_gate(W: float, eps: float) -> float:
     """The fraction ``g`` in [0, 1] of a port's output power that the passivity controller lets
     through at the observed energy ``W`` [J] with the margin ``eps`` [J]: 1 above ``eps``, 0 at
     or below 0, ``W / eps`` between."""
@@ -183,14 +184,31 @@ def passivity_gate(W, eps):
     return W / eps
 
 
-@njit(cache=True, error_model="numpy")
-def delay_rate(code, params, t, stack):
+def delay_rate(code: int, params, t: float, stack=None) -> float:
     """``d'(t)`` [s/s] of an encoded delay profile by a central difference of
-    :data:`DELAY_RATE_STEP` (exact for piecewise-linear profiles away from their knots, error
-    ``O(1e-12) d'''`` for smooth ones)."""
+    ``h =`` :data:`DELAY_RATE_STEP` (exact for piecewise-linear profiles away from their knots, error
+    ``O(1e-12) d'''`` for smooth ones) over ``[max(t - h, 0), t + h]``.
+
+    Parameters
+    ----------
+    code : int
+        The profile's code, as from a profile's ``encode()`` (:mod:`bilateral.channel`).
+    params : (k,) float array
+        The profile's parameters, from the same ``encode()``.
+    t : float
+        Time [s].
+    stack : optional
+        Not used: the delays come from :func:`bilateral.channel.delay_value`. Accepted so that
+        calls written for the former numba kernel, which passed an expression stack, still work.
+
+    Returns
+    -------
+    float
+        ``d'(t)`` [s/s].
+    """
     h = DELAY_RATE_STEP
     lo = max(t - h, 0.0)
-    return (delay_value_into(code, params, t + h, stack) - delay_value_into(code, params, lo, stack)) / (t + h - lo)
+    return (float(delay_value(code, params, t + h)) - float(delay_value(code, params, lo))) / (t + h - lo)
 
 
 # ----------------------------------------------------------------------------- NumPy references

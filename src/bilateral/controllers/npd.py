@@ -4,19 +4,23 @@
 ``Theta_k = -M_k zetadot_k - C_k zeta_k - G_k`` (eq. 6) and ``phi_k = qd_k - zeta_k`` (eq. 5).
 For the local robot ``zeta_l = 0``, so ``tau_l = G_l - J_l^T Phi P(e_l) - Sigma_l qd_l``
 (eq. 46).
+
+:func:`npd_torque` and :func:`task_space_torque` are plain Python on NumPy arrays, writing
+into the caller's arrays, with the arithmetic (and its order) of the compiled core's per-step
+law (``task_space_torque`` of ``src/core/side.hpp``, the shaping of
+``src/core/law/shaping.hpp``); :func:`npd_torque_numpy` is an independent vectorised
+evaluation for tests and analysis.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from bilateral.jit import njit
 from bilateral.shaping import ALL_SHAPING_CODES, shape_value
 
 __all__ = ["npd_torque", "npd_torque_numpy", "task_space_torque"]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
 def npd_torque(M, C, G, J, zeta, zetad, qd, e, phi, shaping_code, b, sigma, tau_cmd, coord):
     """Commanded torque of the nP+D law, eq. (7).
 
@@ -38,7 +42,8 @@ def npd_torque(M, C, G, J, zeta, zetad, qd, e, phi, shaping_code, b, sigma, tau_
     phi : (z,) float array
         Diagonal of ``Phi`` [N/m].
     shaping_code : int
-        0 for ``b atan``, 1 for ``b tanh``.
+        0 for ``b atan``, 1 for ``b tanh``, 2 for the linear ``b e`` of P+D
+        (:data:`bilateral.shaping.ALL_SHAPING_CODES`).
     b : float
         Amplitude of the shaping function.
     sigma : (n,) float array
@@ -54,11 +59,10 @@ def npd_torque(M, C, G, J, zeta, zetad, qd, e, phi, shaping_code, b, sigma, tau_
         ``max_i |(M zetadot + C zeta)_i|`` [N m], the dissipation term of Remark 5.
     """
     for j in range(e.shape[0]):
-        coord[j] = phi[j] * shape_value(shaping_code, b, e[j])
+        coord[j] = phi[j] * shape_value(shaping_code, b, float(e[j]))
     return task_space_torque(M, C, G, J, zeta, zetad, qd, coord, sigma, tau_cmd)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
 def task_space_torque(M, C, G, J, zeta, zetad, qd, coord, sigma, tau_cmd):
     """``tau = -Theta - J^T coord - Sigma (qd - zeta)`` (eq. 7 with any task-space coupling force
     ``coord`` [N]: ``Phi P(e)`` for nP+D, the baseline schemes' own in

@@ -14,8 +14,11 @@ The kinetic energy is ``T = 1/2 sum_a (m_a |J_a qd|^2 + I_a (sum_{i<=a} qd_i)^2)
 and the Christoffel-symbol matrix is exactly ``C = sum_a m_a J_a^T Jdot_a`` (the rotational
 part of ``M`` is constant), so ``Mdot - 2C`` is skew-symmetric (Property 2).
 
-All functions are numba-compiled, allocation-free apart from the caller's output arrays,
-and shared by the simulation kernel, the tests and the analysis code.
+:func:`planar_terms` is the documented algorithm in plain Python, writing into the caller's
+arrays; the compiled core runs the same arithmetic in the same order at every step
+(``src/core/model/planar.hpp``) and, batched over samples, behind :meth:`PlanarChain.terms`
+(``bilateral._core.planar_terms``, bit-identical to :func:`planar_terms`), which the tests,
+the NumPy reference loop and the analysis code call.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bilateral.jit import njit
+from bilateral import _core
 
 __all__ = [
     "ROW_INERTIA",
@@ -42,7 +45,6 @@ __all__ = [
 ROW_LENGTH, ROW_LEVER, ROW_MASS, ROW_INERTIA = range(4)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
 def planar_terms(geometry, gravity, q, qd, work, M, C, G, X, J, Jdot):
     """Dynamic and kinematic terms of a planar chain, eq. (1) and (3).
 
@@ -57,7 +59,7 @@ def planar_terms(geometry, gravity, q, qd, work, M, C, G, X, J, Jdot):
     q, qd : (n,) float arrays
         Joint angles [rad] and rates [rad/s].
     work : (>= 7n,) float array
-        Scratch space (indexed directly: slicing costs more than this whole function).
+        Scratch space.
     M, C : (n, n) float arrays, written
         Inertia matrix [kg m^2] and Christoffel Coriolis matrix [kg m^2/s].
     G : (n,) float array, written
@@ -131,8 +133,7 @@ def planar_terms(geometry, gravity, q, qd, work, M, C, G, X, J, Jdot):
     X[1] = ey
 
 
-@njit(cache=True, error_model="numpy")
-def planar_forward_kinematics(lengths, q, points):
+def planar_forward_kinematics(lengths, q, points) -> None:
     """Joint positions of the chain, base first.
 
     Parameters
@@ -149,8 +150,8 @@ def planar_forward_kinematics(lengths, q, points):
     points[0, 1] = 0.0
     for a in range(q.shape[0]):
         th += q[a]
-        points[a + 1, 0] = points[a, 0] + lengths[a] * np.cos(th)
-        points[a + 1, 1] = points[a, 1] + lengths[a] * np.sin(th)
+        points[a + 1, 0] = points[a, 0] + lengths[a] * math.cos(th)
+        points[a + 1, 1] = points[a, 1] + lengths[a] * math.sin(th)
 
 
 @dataclass(frozen=True)
@@ -208,18 +209,16 @@ class PlanarChain:
         return 2
 
     def terms(self, q, qd):
-        """``M, C, G, X, J, Jdot`` at ``(q, qd)``; see :func:`planar_terms` for units."""
+        """``M, C, G, X, J, Jdot`` at ``(q, qd)``; see :func:`planar_terms` for units.
+
+        Evaluated by the compiled core (``bilateral._core.planar_terms`` on one sample,
+        bit-identical to :func:`planar_terms`); new arrays at every call.
+        """
         n = self.dof
-        q = np.ascontiguousarray(q, dtype=float)
-        qd = np.ascontiguousarray(qd, dtype=float)
-        M = np.empty((n, n))
-        C = np.empty((n, n))
-        G = np.empty(n)
-        X = np.empty(2)
-        J = np.empty((2, n))
-        Jdot = np.empty((2, n))
-        planar_terms(self.geometry, float(self.gravity), q, qd, np.empty(7 * n), M, C, G, X, J, Jdot)
-        return M, C, G, X, J, Jdot
+        q = np.ascontiguousarray(q, dtype=float).reshape(1, n)
+        qd = np.ascontiguousarray(qd, dtype=float).reshape(1, n)
+        M, C, G, X, J, Jdot = _core.planar_terms(self.geometry, float(self.gravity), q, qd)
+        return M[0], C[0], G[0], X[0], J[0], Jdot[0]
 
     def joint_points(self, q) -> np.ndarray:
         """Base and link end points, shape ``(n + 1, 2)`` [m]."""

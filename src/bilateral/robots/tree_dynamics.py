@@ -1,13 +1,19 @@
-"""The rigid-body terms of eq. (1) for a revolute/prismatic tree, compiled: ``M(q)``, the
+"""The rigid-body terms of eq. (1) for a revolute/prismatic tree: ``M(q)``, the
 Christoffel-symbol Coriolis matrix ``C(q, qd)``, ``g(q)`` and the end-effector point with its
 frame Jacobian and Jacobian time variation -- the terms the URDF path needs at every
-right-hand side, without leaving compiled code.
+right-hand side.
+
+:func:`tree_terms_into` is the documented algorithm in plain Python (the tests compare it with
+Pinocchio); the compiled core runs the same arithmetic in the same order at every step
+(``src/core/model/tree.hpp``) and, batched over samples, as ``bilateral._core.tree_terms``
+(bit-identical to :func:`tree_terms_into`), which :class:`TreeTerms` calls. Anything that
+needs the terms at many states should call ``bilateral._core.tree_terms`` on all of them at
+once rather than :func:`tree_terms_into` in a loop.
 
 The tree is a :class:`bilateral.robots.kinematic_tree.KinematicTree` (joint frames with the
 joint axis along their z, bodies with mass, centre of mass and rotational inertia), packed by
 :func:`pack_tree` into one float and one integer array. Everything is computed in world
-coordinates, body by body (``n`` up to a dozen joints: the O(n^3) sums cost well under a
-microsecond per robot for a 7-joint arm):
+coordinates, body by body (``n`` up to a dozen joints, O(n^3) sums):
 
 * placements ``R_i = R_p(i) R0_i Rz(q_i)``, ``p_i = p_p(i) + R_p(i) t_i`` (plus ``a_i q_i``
   for a prismatic joint), joint axes ``a_i = R_p(i) R0_i e_z``, body angular velocities
@@ -37,7 +43,7 @@ import math
 
 import numpy as np
 
-from bilateral.jit import njit
+from bilateral import _core
 
 __all__ = ["TREE_JOINT_FLOATS", "TreeTerms", "pack_tree", "tree_terms_into", "tree_work_size"]
 
@@ -67,14 +73,12 @@ def tree_work_size(n: int) -> int:
     return n * 21 + 12 * n + 27
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
 def _cross_into(a0, a1, a2, b0, b1, b2, out, k):
     out[0, k] = a1 * b2 - a2 * b1
     out[1, k] = a2 * b0 - a0 * b2
     out[2, k] = a0 * b1 - a1 * b0
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
 def _body_point(tf, off, b, R, p, w, v, pt, ptd):
     """The point ``tf[off:off + 3]`` of body ``b`` (body coordinates) in the world, ``pt`` [m],
     and its velocity ``ptd`` [m/s]."""
@@ -89,7 +93,6 @@ def _body_point(tf, off, b, R, p, w, v, pt, ptd):
     ptd[2] = v[b, 2] + w[b, 0] * r1 - w[b, 1] * r0
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
 def _point_jacobian(ti, n, body, x, xd, p, a, w, v, jv, jw, jvd, jwd):
     """Columns of the point ``x`` (velocity ``xd``) of ``body``: linear ``jv``, angular ``jw``
     and their time derivatives, zero for the joints that do not move the body."""
@@ -122,7 +125,6 @@ def _point_jacobian(ti, n, body, x, xd, p, a, w, v, jv, jw, jvd, jwd):
         j = ti[2 + j]
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
 def tree_terms_into(tf, ti, q, qd, M, C, G, X3, J6, Jd6, work):
     """``M(q)`` [kg m^2] (full, symmetric), ``C(q, qd)`` [kg m^2/s], ``g(q)`` [N m], the
     end-effector point ``X3`` [m] and its 6 x n frame Jacobian ``J6`` and time variation
@@ -265,17 +267,31 @@ def tree_terms_into(tf, ti, q, qd, M, C, G, X3, J6, Jd6, work):
 
 class TreeTerms:
     """One robot's terms at one state at a time, into buffers of its own (one evaluator per
-    robot and per computation, as a ``pinocchio.Data``): ``evaluate(q, qd)`` returns the views
-    ``(M, C, g, X3, J6, Jd6)`` of :func:`tree_terms_into`, overwritten by the next call. The
-    per-tick path of a live URDF side (:mod:`bilateral.live.side`)."""
+    robot and per computation, as a ``pinocchio.Data``).
+
+    ``evaluate(q, qd)`` returns the views ``(M, C, g, X3, J6, Jd6)`` of :func:`tree_terms_into`'s
+    outputs at ``(q, qd)`` (the layout and units of the module docstring), evaluated by the
+    compiled core (``bilateral._core.tree_terms`` on one sample) and overwritten by the next
+    call.
+
+    Parameters
+    ----------
+    tree : bilateral.robots.kinematic_tree.KinematicTree
+        The robot.
+    """
 
     def __init__(self, tree) -> None:
         n = tree.dof
         self.tf, self.ti = pack_tree(tree)
         self.buffers = (np.zeros((n, n)), np.zeros((n, n)), np.zeros(n), np.zeros(3), np.zeros((6, n)),
                         np.zeros((6, n)))
-        self.work = np.zeros(tree_work_size(n))
 
     def evaluate(self, q, qd) -> tuple[np.ndarray, ...]:
-        tree_terms_into(self.tf, self.ti, q, qd, *self.buffers, self.work)
+        """The terms at joint positions ``q`` [rad or m] and rates ``qd`` [rad/s or m/s], (n,)
+        each: ``(M, C, g, X3, J6, Jd6)``, this evaluator's buffers."""
+        n = self.buffers[2].shape[0]
+        q = np.ascontiguousarray(q, dtype=float).reshape(1, n)
+        qd = np.ascontiguousarray(qd, dtype=float).reshape(1, n)
+        for buffer, value in zip(self.buffers, _core.tree_terms(self.tf, self.ti, q, qd), strict=True):
+            buffer[...] = value[0]
         return self.buffers

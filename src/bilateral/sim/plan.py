@@ -1,4 +1,4 @@
-"""Compiling a Scenario into a Plan: flat arrays and integer codes for the kernel.
+"""Compiling a Scenario into a Plan: flat arrays and integer codes for the compiled core.
 
 Also chooses the default step. The closed loop is mildly stiff: the joint-damping mode
 ``eig(M^{-1} Sigma)`` reaches ~1.4e3 1/s on the paper's remote arm and a wall adds an
@@ -18,11 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bilateral import _core
 from bilateral import forces as fo
 from bilateral.controllers import UnknownControllerError
 from bilateral.controllers.baselines import controller_code, encode_controller
-from bilateral.jit import njit
-from bilateral.robots.planar import planar_terms
 from bilateral.scenario import Scenario, ScenarioError, check_solver_for_controller
 from bilateral.schema import SOLVER_METHODS
 from bilateral.shaping import ALL_SHAPING_CODES, shape_integral
@@ -58,18 +57,16 @@ class Modes:
         return lim
 
 
-@njit(cache=True)
 def _mass_and_jacobians(geometry, qs, Ms, Js):
-    """``M(q)`` and ``J(q)`` of a planar chain for every row of ``qs``."""
-    n = qs.shape[1]
-    work = np.empty(7 * n)
-    zero = np.zeros(n)
-    C = np.empty((n, n))
-    G = np.empty(n)
-    X = np.empty(2)
-    Jd = np.empty((2, n))
-    for k in range(qs.shape[0]):
-        planar_terms(geometry, 0.0, qs[k], zero, work, Ms[k], C, G, X, Js[k], Jd)
+    """``M(q)`` [kg m^2] and ``J(q)`` [m/rad] of a planar chain (``geometry`` as
+    :func:`bilateral.robots.planar.planar_terms`) for every row of ``qs`` (samples x n) [rad],
+    written into ``Ms`` (samples x n x n) and ``Js`` (samples x 2 x n): one batched call of the
+    compiled core (``bilateral._core.planar_terms``, at rest and without gravity)."""
+    qs = np.ascontiguousarray(qs, dtype=np.float64)
+    M, _, _, _, J, _ = _core.planar_terms(np.ascontiguousarray(geometry, dtype=np.float64), 0.0, qs,
+                                          np.zeros_like(qs))
+    Ms[...] = M
+    Js[...] = J
 
 
 def fastest_modes(sc: Scenario, samples: int = WORKSPACE_SAMPLES) -> Modes:
@@ -205,7 +202,7 @@ def time_grid(duration: float, step: float, record_every: float, extra_knots: li
 
 @dataclass(frozen=True)
 class Plan:
-    """Everything the kernel reads, as flat arrays (see :mod:`bilateral.sim.kernel`)."""
+    """Everything the compiled core reads, as flat arrays (:func:`bilateral.sim.core_structures.closed_loop`)."""
 
     t_grid: np.ndarray
     record_index: np.ndarray
