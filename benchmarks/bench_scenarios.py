@@ -21,10 +21,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -44,19 +42,15 @@ def x_final_of(result) -> list[float]:
 
 
 def cold_compile_seconds() -> float:
-    """Import + first (compiling) run of a 0.01 s scenario in a fresh process and empty cache,
-    minus the same with a warm cache."""
+    """Import + first run of a 0.01 s scenario in a fresh process, minus a second such run in
+    that process: what a first call costs beyond a warm one (the core is compiled at install
+    time, so this is import and first-touch cost only; under numba it was the JIT, ~50-120 s)."""
     code = ("import time; t=time.perf_counter(); from dataclasses import replace;"
             "from bilateral.scenario import load_scenario; from bilateral.sim.run import simulate;"
-            "simulate(replace(load_scenario('paper-s3'), duration=0.01), progress=False);"
-            "print(time.perf_counter()-t)")
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        cold = float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                                    check=True).stdout)
-        warm = float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                                    check=True).stdout)
-    return cold - warm
+            "sc = replace(load_scenario('paper-s3'), duration=0.01); simulate(sc, progress=False);"
+            "a=time.perf_counter()-t; t=time.perf_counter(); simulate(sc, progress=False);"
+            "print(a - (time.perf_counter()-t))")
+    return float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
 
 
 def emit(**row) -> None:

@@ -63,3 +63,18 @@ def link(tmp_path):
                      ("127.0.0.1", relay_r), LinkModel(sc.forward), LinkModel(sc.backward)).start()
     yield local_port, remote_port, relay_l, relay_r, key, relay
     relay.stop()
+
+
+class PassThroughDriver:
+    """A robot driver that forwards to another (e.g. a live side's simulated robot) under a
+    class of its own: a :class:`bilateral.live.side.Side` on it composes its tick from its parts
+    (the law, the passivity observer, the driver's write) instead of the core's fused tick."""
+
+    def __init__(self, robot):
+        self.robot, self.period = robot, robot.period
+
+    def read(self):
+        return self.robot.read()
+
+    def write(self, tau):
+        self.robot.write(tau)

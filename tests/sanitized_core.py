@@ -176,9 +176,9 @@ def main() -> int:
         for remote in (False, True):
             for manipulability in (False, True):
                 limit, m = model(core, n, remote, rng, wall=remote, manipulability=manipulability)
-                law = core.PlanarLaw(model=m, phi=np.array([2.0, 3.0]), sigma=rng.uniform(0.5, 5.0, n), shaping=n % 3,
+                law = core.SideLaw(model=m, phi=np.array([2.0, 3.0]), sigma=rng.uniform(0.5, 5.0, n), shaping=n % 3,
                                      b=0.8)
-                plant = core.SimulatedPlanar(model=m)
+                plant = core.SimulatedPlant(model=m)
                 views = (law.X, law.tau, law.M, law.J, law.coordination, law.operator_encoding(0))
                 for k in range(200):
                     y = rng.uniform(-4, 4, 2 * n)

@@ -18,7 +18,7 @@ from bilateral.sim.run import run_plan, simulate
 
 def test_the_estimate_bounds_what_a_run_really_allocates():
     sc = load_scenario("paper-s1").with_changes({"duration": 20.0, "solver.method": "rk4"})
-    run_plan(compile_plan(sc.with_duration(1.0)), progress=False)  # compile first: numba's memory is not the run's
+    run_plan(compile_plan(sc.with_duration(1.0)), progress=False)  # first use: the imports' memory is not the run's
     plan = compile_plan(sc)
     est = budget.estimate(sc, plan.step)
     assert est.steps >= plan.t_grid.size - 1

@@ -1,8 +1,14 @@
-"""The offline planar closed loop on the compiled core (``bilateral._core.ClosedLoop``,
-classical RK4) against the numba kernel it replaces (:func:`bilateral.sim.kernel.advance`): the
-same algorithm on the same grid, so every recorded row and the final state agree to 1e-12 over
-every shipped planar scenario, every controller kind and every delay kind (a differential test,
-as MJX is held against MuJoCo). The core's layouts are checked against the Python tables."""
+"""The offline closed loop on the compiled core (``bilateral._core.ClosedLoop``, RK4 and
+ROS34PW2) as a component: its layouts are the Python tables slot for slot, its tableau the
+Python one to the last bit, a run in pauses (and with a growing step history) continues bit for
+bit, a diverging run stops with a status, and malformed input is refused by name.
+
+Before numba left, this file held the differential test of the core against the numba kernels
+it replaced (every shipped scenario, every controller kind, every delay kind, both methods,
+planar and URDF robots: 79 cases, all equal to 1e-12 for RK4 and 1e-9 for the adaptive method,
+bit-identical on this machine). The oracles now are the NumPy reference loop
+(``bilateral.sim.reference``, ``tests/test_kernel.py``, ``tests/test_spatial.py``) and the
+independent derivations of ``tests/test_core_side.py``."""
 
 from __future__ import annotations
 
@@ -14,13 +20,11 @@ import pytest
 from bilateral import _core
 from bilateral.compare import controller_variant
 from bilateral.scenario import load_scenario
-from bilateral.sim import kernel as K
+from bilateral.sim import status as K
 from bilateral.sim.core_structures import closed_loop
-from bilateral.sim.layout import AUX, HISTORY, ROW, STATE, kernel_index
+from bilateral.sim.layout import AUX, HISTORY, ROW, STATE
 from bilateral.sim.plan import StepWarning, compile_plan, fastest_modes
 from bilateral.sim.trajectory import trajectory_columns
-
-TOLERANCE = 1e-12  # m, rad, J: the same arithmetic in the same order
 
 
 def _buffers(plan):
@@ -28,16 +32,6 @@ def _buffers(plan):
     columns = HISTORY.size(plan.n, plan.m, 2)
     out = np.full((plan.record_index.shape[0], len(trajectory_columns(plan.n, plan.m))), np.nan)
     return N, np.zeros((N + 1, columns)), np.zeros((N + 1, columns)), out, plan.y0.copy()
-
-
-def _numba(plan, pauses=1):
-    N, hv, hd, out, y = _buffers(plan)
-    consts = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
-              plan.phi, plan.shaping_code, plan.b, plan.ctrl, plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
-              plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params, plan.op_x, plan.op_y, plan.env_code,
-              plan.env_params, plan.dmax_fwd, plan.dmax_bwd, plan.rate_limit, kernel_index(plan.n, plan.m, 2))
-    status, step, rec, events = K.advance(0, N, True, y, plan.t_grid, hv, hd, plan.record_index, 0, out, *consts)
-    return (status, step, rec, events), out[:rec], y
 
 
 def _core_run(plan, pauses=1):
@@ -79,40 +73,11 @@ def _plan(sc):
     return compile_plan(sc, fastest_modes(sc))
 
 
-def _assert_same(plan, min_rows=10):
-    core_outcome, core_rows, core_y = _core_run(plan)
-    numba_outcome, numba_rows, numba_y = _numba(plan)
-    assert core_outcome == numba_outcome
-    assert core_rows.shape == numba_rows.shape and core_rows.shape[0] >= min_rows
-    np.testing.assert_allclose(core_rows, numba_rows, rtol=0.0, atol=TOLERANCE)
-    np.testing.assert_allclose(core_y, numba_y, rtol=0.0, atol=TOLERANCE)
-    return core_outcome, core_rows
-
-
 def test_the_core_uses_the_python_tables_slot_for_slot():
     assert tuple(_core.state_slot_names()) == STATE.names
     assert tuple(_core.history_slot_names()) == HISTORY.names
     assert tuple(_core.aux_slot_names()) == AUX.names
     assert tuple(_core.row_slot_names()) == ROW.names
-
-
-@pytest.mark.parametrize("name", ["paper-s1", "paper-s2", "paper-s3"])
-@pytest.mark.parametrize("kind", ["npd", "pd", "wave", "tdpa", "pd-joint"])
-def test_core_rk4_matches_the_numba_kernel_for_every_scenario_and_controller(name, kind):
-    sc = _rk4(load_scenario(name), 12.0 if name == "paper-s3" else 3.0)  # paper-s3 reaches the wall
-    sc = _variant(sc, kind)
-    outcome, _ = _assert_same(_plan(sc))
-    assert outcome[0] == K.STATUS_FINISHED
-    if name == "paper-s3" and kind in ("npd", "pd", "tdpa"):
-        assert outcome[3] > 0  # the wall was reached: contact events located, identically
-
-
-def test_core_rk4_matches_with_the_wave_scalings_and_the_drift_correction():
-    sc = _rk4(load_scenario("paper-s1"))
-    sc = sc.with_changes({"controller": {"kind": "wave", "impedance": 2.0, "scaling": "time-varying",
-                                         "drift_gain": 1.5, "remote_kp": 20.0, "remote_kd": 2.0,
-                                         "sigma_local": 1.86, "sigma_remote": 6.24}})
-    _assert_same(_plan(sc))
 
 
 DELAYS = {
@@ -129,25 +94,34 @@ DELAYS = {
 
 @pytest.mark.parametrize("delay", sorted(DELAYS))
 @pytest.mark.parametrize("kind", ["npd", "wave", "tdpa", "pd-joint"])
-def test_core_rk4_matches_the_numba_kernel_for_every_delay_kind(delay, kind):
+def test_every_controller_over_every_delay_kind_runs_to_the_end_with_the_energies_recorded(delay, kind):
     changes = {"channel": {"forward": DELAYS[delay], "backward": DELAYS["sinusoid"]}}
     if delay == "network":
         changes["network"] = {"loss": {"kind": "bernoulli", "p": 0.05}}
-    sc = _rk4(load_scenario("paper-s1")).with_changes(changes)
-    sc = _variant(sc, kind)
-    _assert_same(_plan(sc))
+    sc = _variant(_rk4(load_scenario("paper-s1")).with_changes(changes), kind)
+    plan = _plan(sc)
+    outcome, rows, y = _core_run(plan)
+    assert outcome[0] == K.STATUS_FINISHED and rows.shape[0] == plan.record_index.shape[0]
+    assert np.all(np.isfinite(rows)) and np.all(np.isfinite(y))
+    cols = trajectory_columns(plan.n, plan.m)
+    d_f = rows[:, cols.index("d_forward")]
+    if delay == "constant-zero":
+        assert np.all(d_f == 0.0)
+    else:
+        assert d_f.max() > 0.0  # the profile the plan encodes is the one the core evaluates
 
 
-def test_core_rk4_stops_at_the_same_step_with_the_same_status_when_the_run_diverges():
+def test_core_rk4_stops_with_a_status_when_the_run_diverges():
     # ten times the remote damping and no torque limit: a joint-damping mode of ~1.4e4 1/s that
     # RK4 at 10 ms cannot follow (with saturated actuators the loop would only chatter)
     sc = _rk4(load_scenario("paper-s1")).with_changes({"controller.sigma_remote": 62.4, "remote.torque_limit": 1e6,
                                                       "solver.step": 0.01})
     with pytest.warns(StepWarning):
         plan = _plan(sc)
-    outcome, _ = _assert_same(plan, min_rows=1)
+    outcome, rows, _ = _core_run(plan)
     assert outcome[0] in (K.STATUS_NONFINITE, K.STATUS_EXPLODED)
     assert 0 < outcome[1] < 500
+    assert rows.shape[0] >= 1 and np.all(np.isfinite(rows))
 
 
 def test_core_rk4_in_pauses_equals_one_call():
@@ -180,7 +154,7 @@ def test_the_core_refuses_what_it_cannot_run_by_name():
 
 
 # ----------------------------------------------------------------------------- the adaptive method
-def _adaptive(plan, core: bool, capacity=None, pauses=1):
+def _adaptive(plan, capacity=None, pauses=1):
     from bilateral.sim import rosenbrock as R
 
     T = float(plan.knots[-1])
@@ -193,36 +167,14 @@ def _adaptive(plan, core: bool, capacity=None, pauses=1):
     ictl = np.zeros(8, dtype=np.int64)
     ictl[7] = -1
     loop = closed_loop(plan)
-    consts = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma, plan.rgeom, plan.rgrav, plan.rB, plan.rsigma,
-              plan.phi, plan.shaping_code, plan.b, plan.ctrl, plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
-              plan.fwd_code, plan.fwd_params, plan.bwd_code, plan.bwd_params, plan.op_x, plan.op_y, plan.env_code,
-              plan.env_params, plan.dmax_fwd, plan.dmax_bwd, plan.rate_limit, plan.rtol, plan.atol, plan.max_step,
-              kernel_index(plan.n, plan.m, 2))
+
 
     def advance(t_grid, hist_val, hist_der, pause):
-        if core:
-            return loop.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out,
-                                         plan.knots, pause, plan.rtol, plan.atol, plan.max_step)
-        return R.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out, plan.knots,
-                                  pause, *consts)
+        return loop.advance_adaptive(y, fctl, ictl, t_grid, hist_val, hist_der, plan.record_times, out,
+                                     plan.knots, pause, plan.rtol, plan.atol, plan.max_step)
 
     status, _ = R.run_in_pauses(advance, fctl, T, pauses, history, 1 << 33)
     return status, ictl.copy(), out[:ictl[1]], y
-
-
-ADAPTIVE_TOLERANCE = 1e-9  # m, rad: the same algorithm at the same tolerances
-
-
-def _assert_same_adaptive(sc, **kwargs):
-    plan = compile_plan(sc)
-    core = _adaptive(plan, True, **kwargs)
-    reference = _adaptive(plan, False, **kwargs)
-    assert core[0] == reference[0]
-    np.testing.assert_array_equal(core[1], reference[1])  # steps, rows, events, nfev, rejections
-    assert core[2].shape[0] > 10
-    np.testing.assert_allclose(core[2], reference[2], rtol=0.0, atol=ADAPTIVE_TOLERANCE)
-    np.testing.assert_allclose(core[3], reference[3], rtol=0.0, atol=ADAPTIVE_TOLERANCE)
-    return core
 
 
 def test_the_core_uses_the_python_ros34pw2_coefficients_to_the_last_bit():
@@ -234,92 +186,10 @@ def test_the_core_uses_the_python_ros34pw2_coefficients_to_the_last_bit():
         np.testing.assert_array_equal(np.array(core), python)
 
 
-@pytest.mark.parametrize("name", ["paper-s1", "paper-s2", "paper-s3"])
-@pytest.mark.parametrize("kind", ["npd", "pd", "wave", "pd-joint"])
-def test_core_adaptive_matches_the_numba_kernel_for_every_scenario_and_controller(name, kind):
-    sc = _variant(load_scenario(name).with_duration(12.0 if name == "paper-s3" else 4.0), kind)
-    status, counters, _, _ = _assert_same_adaptive(sc)
-    assert status == K.STATUS_FINISHED
-    if name == "paper-s3" and kind in ("npd", "pd"):
-        assert counters[3] > 0  # contact events located, identically
-
-
-@pytest.mark.parametrize("delay", sorted(DELAYS))
-def test_core_adaptive_matches_the_numba_kernel_for_every_delay_kind(delay):
-    changes = {"channel": {"forward": DELAYS[delay], "backward": DELAYS["random"]}}
-    if delay == "network":
-        changes["network"] = {"loss": {"kind": "bernoulli", "p": 0.05}}
-    _assert_same_adaptive(load_scenario("paper-s1").with_duration(4.0).with_changes(changes))
-
-
 def test_core_adaptive_continues_bit_for_bit_over_pauses_and_a_growing_history():
     sc = load_scenario("paper-s3").with_duration(10.0)
     plan = compile_plan(sc)
-    whole = _adaptive(plan, True)
-    paused = _adaptive(plan, True, capacity=64, pauses=9)  # the history doubles several times
+    whole = _adaptive(plan)
+    paused = _adaptive(plan, capacity=64, pauses=9)  # the history doubles several times
     assert whole[0] == paused[0] == K.STATUS_FINISHED
     np.testing.assert_array_equal(whole[2], paused[2])
-
-
-# ----------------------------------------------------------------------------- URDF robots
-DATA = __import__("pathlib").Path(__file__).parent / "data"
-
-
-def _urdf_numba(sc, plan):
-    from bilateral.sim import spatial
-
-    cols = trajectory_columns(plan.n, plan.m, sc.task_axes)
-    if plan.method == "rk4":
-        out = np.full((plan.record_index.shape[0], len(cols)), np.nan)
-        status, _, rec, events, *_ = spatial.run_spatial_plan(plan, sc.local.chain(), sc.remote.chain(), out)
-    else:
-        out = np.full((plan.record_times.shape[0], len(cols)), np.nan)
-        status, _, rec, events, *_ = spatial.run_spatial_adaptive_plan(plan, sc.local.chain(), sc.remote.chain(), out)
-    return status, events, out[:rec]
-
-
-def _urdf_core(sc, plan):
-    from bilateral.sim.run import run_urdf_adaptive_plan, run_urdf_plan
-
-    if plan.method == "rk4":
-        status, _, rows, _, _, events, _, _ = run_urdf_plan(sc, plan)
-    else:
-        outcome = run_urdf_adaptive_plan(sc, plan)
-        status, rows, events = outcome.status, outcome.rows, outcome.events
-    return {"finished": K.STATUS_FINISHED}.get(status, status), events, rows
-
-
-URDF_CASES = {
-    "panda-wall": (lambda: load_scenario("panda-wall").with_duration(24.0), True),  # onto the table at ~21 s
-    "paper-s1-urdf": (lambda: load_scenario(DATA / "paper-s1-urdf.toml").with_duration(4.0), False),
-    "haptic-haptic": (lambda: load_scenario(DATA / "haptic-haptic.toml").with_duration(3.0), False),
-    "panda-panda": (lambda: load_scenario(DATA / "panda-panda.toml").with_duration(3.0), False),
-}
-
-
-@pytest.mark.parametrize("method", ["rk4", "auto"])
-@pytest.mark.parametrize("case", sorted(URDF_CASES))
-def test_core_matches_the_numba_urdf_loops(case, method):
-    make, contact = URDF_CASES[case]
-    sc = make().with_changes({"solver.method": method})
-    plan = compile_plan(sc)
-    core = _urdf_core(sc, plan)
-    reference = _urdf_numba(sc, plan)
-    assert core[0] == reference[0] == K.STATUS_FINISHED
-    assert core[1] == reference[1]
-    if contact:
-        assert core[1] > 0  # the table was reached: contact events located, identically
-    assert core[2].shape == reference[2].shape and core[2].shape[0] > 10
-    tol = TOLERANCE if method == "rk4" else ADAPTIVE_TOLERANCE
-    np.testing.assert_allclose(core[2], reference[2], rtol=0.0, atol=tol)
-
-
-@pytest.mark.parametrize("kind", ["wave", "tdpa"])
-def test_core_matches_the_numba_urdf_loops_for_the_baselines(kind):
-    sc = controller_variant(load_scenario("panda-wall").with_duration(3.0), kind)
-    plan = compile_plan(sc)
-    core = _urdf_core(sc, plan)
-    reference = _urdf_numba(sc, plan)
-    assert core[0] == reference[0] == K.STATUS_FINISHED
-    np.testing.assert_allclose(core[2], reference[2], rtol=0.0,
-                               atol=TOLERANCE if plan.method == "rk4" else ADAPTIVE_TOLERANCE)

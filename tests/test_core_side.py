@@ -1,10 +1,7 @@
-"""The compiled core's planar side (``src/core``, :mod:`bilateral._core`) against the numba
-functions it replaces on the live path (:func:`bilateral.live.side.side_rhs`,
-:func:`bilateral.live.side.plant_step`): a differential test, like MJX against MuJoCo, over
-every shipped planar scenario, both sides, coupled and not, at random states. The law agrees to
-round-off (1e-12), the simulated robot over 2 000 RK4 ticks to 1e-10 (libm's sin and cos
-may differ in the last bit between the two compilers); and the core refuses malformed input
-with a named error instead of reading out of bounds."""
+"""The compiled core's side (``src/core/side.hpp``, :mod:`bilateral._core`) as the live path
+runs it: its law against an independent NumPy derivation (``numpy.linalg.pinv``, the product
+rule), its simulated robot against an independent NumPy RK4 of eq. (1), its fused tick against
+the composition of its parts, and its refusals of malformed input by name."""
 
 from __future__ import annotations
 
@@ -12,70 +9,63 @@ import numpy as np
 import pytest
 
 from bilateral import _core
-from bilateral.live.side import models_plan, operator_encodings, plant_step, side_rhs
+from bilateral.live.side import models_plan, operator_encodings
 from bilateral.scenario import load_scenario
-from bilateral.sim.core_structures import planar_law, side_model
-from bilateral.sim.layout import kernel_index, scratch_size, scratch_views
+from bilateral.sim.core_structures import side_law, side_model
 
 PLANAR = ("paper-s1", "paper-s2", "paper-s3")
-FIELDS = ("X", "Xdot", "tau_cmd", "tau", "coordination", "zeta", "ste", "M", "C", "G", "J", "Jdot")
 
 
-def _numba_side(sc, which):
+def _numpy_plant_step(chain, t, h, y, tau, F_of):
+    """Classical RK4 of eq. (1), M qdd = tau + J^T F - C qd - G, with the robot's own terms
+    (the Python chain: bilateral.robots.planar / Pinocchio) and F_of(t, X, Xdot) the force [N]."""
+    n = len(tau)
+
+    def f(s, x):
+        q, qd = x[:n], x[n:]
+        M, C, G, X, J, _ = chain.terms(q, qd)
+        F = F_of(s, X, J @ qd)
+        return np.concatenate([qd, np.linalg.solve(M, tau + J.T @ F - C @ qd - G)])
+
+    k1 = f(t, y)
+    k2 = f(t + h / 2, y + h / 2 * k1)
+    k3 = f(t + h / 2, y + h / 2 * k2)
+    k4 = f(t + h, y + h * k3)
+    return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+@pytest.mark.parametrize("name", PLANAR)
+@pytest.mark.parametrize("which", ["local", "remote"])
+def test_the_core_plant_is_an_independent_numpy_rk4_over_two_thousand_ticks(name, which):
+    from bilateral import forces as fo
+
+    sc = load_scenario(name)
     plan = models_plan(sc)
-    remote = which == "remote"
-    n = (sc.remote if remote else sc.local).dof
-    robot = scratch_views(np.zeros(scratch_size(1, n, 2)), kernel_index(1, n, 2))[1]
     ops = operator_encodings(sc)
-    args = ((plan.rgeom, plan.rgrav, plan.rB, plan.rsigma) if remote
-            else (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma))
-    law_args = (*args, plan.phi, plan.shaping_code, plan.b, plan.sub_code, plan.Q, plan.cvec, plan.sub_gain, ops,
-                plan.env_code, plan.env_params)
-    plant_args = (args[0], args[1], ops, plan.env_code, plan.env_params)
-    return plan, n, robot, law_args, plant_args, ops
-
-
-@pytest.mark.parametrize("name", PLANAR)
-@pytest.mark.parametrize("which", ["local", "remote"])
-def test_the_core_law_is_the_numba_law_to_round_off(name, which):
-    sc = load_scenario(name)
-    plan, n, robot, law_args, _, ops = _numba_side(sc, which)
-    law = planar_law(plan, which, ops[:2])
-    F = np.zeros(2)
-    rng = np.random.default_rng(7)
-    worst = 0.0
-    for k in range(300):
-        y = rng.uniform(-3.0, 3.0, 2 * n)
-        t = rng.uniform(0.0, 150.0)
-        peer = rng.uniform(-1.5, 1.5, 2)
-        coupled = k % 4 != 0
-        side_rhs(t, y, np.zeros(2 * n), which == "remote", peer, coupled, *law_args, robot, F, np.zeros(n))
-        law.outputs(t, y, peer if coupled else None)
-        for f in FIELDS:
-            worst = max(worst, float(np.max(np.abs(np.asarray(getattr(robot, f)) - getattr(law, f)))))
-        worst = max(worst, float(np.max(np.abs(F - law.F))))
-    assert worst <= 1e-12
-
-
-@pytest.mark.parametrize("name", PLANAR)
-@pytest.mark.parametrize("which", ["local", "remote"])
-def test_the_core_plant_is_the_numba_plant_over_two_thousand_ticks(name, which):
-    sc = load_scenario(name)
-    plan, n, robot, _, plant_args, ops = _numba_side(sc, which)
-    plant = _core.SimulatedPlanar(model=side_model(plan, which, ops[:2]))
+    plant = _core.SimulatedPlant(model=side_model(plan, which, ops[:2]))
     spec = sc.remote if which == "remote" else sc.local
-    y_numba = np.concatenate([spec.q0, spec.qd0]).astype(float)
-    y_core = y_numba.copy()
-    bufs = tuple(np.zeros(2 * n) for _ in range(5))
-    F = np.zeros(2)
+    chain = spec.chain()
+    env = sc.environment
+
+    def force(t, X, Xd):
+        if which == "local":
+            return np.array([fo.force_value(ops[j], t) for j in range(2)])
+        if env is None:
+            return np.zeros(2)
+        F = np.zeros(2)
+        fo.wall_force(plan.env_params, X, Xd, F)
+        return F
+
+    y_ref = np.concatenate([spec.q0, spec.qd0]).astype(float)
+    y_core = y_ref.copy()
     rng = np.random.default_rng(3)
     h = 1e-3
     for k in range(2000):  # 2 s of 1 kHz ticks under random held torques (and paper-s3's wall)
-        tau = rng.uniform(-2.0, 2.0, n)
-        plant_step(k * h, h, y_numba, tau, which == "remote", *plant_args, robot, F, *bufs)
+        tau = rng.uniform(-2.0, 2.0, chain.dof)
+        y_ref = _numpy_plant_step(chain, k * h, h, y_ref, tau, force)
         plant.step(k * h, h, y_core, tau)
     assert np.all(np.isfinite(y_core))
-    assert np.max(np.abs(y_core - y_numba)) <= 1e-10
+    assert np.max(np.abs(y_core - y_ref)) <= 1e-9  # two codes of one RK4, round-off over 2 000 ticks
 
 
 def test_a_planar_live_side_runs_on_the_core_and_sets_its_gains_and_force_in_place():
@@ -84,7 +74,7 @@ def test_a_planar_live_side_runs_on_the_core_and_sets_its_gains_and_force_in_pla
 
     sc = console_scenario(load_scenario("paper-s1"))  # constant operator profiles, set from outside
     side = Side(sc, "local", 1000.0)
-    assert side._law is not None and side.driver._core is not None
+    assert side._tick is not None
     side.set_operator_force([1.5, -0.5])
     side.outputs(None)
     assert np.allclose(side.F, [1.5, -0.5])
@@ -119,12 +109,12 @@ def test_the_core_refuses_states_of_the_wrong_size():
     sc = load_scenario("paper-s1")
     plan = models_plan(sc)
     ops = operator_encodings(sc)[:2]
-    law = planar_law(plan, "local", ops)
+    law = side_law(plan, "local", ops)
     with pytest.raises(ValueError, match="y: expected 4 entries, got 3"):
         law.outputs(0.0, np.zeros(3), None)
     with pytest.raises(ValueError, match="peer: expected 2 entries, got 3"):
         law.outputs(0.0, np.zeros(4), np.zeros(3))
-    plant = _core.SimulatedPlanar(model=side_model(plan, "local", ops))
+    plant = _core.SimulatedPlant(model=side_model(plan, "local", ops))
     with pytest.raises(ValueError, match="h: expected a finite step"):
         plant.step(0.0, float("nan"), np.zeros(4), np.zeros(2))
     with pytest.raises(TypeError):
@@ -155,7 +145,7 @@ def test_the_core_law_agrees_with_an_independent_numpy_derivation(name):
     sc = load_scenario(name)
     plan = models_plan(sc)
     ops = operator_encodings(sc)[:2]
-    law = planar_law(plan, "remote", ops)
+    law = side_law(plan, "remote", ops)
     chain = sc.remote.chain()
     Q, c = np.asarray(plan.Q), np.asarray(plan.cvec)
     ctrl = sc.controller
@@ -181,19 +171,19 @@ def test_the_core_law_agrees_with_an_independent_numpy_derivation(name):
 @pytest.mark.parametrize("kind", ["npd", "tdpa"])
 @pytest.mark.parametrize("which", ["local", "remote"])
 def test_the_cores_whole_tick_is_the_python_composition_of_its_parts(kind, which):
-    # Side.step on a simulated planar robot is one compiled call (law, passivity observer and
-    # TDPA's damper, plant, law); the same side stepped through the Python composition of the
-    # parts (outputs, passivity_step, the driver's write) over 3 000 ticks of random peers and
-    # energies, with dropouts. nP+D agrees to round-off; TDPA to 1e-6 rad, as its damper switches
-    # on the sign of W and NumPy's dot products round (fused multiply-adds) otherwise than the core
-    from bilateral.live.side import Side
+    # Side.step on a simulated robot is one compiled call (law, passivity observer and TDPA's
+    # damper, plant, law); the same side on a driver that is not the simulated robot class (so
+    # stepped through the composition of its parts: outputs, passivity_step, the driver's write)
+    # over 3 000 ticks of random peers and energies, with dropouts: the same numbers
+    from bilateral.live.side import Side, SimulatedRobot
+    from conftest import PassThroughDriver as Driver
 
     sc = load_scenario("paper-s1")
     if kind == "tdpa":
         sc = sc.with_changes({"controller": {"kind": "tdpa", "phi": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24}})
-    fused, composed = Side(sc, which, 1000.0), Side(sc, which, 1000.0)
-    assert fused._tick is not None
-    composed._tick = None
+    fused = Side(sc, which, 1000.0)
+    composed = Side(sc, which, 1000.0, driver=Driver(SimulatedRobot(sc, which, 1000.0)))
+    assert fused._tick is not None and composed._tick is None
     rng = np.random.default_rng(5)
     worst = 0.0
     dampers = 0
@@ -205,6 +195,6 @@ def test_the_cores_whole_tick_is_the_python_composition_of_its_parts(kind, which
         dampers += fused.damper > 0
         worst = max(worst, float(np.max(np.abs(fused.y - composed.y))), abs(fused.observed_energy -
                     composed.observed_energy), float(np.max(np.abs(fused.robot.tau - composed.robot.tau))))
-    assert fused.t == composed.t and fused.driver.t == composed.driver.t
-    assert worst <= (1e-12 if kind == "npd" else 1e-6)
+    assert fused.t == composed.t and fused.driver.t == composed.driver.robot.t
+    assert worst <= 1e-12
     assert (dampers > 0) == (kind == "tdpa")  # the damper acts (7-11 ticks here) for TDPA only

@@ -39,7 +39,7 @@ def test_help_imports_no_numerical_library():
 
 def test_scenario_parser_imports_no_plotting_cluster_or_parquet():
     mods = _imported_after("from bilateral.scenario import load_scenario\nload_scenario('paper-s3')")
-    assert _loaded(mods, (*HEAVY, "pyarrow", "bilateral.sim.kernel", "bilateral.plots")) == []
+    assert _loaded(mods, (*HEAVY, "pyarrow", "numba", "bilateral.plots")) == []
 
 
 def test_stability_json_does_not_load_parquet():
@@ -47,7 +47,7 @@ def test_stability_json_does_not_load_parquet():
                            "import contextlib, io\n"
                            "with contextlib.redirect_stdout(io.StringIO()):\n"
                            "    assert main(['stability', 'paper-s3', '--json']) == 0")
-    assert _loaded(mods, (*HEAVY, "pyarrow", "bilateral.sim.kernel")) == []
+    assert _loaded(mods, (*HEAVY, "pyarrow", "numba")) == []
 
 
 @pytest.mark.parametrize("entry", ["main(argv)", "main()"])

@@ -1,7 +1,7 @@
-"""The layouts of the kernel's flat arrays (bilateral.sim.layout): each tiles its buffer, the
-per-run index the compiled code reads agrees with the table, the state and the delay line keep
-the order the kernel documents, every recorded value lands in the column named for it, and
-reading the layouts does not make the kernel costly to compile."""
+"""The layouts of the compiled core's flat arrays (bilateral.sim.layout): each tiles its buffer,
+the per-run index the core reads agrees with the table, the state and the delay line keep the
+order the core documents (src/core/closed_loop.hpp), and every recorded value lands in the column
+named for it."""
 
 from __future__ import annotations
 
@@ -17,7 +17,6 @@ from bilateral.channel import delay_value
 from bilateral.forces import force_value, wall_force
 from bilateral.shaping import shape_integral
 from bilateral.sim import layout as L
-from bilateral.sim.kernel import record_row
 from bilateral.sim.plan import compile_plan, initial_coupling_energy
 from bilateral.sim.reference import ReferenceLoop
 from bilateral.sim.run import simulate
@@ -25,7 +24,7 @@ from bilateral.sim.trajectory import trajectory_columns
 from conftest import shortened
 
 SIZES = [(1, 1, 2), (2, 3, 2), (3, 7, 3), (7, 7, 2), (6, 4, 3)]
-LAYOUTS = [L.STATE, L.HISTORY, L.AUX, L.ROW, L.LOCAL_SCRATCH, L.REMOTE_SCRATCH, L.SHARED_SCRATCH]
+LAYOUTS = [L.STATE, L.HISTORY, L.AUX, L.ROW]
 INDEXED = [("state", L.STATE, L.StateSlot), ("history", L.HISTORY, L.HistorySlot), ("aux", L.AUX, L.AuxSlot),
            ("row", L.ROW, L.RowSlot)]
 
@@ -58,78 +57,6 @@ def test_kernel_index_agrees_with_the_table(field, layout, slots, n, m, z):
     assert offsets[-1] == layout.size(n, m, z)
 
 
-@pytest.mark.parametrize("n,m,z", SIZES)
-def test_kernel_index_places_each_scratch_slot_where_its_table_says(n, m, z):
-    at = L.kernel_index(n, m, z)
-    base = 0
-    for place, layout in zip((at.local, at.remote, at.shared), L.SCRATCH_LAYOUTS, strict=True):
-        assert place.shape == (len(layout.slots) + 1, 3)
-        for k, slot in enumerate(layout.slots):
-            shape = layout.shape(k, n, m, z)
-            assert place[k, 0] == base + layout.offset(k, n, m, z), slot.name
-            assert tuple(place[k, 1:]) == (*shape, 1)[:2], slot.name
-        base += layout.size(n, m, z)
-        assert tuple(place[-1]) == (base, 0, 0)
-    assert base == L.scratch_size(n, m, z)
-
-
-@pytest.mark.parametrize("n,m,z", SIZES)
-def test_flat_kernel_index_reads_back_as_the_same_index(n, m, z):
-    flat = L.flat_kernel_index(n, m, z)
-    back = L.kernel_index_view.py_func(flat)  # the compiled version is exercised by the URDF path
-    for name, a, b in zip(L.KernelIndex._fields, back, L.kernel_index(n, m, z), strict=True):
-        assert a.dtype == b.dtype and np.array_equal(a, b), name
-
-
-def test_the_functions_the_right_hand_side_inlines_stay_cheap_to_inline(monkeypatch):
-    # numba inlines a function by copying its IR once per block with all of its variables, a
-    # cost that grows as blocks x variables (bilateral.sim.kernel: coupled_rhs in three parts).
-    # Offsets evaluated inside compiled code had grown coupled_rhs, inlined as one function,
-    # from 309 x 3168 to 309 x 5951 and the cold compile from 74 s to 164 s; its largest part
-    # is now about 131 x 1408. (A bound on numba's untyped IR: revisit it when upgrading numba.)
-    from numba.core import inline_closurecall
-    from numba.core.compiler import Compiler, Flags
-    from numba.core.registry import cpu_target
-
-    from bilateral.sim.kernel import closed_loop_rhs
-
-    sizes = {}
-    inline_ir = inline_closurecall.InlineWorker.inline_ir
-
-    def recording(self, caller_ir, block, i, callee_ir, *args, **kwargs):
-        variables = len(next(iter(callee_ir.blocks.values())).scope.localvars._con)
-        sizes[callee_ir.func_id.func_qualname] = len(callee_ir.blocks) * variables
-        return inline_ir(self, caller_ir, block, i, callee_ir, *args, **kwargs)
-
-    monkeypatch.setattr(inline_closurecall.InlineWorker, "inline_ir", recording)
-    worker = inline_closurecall.InlineWorker(cpu_target.typing_context, cpu_target.target_context, {}, Compiler,
-                                             Flags(), validator=inline_closurecall.callee_ir_validator)
-    worker.run_untyped_passes(closed_loop_rhs.py_func)
-    assert {"coupled_rhs", "_send_and_receive", "_torques_and_forces", "_dynamics_and_outputs"} <= set(sizes)
-    assert max(sizes.values()) < 300_000, sizes
-
-
-@pytest.mark.parametrize("n,m,z", SIZES)
-def test_scratch_views_lie_at_the_table_offsets_and_cover_the_buffer_once(n, m, z):
-    size = L.scratch_size(n, m, z)
-    assert size == sum(lay.size(n, m, z) for lay in L.SCRATCH_LAYOUTS)
-    work = np.zeros(size + 5)  # longer than needed: the views take the first `size` floats
-    groups = L.scratch_views(work, L.kernel_index(n, m, z))
-    base = 0
-    marks = 0
-    for group, layout in zip(groups, L.SCRATCH_LAYOUTS, strict=True):
-        assert group._fields == layout.names
-        for name, view in zip(group._fields, group, strict=True):
-            assert view.shape == layout.shape(name, n, m, z), name
-            first = (view.__array_interface__["data"][0] - work.__array_interface__["data"][0]) // work.itemsize
-            assert first == base + layout.offset(name, n, m, z), name
-            marks += 1
-            view.reshape(-1)[:] += marks  # each view writes its own floats only
-        base += layout.size(n, m, z)
-    assert sorted(set(work[:size].tolist())) == list(range(1, marks + 1))
-    assert np.all(work[size:] == 0)
-
-
 @pytest.mark.parametrize("axes", [("x", "y"), ("x", "y", "z")])
 @pytest.mark.parametrize("n,m", [(2, 3), (4, 7)])
 def test_row_table_names_every_column_once_in_the_documented_order(n, m, axes):
@@ -142,8 +69,8 @@ def test_row_table_names_every_column_once_in_the_documented_order(n, m, axes):
     assert cols[-5:] == ("lyapunov", "lyapunov_v1", "lyapunov_v2", "lyapunov_v3", "lyapunov_v4")
 
 
-def test_state_vector_is_the_one_the_kernel_documents_and_the_plan_builds():
-    # bilateral.sim.kernel: y = [q_l (n), qd_l (n), q_r (m), qd_r (m), E_op, E_env, W_l, W1_l, W_r, W1_r]
+def test_state_vector_is_the_one_the_core_documents_and_the_plan_builds():
+    # src/core/closed_loop.hpp: y = [q_l (n), qd_l (n), q_r (m), qd_r (m), E_op, E_env, W_l, W1_l, W_r, W1_r]
     n, m, z = 2, 3, 2
     # then the baseline schemes' [X_rd (z), U_l (z), V_r (z)] and the two-port's five energies
     q = 2 * n + 2 * m
@@ -167,23 +94,31 @@ def test_state_vector_is_the_one_the_kernel_documents_and_the_plan_builds():
         [stored, stored / 2, 0.0, stored / 2, 0.0])
 
 
-@pytest.mark.parametrize("n,m,axes", [(2, 3, ("x", "y")), (3, 7, ("x", "y", "z"))])
-def test_record_row_puts_each_known_value_in_the_column_named_for_it(n, m, axes):
+@pytest.mark.parametrize("name", ["paper-s1", "panda-wall"])
+def test_record_row_puts_each_known_value_in_the_column_named_for_it(name):
+    from bilateral.scenario import load_scenario
+    from bilateral.sim.core_structures import closed_loop
+
+    sc = load_scenario(name)
+    plan = compile_plan(sc)
+    n, m, axes = plan.n, plan.m, sc.task_axes
     z = len(axes)
+    trees = tuple(spec.chain().kinematic_tree() if spec.model == "urdf" else None for spec in (sc.local, sc.remote))
+    loop = closed_loop(plan, *trees)
     cols = trajectory_columns(n, m, axes)
     rng = np.random.default_rng(5)
-    y = rng.uniform(1.0, 2.0, 2 * n + 2 * m + 6)
+    y = rng.uniform(1.0, 2.0, loop.state_size)
     aux = rng.uniform(3.0, 4.0, L.AUX.size(n, m, z))
     lX, rX = rng.uniform(5.0, 6.0, z), rng.uniform(7.0, 8.0, z)
-    hist_val = rng.uniform(9.0, 10.0, (2, 2 * z + 4))
+    hist_val = rng.uniform(9.0, 10.0, (2, loop.history_columns))
     hist_der = np.zeros_like(hist_val)
     t_grid = np.array([0.0, 0.3])
-    t, dmax_fwd, dmax_bwd = 0.3, 0.3, 0.5  # both delayed times at or before t_grid[0]: hist_val[0]
-    row = np.full(len(cols), np.nan)
-    record_row(t, 1, y, row, aux, lX, rX, hist_val, hist_der, t_grid, dmax_fwd, dmax_bwd, L.kernel_index(n, m, z),
-               np.zeros(2))
+    dmax_fwd, dmax_bwd = plan.dmax_fwd, plan.dmax_bwd
+    t = min(dmax_fwd, dmax_bwd)  # both delayed times at or before t_grid[0]: the delay line gives hist_val[0]
+    assert t > 0.0
+    row = np.asarray(loop.record_row(t, 1, y, aux, lX, rX, t_grid, hist_val, hist_der))
     got = dict(zip(cols, row.tolist(), strict=True))
-    # the state and the delay line in the order the kernel's docstring gives
+    # the state and the delay line in the order src/core/closed_loop.hpp documents
     qb, hb = 2 * n + 2 * m, 2 * z
     expected = {"t": t}
     for i in range(n):

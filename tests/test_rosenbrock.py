@@ -210,30 +210,26 @@ def test_the_urdf_driver_takes_the_compiled_drivers_steps():
     a, b = simulate(urdf, progress=False), simulate(planar, progress=False)
     assert a.method == b.method == "auto"
     assert (a.steps, a.rejected_steps) == (b.steps, b.rejected_steps)
-    assert a.nfev == b.nfev  # both re-evaluate stage 1 at each of their 49 pauses
+    assert a.nfev == b.nfev  # one driver: the same right-hand sides
     assert np.nanmax(np.abs(a.trajectory.data - b.trajectory.data)) < 1e-9
 
 
 def test_urdf_loop_pauses_and_history_growth_change_nothing():
-    from bilateral.sim.kernel import STATUS_FINISHED
-    from bilateral.sim.spatial import run_spatial_adaptive_plan
-    from bilateral.sim.trajectory import trajectory_columns
+    from bilateral.sim.run import run_adaptive_plan
 
     sc = load_scenario("panda-wall").with_duration(3.0)
     plan = compile_plan(sc)
-    runs = []
-    for chunks, capacity in ((1, None), (37, 16)):  # 16 -> 32 -> ... steps
-        out = np.full((plan.record_times.shape[0], len(trajectory_columns(plan.n, plan.m, sc.task_axes))), np.nan)
-        runs.append((run_spatial_adaptive_plan(plan, sc.local.chain(), sc.remote.chain(), out, chunks=chunks,
-                                               capacity=capacity), out))
-    (one, a), (many, b) = runs
-    assert one[0] == many[0] == STATUS_FINISHED and one[2] == many[2] == a.shape[0]  # every row
-    assert np.array_equal(a, b)
-    assert (one[1], one[3], one[6], one[7]) == (many[1], many[3], many[6], many[7])  # steps, events, rejected, t
-    steps = one[1] + one[6]  # accepted and rejected: the history holds the accepted ones
-    growths = int(np.ceil(np.log2((one[1] + 1) / 16)))
-    assert steps > 256 and growths >= 5
-    assert many[5] - one[5] == 36 + growths  # stage 1 again at each of 36 more pauses and each growth
+    trees = (sc.local.chain().kinematic_tree(), sc.remote.chain().kinematic_tree())
+    one = run_adaptive_plan(plan, chunks=1, trees=trees)
+    many = run_adaptive_plan(plan, chunks=37, capacity=16, trees=trees)  # 16 -> 32 -> ... steps
+    assert one.status == many.status == "finished"
+    assert one.rows.shape[0] == many.rows.shape[0] == plan.record_times.shape[0]  # every row
+    assert np.array_equal(one.rows, many.rows)
+    assert (one.steps, one.events, one.rejected) == (many.steps, many.events, many.rejected)
+    assert np.array_equal(one.step_times, many.step_times)
+    growths = int(np.ceil(np.log2((one.steps + 1) / 16)))
+    assert one.steps + one.rejected > 256 and growths >= 5
+    assert many.nfev - one.nfev == 36 + growths  # stage 1 again at each of 36 more pauses and each growth
 
 
 def test_panda_wall_agrees_with_fine_rk4():

@@ -1,4 +1,4 @@
-"""The URDF simulation path (compiled tree dynamics per right-hand side) against the compiled planar kernel."""
+"""The URDF path (the core's kinematic trees per right-hand side) against planar chains in closed form."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ pytest.importorskip("pinocchio")
 
 from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
-from bilateral.sim.spatial import seconds_per_rhs
 
 DATA = Path(__file__).parent / "data"
 
@@ -33,57 +32,6 @@ def test_paper_s1_through_urdf_arms_matches_the_planar_kernel_to_1e8_m():
     assert np.nanmax(np.abs(a.trajectory.data - b.trajectory.data)) < 1e-8
 
 
-def _best_seconds(f, repeats: int) -> float:
-    import time
-
-    best = float("inf")
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for _ in range(repeats):
-            f()
-        best = min(best, (time.perf_counter() - t0) / repeats)
-    return best
-
-
-def test_urdf_rhs_cost_is_measured_per_call():
-    # one right-hand side = both robots' compiled tree terms + the closed loop in one compiled
-    # call, so its cost lies above one robot's terms timed alone (one compiled call of
-    # tree_terms_into, the same best-of-5 rule) and below a few times both robots' (RESULTS.md:
-    # 3.8 us against 2 x 1.3 us for these arms). A cost per `repeats` calls (x200) or per call
-    # divided twice (/200) falls far outside.
-    from bilateral.robots.tree_dynamics import pack_tree, tree_terms_into, tree_work_size
-
-    sc = load_scenario(DATA / "paper-s1-urdf.toml")
-    res = simulate(replace(sc, duration=0.05), progress=False)
-    local, remote = sc.local.chain(), sc.remote.chain()
-    cost = seconds_per_rhs(res.plan, local, remote, repeats=200)
-    y, m = res.plan.y0, remote.dof
-    n = local.dof
-    tf, ti = pack_tree(remote.kinematic_tree())
-    q, qd = y[2 * n:2 * n + m].copy(), y[2 * n + m:2 * n + 2 * m].copy()
-    bufs = (np.zeros((m, m)), np.zeros((m, m)), np.zeros(m), np.zeros(3), np.zeros((6, m)), np.zeros((6, m)),
-            np.zeros(tree_work_size(m)))
-    one = _best_seconds(lambda: tree_terms_into(tf, ti, q, qd, *bufs), 200)
-    assert one < cost < 8.0 * one
-
-
-@pytest.mark.parametrize("n,m,z", [(2, 3, 2), (3, 7, 3), (7, 7, 2)])
-def test_flat_workspace_is_used_exactly_and_views_do_not_overlap(n, m, z):
-    from bilateral.sim.spatial import workspace_size, workspace_views
-
-    size = workspace_size(n, m, z)
-    work = np.zeros(size)
-    lws, rws, cws, used = workspace_views(work, n, m, z)
-    assert used == size
-    views = [v for group in (lws, rws, cws) for v in group]
-    assert sum(v.size for v in views) == size
-    # every view writes into the shared buffer, each to its own floats
-    for k, v in enumerate(views):
-        v.reshape(-1)[:] = k + 1
-    assert np.all(work > 0)
-    assert sorted(set(work.tolist())) == list(range(1, len(views) + 1))
-
-
 def test_urdf_path_stops_with_a_status_when_a_joint_rate_exceeds_the_bound():
     sc = load_scenario("panda-wall")
     sc = replace(sc, duration=5.0, solver=replace(sc.solver, divergence_rate=0.05))
@@ -102,7 +50,7 @@ def test_urdf_path_stops_on_a_non_finite_state():
 
 def test_urdf_path_matches_the_independent_numpy_loop_in_3d_with_contact():
     # the NumPy reference loop (its own delay line, pinv null space, NumPy control law,
-    # UrdfChain.terms) against the compiled spatial path, 3-D task space, the table touched
+    # UrdfChain.terms) against the compiled core, 3-D task space, the table touched
     from bilateral import forces as fo
     from bilateral.sim.reference import ReferenceLoop
 
@@ -174,22 +122,20 @@ def test_a_same_file_pair_runs_exactly_as_a_pair_of_byte_identical_copies(tmp_pa
 
 
 def test_the_compiled_rk4_loop_runs_alike_in_one_call_and_in_many_chunks():
-    # the progress bar's chunks (calls of spatial_rk4_loop that carry y, stage 1, the wall's
-    # penetration rate and the counters) change nothing, through a located table contact
+    # the progress bar's chunks (calls of the core's RK4 that carry y, the delay line and the
+    # counters) change nothing, through a located table contact
     from bilateral import forces as fo
     from bilateral.sim.plan import compile_plan
-    from bilateral.sim.spatial import run_spatial_plan
-    from bilateral.sim.trajectory import trajectory_columns
+    from bilateral.sim.run import run_plan
 
     sc = load_scenario("panda-wall").with_changes({"solver.method": "rk4"})
     sc = replace(sc, duration=1.0, environment=replace(sc.environment, position=0.585),
                  operator_z=fo.ConstantForce(-2.0), operator_x=fo.ConstantForce(0.0), operator_y=fo.ConstantForce(0.0))
     plan = compile_plan(sc)
-    runs = []
-    for chunks in (1, 37):
-        out = np.full((plan.record_index.shape[0], len(trajectory_columns(plan.n, plan.m, sc.task_axes))), np.nan)
-        runs.append((run_spatial_plan(plan, sc.local.chain(), sc.remote.chain(), out, chunks=chunks), out))
-    (one, a), (many, b) = runs
-    assert one[3] >= 1  # a contact event located
-    assert (one[0], one[1], one[2], one[3], one[5]) == (many[0], many[1], many[2], many[3], many[5])
-    assert one[2] == a.shape[0] and np.array_equal(a, b)
+    trees = (sc.local.chain().kinematic_tree(), sc.remote.chain().kinematic_tree())
+    one = run_plan(plan, chunks=1, trees=trees)
+    many = run_plan(plan, chunks=37, trees=trees)
+    status, _, a, steps, _, events, _ = one
+    assert events >= 1  # a contact event located
+    assert (status, steps, events) == (many[0], many[3], many[5]) and status == "finished"
+    assert a.shape[0] == plan.record_index.shape[0] and np.array_equal(a, many[2])

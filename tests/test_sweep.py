@@ -3,9 +3,8 @@ Dask -- a LocalCluster, a scheduler and workers as separate processes, a worker 
 the sweep itself killed with SIGKILL and resumed, two sweeps into one folder, unreadable parts,
 the bookkeeping of a long sweep and the options that are refused.
 
-Every point runs paper-s1 cut to a few seconds (~0.01 s a point once the kernels are compiled).
-The ``kernels`` fixture compiles them in this process first, so that the worker processes started
-later load the numba cache from disk (~1 s) instead of each compiling it (~25 s).
+Every point runs paper-s1 cut to a few seconds (~0.01 s a point on the compiled core, which
+worker processes load at import: nothing compiles at run time).
 """
 
 from __future__ import annotations
@@ -66,7 +65,7 @@ def base() -> dict:
 
 @pytest.fixture(scope="module")
 def kernels(base):
-    """Compile the kernels here (or load them) before any worker process needs them."""
+    """One point evaluated here first (the imports warm) before any worker process starts."""
     assert evaluate_point(base)["status"] == "bounded"
 
 

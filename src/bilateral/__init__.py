@@ -1,7 +1,8 @@
 """bilateral: bilateral teleoperation under time-varying delay and actuator saturation.
 
-The compiled code is cached on disk; where, and how to move it, is said in
-:mod:`bilateral.jit` (``BILATERAL_CACHE_DIR``).
+Everything that runs per time step is the compiled core (``bilateral._core``, C++17, built when
+the package is installed); what the package caches on disk, and how to move it, is said in
+:mod:`bilateral.cache` (``BILATERAL_CACHE_DIR``).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ class SideModel:
     @property
     def dof(self) -> int: ...
 
-class PlanarLaw:
+class SideLaw:
     """The law of eq. (7) for one planar side, its gains and last outputs."""
 
     def __init__(self, *, model: SideModel, phi: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], sigma: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], shaping: int, b: float) -> None: ...
@@ -82,12 +82,15 @@ class PlanarLaw:
     @property
     def sigma(self) -> NDArray[numpy.float64]: ...
 
+    @property
+    def torque_limit(self) -> NDArray[numpy.float64]: ...
+
     def operator_encoding(self, axis: int) -> NDArray[numpy.float64]:
         """
         The encoding of an axis' operator force profile (a view: a constant's value may be set in place).
         """
 
-class SimulatedPlanar:
+class SimulatedPlant:
     """
     A planar robot integrated by RK4 over a tick with the torque held (eq. 1).
     """
@@ -99,12 +102,30 @@ class SimulatedPlanar:
 
     def operator_encoding(self, axis: int) -> NDArray[numpy.float64]: ...
 
-class PlanarTick:
+class PassivityObserver:
     """
-    A live planar side's tick on its simulated robot: law, passivity observer, plant, law.
+    A live side's passivity observer and, for TDPA, its controller (law/passivity.hpp).
     """
 
-    def __init__(self, *, law: PlanarLaw, plant: SimulatedPlanar, h: float, tdpa: bool, start_energy: float) -> None: ...
+    def __init__(self, *, tdpa: bool, energy_margin: float, start_energy: float) -> None: ...
+
+    def step(self, h: float, law: SideLaw, peer_energy: float) -> None:
+        """
+        One tick of h [s] after law.outputs (its coordination and torques changed in place when the damper acts); peer_energy [J] NaN when none was received.
+        """
+
+    @property
+    def energy(self) -> NDArray[numpy.float64]:
+        """
+        [energy_in, energy_out, peer_energy_in, observed, damper] (a view) [J], [N s/m].
+        """
+
+class SideTick:
+    """
+    A live side's tick on its simulated robot: law, passivity observer, plant, law.
+    """
+
+    def __init__(self, *, law: SideLaw, plant: SimulatedPlant, h: float, tdpa: bool, energy_margin: float, start_energy: float) -> None: ...
 
     def step(self, t: float, y_side: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu')], y_plant: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu')], peer: object | None, peer_energy: float) -> None:
         """
@@ -129,6 +150,9 @@ def tree_terms(tree_constants: Annotated[NDArray[numpy.float64], dict(shape=(Non
 
 def delay_values(code: int, params: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], t: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)]) -> NDArray[numpy.float64]:
     """d(t) [s] of an encoded delay profile at each time, clipped at 0."""
+
+def status_codes() -> list[tuple[str, int]]:
+    """The integrators' statuses (name, code)."""
 
 def state_slot_names() -> list[str]:
     """The core's state slots, in order (bilateral.sim.layout.STATE)."""
@@ -167,6 +191,11 @@ class ClosedLoop:
     def rhs(self, t: float, y: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], nstep: int, store: bool, t_grid: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], hist_val: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')], hist_der: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')]) -> NDArray[numpy.float64]:
         """
         dy/dt at (t [s], y); with store the signals of y are written to the delay line at nstep first.
+        """
+
+    def record_row(self, t: float, i: int, y: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], aux: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], x_local: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], x_remote: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], t_grid: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], hist_val: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')], hist_der: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')]) -> NDArray[numpy.float64]:
+        """
+        The row recorded at time t [s] (grid index i) from the state y, the outputs aux and both end effectors' positions [m], with V = V1 + V2 + V3 + V4 (eqs. 15-18).
         """
 
     def advance_rk4(self, start: int, stop: int, final: bool, y: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu')], t_grid: Annotated[NDArray[numpy.float64], dict(shape=(None,), order='C', device='cpu', writable=False)], hist_val: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')], hist_der: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')], record_index: Annotated[NDArray[numpy.int64], dict(shape=(None,), order='C', device='cpu', writable=False)], rec_ptr: int, out: Annotated[NDArray[numpy.float64], dict(shape=(None, None), order='C', device='cpu')]) -> tuple[int, int, int, int]:

@@ -1,7 +1,7 @@
 """The ``bilateral`` command: thin, every command is a library call plus printing.
 
 The library is imported inside the commands that use it, so ``bilateral --help`` and usage
-errors load no numba, numpy or pyarrow.
+errors load no numpy, pyarrow or compiled core.
 
 Run as the ``bilateral`` process (``main()`` without ``argv``), the cyclic garbage collector
 is held off while the library is imported and the scenario parsed (~10^5 objects, all of them

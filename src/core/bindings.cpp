@@ -4,6 +4,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
+#include <nanobind/stl/pair.h>
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
@@ -163,17 +164,17 @@ NB_MODULE(_core, m) {
            nb::arg("task_rows").none() = nb::none())
       .def_prop_ro("dof", &SideModel::dof);
 
-  nb::class_<PlanarLaw>(m, "PlanarLaw", "The law of eq. (7) for one planar side, its gains and last outputs.")
+  nb::class_<SideLaw>(m, "SideLaw", "The law of eq. (7) for one planar side, its gains and last outputs.")
       .def(
           "__init__",
-          [](PlanarLaw* self, const SideModel& model, const In1& phi, const In1& sigma, int shaping, double b) {
+          [](SideLaw* self, const SideModel& model, const In1& phi, const In1& sigma, int shaping, double b) {
             LawGains g{vector_of(phi), vector_of(sigma), shaping_of(shaping), b};
-            new (self) PlanarLaw(model, g);
+            new (self) SideLaw(model, g);
           },
           nb::kw_only(), nb::arg("model"), nb::arg("phi"), nb::arg("sigma"), nb::arg("shaping"), nb::arg("b"))
       .def(
           "outputs",
-          [](PlanarLaw& s, double t, const In1& y, nb::object peer) {
+          [](SideLaw& s, double t, const In1& y, nb::object peer) {
             check_state("y", y.shape(0), 2 * s.model.dof());
             if (peer.is_none()) return s.outputs(t, y.data(), nullptr, false);
             const In1 p = nb::cast<In1>(peer);
@@ -184,7 +185,7 @@ NB_MODULE(_core, m) {
           "Eq. (7) at time t [s] and y = [q, qd] against the peer's position [m] (None: uncoupled); "
           "returns the dissipation term of Remark 5 [N m].")
 #define BILATERAL_VIEW(name, expr) \
-  .def_prop_ro(name, [](PlanarLaw& s) { return view(expr, nb::find(&s)); }, nb::rv_policy::reference)
+  .def_prop_ro(name, [](SideLaw& s) { return view(expr, nb::find(&s)); }, nb::rv_policy::reference)
       BILATERAL_VIEW("q", s.data.q) BILATERAL_VIEW("qd", s.data.qd) BILATERAL_VIEW("X", s.data.terms.X)
       BILATERAL_VIEW("Xdot", s.data.Xdot) BILATERAL_VIEW("M", s.data.terms.M) BILATERAL_VIEW("C", s.data.terms.C)
       BILATERAL_VIEW("G", s.data.terms.G) BILATERAL_VIEW("J", s.data.terms.J)
@@ -193,22 +194,23 @@ NB_MODULE(_core, m) {
       BILATERAL_VIEW("tau_cmd", s.data.tau_cmd) BILATERAL_VIEW("tau", s.data.tau)
       BILATERAL_VIEW("coordination", s.data.coordination) BILATERAL_VIEW("F", s.data.F)
       BILATERAL_VIEW("phi", s.gains.phi) BILATERAL_VIEW("sigma", s.gains.sigma)
+      BILATERAL_VIEW("torque_limit", s.model.torque_limit)
 #undef BILATERAL_VIEW
       .def(
           "operator_encoding",
-          [](PlanarLaw& s, std::size_t axis) {
+          [](SideLaw& s, std::size_t axis) {
             if (axis >= s.model.operator_force.size()) throw nb::index_error("operator force axis");
             return view(s.model.operator_force[axis].enc, nb::find(&s));
           },
           nb::arg("axis"), nb::rv_policy::reference,
           "The encoding of an axis' operator force profile (a view: a constant's value may be set in place).");
 
-  nb::class_<SimulatedPlanar>(m, "SimulatedPlanar",
+  nb::class_<SimulatedPlant>(m, "SimulatedPlant",
                               "A planar robot integrated by RK4 over a tick with the torque held (eq. 1).")
       .def(nb::init<SideModel>(), nb::arg("model"))
       .def(
           "step",
-          [](SimulatedPlanar& s, double t, double h, Out1 y, const In1& tau) {
+          [](SimulatedPlant& s, double t, double h, Out1 y, const In1& tau) {
             check_state("y", y.shape(0), 2 * s.model.dof());
             check_state("tau", tau.shape(0), s.model.dof());
             if (!(h > 0.0) || !std::isfinite(h)) throw std::invalid_argument("h: expected a finite step > 0 [s]");
@@ -218,24 +220,48 @@ NB_MODULE(_core, m) {
           "Advance y = [q, qd] in place by h [s] from t [s] with tau [N m] held.")
       .def(
           "operator_encoding",
-          [](SimulatedPlanar& s, std::size_t axis) {
+          [](SimulatedPlant& s, std::size_t axis) {
             if (axis >= s.model.operator_force.size()) throw nb::index_error("operator force axis");
             return view(s.model.operator_force[axis].enc, nb::find(&s));
           },
           nb::arg("axis"), nb::rv_policy::reference);
 
-  nb::class_<PlanarTick>(m, "PlanarTick",
-                         "A live planar side's tick on its simulated robot: law, passivity observer, plant, law.")
+  nb::class_<PassivityObserver>(m, "PassivityObserver",
+                                 "A live side's passivity observer and, for TDPA, its controller (law/passivity.hpp).")
       .def(
           "__init__",
-          [](PlanarTick* self, PlanarLaw& law, SimulatedPlanar& plant, double h, bool tdpa, double start_energy) {
-            new (self) PlanarTick(&law, &plant, h, tdpa, start_energy);
+          [](PassivityObserver* self, bool tdpa, double energy_margin, double start_energy) {
+            if (!(energy_margin >= 0.0)) throw std::invalid_argument("energy_margin: expected >= 0 [J]");
+            new (self) PassivityObserver(tdpa, energy_margin, start_energy);
           },
-          nb::kw_only(), nb::arg("law"), nb::arg("plant"), nb::arg("h"), nb::arg("tdpa"), nb::arg("start_energy"),
-          nb::keep_alive<1, 2>(), nb::keep_alive<1, 3>())
+          nb::kw_only(), nb::arg("tdpa"), nb::arg("energy_margin"), nb::arg("start_energy"))
       .def(
           "step",
-          [](PlanarTick& s, double t, Out1 y_side, Out1 y_plant, nb::object peer, double peer_energy) {
+          [](PassivityObserver& o, double h, SideLaw& law, double peer_energy) {
+            if (!(h > 0.0) || !std::isfinite(h)) throw std::invalid_argument("h: expected a finite tick > 0 [s]");
+            o.step(h, law.model.torque_limit, law.data, !std::isnan(peer_energy), peer_energy);
+          },
+          nb::arg("h"), nb::arg("law"), nb::arg("peer_energy"),
+          "One tick of h [s] after law.outputs (its coordination and torques changed in place when the damper "
+          "acts); peer_energy [J] NaN when none was received.")
+      .def_prop_ro(
+          "energy", [](PassivityObserver& o) { return view(o.state, nb::find(&o)); }, nb::rv_policy::reference,
+          "[energy_in, energy_out, peer_energy_in, observed, damper] (a view) [J], [N s/m].");
+
+  nb::class_<SideTick>(m, "SideTick",
+                       "A live side's tick on its simulated robot: law, passivity observer, plant, law.")
+      .def(
+          "__init__",
+          [](SideTick* self, SideLaw& law, SimulatedPlant& plant, double h, bool tdpa, double energy_margin,
+             double start_energy) {
+            if (!(energy_margin >= 0.0)) throw std::invalid_argument("energy_margin: expected >= 0 [J]");
+            new (self) SideTick(&law, &plant, h, tdpa, energy_margin, start_energy);
+          },
+          nb::kw_only(), nb::arg("law"), nb::arg("plant"), nb::arg("h"), nb::arg("tdpa"), nb::arg("energy_margin"),
+          nb::arg("start_energy"), nb::keep_alive<1, 2>(), nb::keep_alive<1, 3>())
+      .def(
+          "step",
+          [](SideTick& s, double t, Out1 y_side, Out1 y_plant, nb::object peer, double peer_energy) {
             const std::size_t m = 2 * s.law->model.dof();
             check_state("y_side", y_side.shape(0), m);
             check_state("y_plant", y_plant.shape(0), m);
@@ -253,7 +279,7 @@ NB_MODULE(_core, m) {
           "One tick from t [s]: y_side and y_plant ([q, qd]) advanced in place by h; peer [m] None "
           "uncoupled; peer_energy [J] NaN when none was received.")
       .def_prop_ro(
-          "energy", [](PlanarTick& s) { return view(s.observer.state, nb::find(&s)); }, nb::rv_policy::reference,
+          "energy", [](SideTick& s) { return view(s.observer.state, nb::find(&s)); }, nb::rv_policy::reference,
           "[energy_in, energy_out, peer_energy_in, observed, damper] (a view): the observer's [J] and its damper "
           "[N s/m].");
 
@@ -342,6 +368,17 @@ NB_MODULE(_core, m) {
         return View(out->data(), 1, shape, owner);
       },
       nb::arg("code"), nb::arg("params"), nb::arg("t"), "d(t) [s] of an encoded delay profile at each time, clipped at 0.");
+  m.def(
+      "status_codes",
+      []() {
+        return std::vector<std::pair<std::string, int>>{{"running", Status::running},
+                                                        {"finished", Status::finished},
+                                                        {"nonfinite", Status::nonfinite},
+                                                        {"exploded", Status::exploded},
+                                                        {"step_too_small", Status::step_too_small},
+                                                        {"needs_room", Status::needs_room}};
+      },
+      "The integrators' statuses (name, code).");
   m.def("state_slot_names", &state_slot_names, "The core's state slots, in order (bilateral.sim.layout.STATE).");
   m.def("history_slot_names", &history_slot_names, "The delay line's slots (bilateral.sim.layout.HISTORY).");
   m.def("aux_slot_names", &aux_slot_names, "The outputs' slots (bilateral.sim.layout.AUX).");
@@ -380,6 +417,26 @@ NB_MODULE(_core, m) {
           nb::arg("t"), nb::arg("y"), nb::arg("nstep"), nb::arg("store"), nb::arg("t_grid"),
           nb::arg("hist_val").noconvert(), nb::arg("hist_der").noconvert(),
           "dy/dt at (t [s], y); with store the signals of y are written to the delay line at nstep first.")
+      .def(
+          "record_row",
+          [](ClosedLoop& s, double t, std::size_t i, const In1& y, const In1& aux, const In1& x_local,
+             const In1& x_remote, const In1& t_grid, Out2 hist_val, Out2 hist_der) {
+            check_state("y", y.shape(0), s.ny);
+            check_state("aux", aux.shape(0), s.aux.size());
+            check_state("x_local", x_local.shape(0), s.z);
+            check_state("x_remote", x_remote.shape(0), s.z);
+            DelayLine line = delay_line(s, t_grid, hist_val, hist_der, i);
+            const std::size_t size = s.at.row[kRowSlots];
+            auto* row = new Vector(size, std::nan(""));
+            s.record_row(t, i, y.data(), row->data(), line, aux.data(), x_local.data(), x_remote.data());
+            nb::capsule owner(row, [](void* p) noexcept { delete static_cast<Vector*>(p); });
+            const std::size_t shape[1] = {size};
+            return View(row->data(), 1, shape, owner);
+          },
+          nb::arg("t"), nb::arg("i"), nb::arg("y"), nb::arg("aux"), nb::arg("x_local"), nb::arg("x_remote"),
+          nb::arg("t_grid"), nb::arg("hist_val").noconvert(), nb::arg("hist_der").noconvert(),
+          "The row recorded at time t [s] (grid index i) from the state y, the outputs aux and both end effectors' "
+          "positions [m], with V = V1 + V2 + V3 + V4 (eqs. 15-18).")
       .def(
           "advance_rk4",
           [](ClosedLoop& s, std::size_t start, std::size_t stop, bool final, Out1 y, const In1& t_grid,

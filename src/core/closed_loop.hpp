@@ -5,6 +5,14 @@
 // delay line. The same arithmetic as bilateral.sim.kernel (closed_loop_rhs, record_row): a
 // differential test holds them together.
 //
+// State y = [q_l (n), qd_l (n), q_r (m), qd_r (m), E_op, E_env, W_l, W1_l, W_r, W1_r], then the
+// baseline schemes' [X_rd (z), U_l (z), V_r (z)] and the two-port's [E_ch, E_in_l, E_out_l, E_in_r,
+// E_out_r]: both robots (eq. 1) and the quadratures of the Lyapunov-Krasovskii functional,
+// E_op = int -Xd_l . F_op and E_env = int -Xd_r . F_env (V2, eq. 16), W_k = int w_k and
+// W1_k = int t w_k with w_k = Xd_k^T Phi P(Xd_k) (V4, eq. 18). The delay line keeps at every grid
+// time [X_l, X_r, W_l, W1_l, W_r, W1_r], then [q_l, q_r, U_l, V_r, E_in_l, E_in_r], with their exact
+// time derivatives (channel/delay_line.hpp).
+//
 // The flat arrays (the state y, the delay line's columns, the outputs aux and a recorded row)
 // keep the layouts of bilateral.sim.layout: its tables are evaluated in Python for the run's
 // (n, m, z) and passed in as offsets, read here by slot name (the enums below follow the

@@ -1,5 +1,5 @@
-// One robot's half of the closed loop, for a planar chain (the live side's path; the offline
-// closed loop and URDF robots follow): its model (immutable), the law of eq. (7) evaluated at
+// One robot's half of the closed loop, a planar chain or a kinematic tree (the live side's
+// path, and each robot of the offline closed loop, closed_loop.hpp): its model (immutable), the law of eq. (7) evaluated at
 // a state against the peer's received position, and the simulated plant of eq. (1) stepped
 // over a tick with the torque held (a digital controller's zero-order hold).
 //
@@ -194,12 +194,12 @@ inline double side_law(const SideModel& model, const LawGains& g, double t, cons
 
 /// The simulated robot: eq. (1) integrated by classical RK4 over h [s] with tau [N m] held, its
 /// operator force or wall acting at every stage; y = [q, qd] is updated.
-struct SimulatedPlanar {
+struct SimulatedPlant {
   SideModel model;
   SideData data;
   Vector k1, k2, k3, k4, ys;
 
-  explicit SimulatedPlanar(SideModel m)
+  explicit SimulatedPlant(SideModel m)
       : model(std::move(m)), data(model), k1(2 * model.dof()), k2(2 * model.dof()), k3(2 * model.dof()),
         k4(2 * model.dof()), ys(2 * model.dof()) {
     model.check();
@@ -224,13 +224,13 @@ struct SimulatedPlanar {
   }
 };
 
-/// The law of one planar side (eq. 7), with its gains and the outputs of its last evaluation.
-struct PlanarLaw {
+/// The law of one side (eq. 7), with its gains and the outputs of its last evaluation.
+struct SideLaw {
   SideModel model;
   LawGains gains;
   SideData data;
 
-  PlanarLaw(SideModel m, LawGains g) : model(std::move(m)), gains(std::move(g)), data(model) {
+  SideLaw(SideModel m, LawGains g) : model(std::move(m)), gains(std::move(g)), data(model) {
     model.check();
     if (gains.phi.size() != model.task_dim() || gains.sigma.size() != model.dof())
       throw std::invalid_argument("gains: expected phi per task axis and sigma per joint");
@@ -245,19 +245,19 @@ struct PlanarLaw {
 
 namespace bilateral {
 
-/// One tick of a live planar side on its simulated robot, in one call: the law at the state
+/// One tick of a live side on its simulated robot, in one call: the law at the state
 /// against the peer's position (none: uncoupled, the watchdog's safe mode), coupled the passivity
 /// observer (and TDPA's damper), the torque held over h [s] on the robot, the law again at the
 /// new state. The same sequence as bilateral.live.side.Side.step.
-struct PlanarTick {
-  PlanarLaw* law;
-  SimulatedPlanar* plant;
+struct SideTick {
+  SideLaw* law;
+  SimulatedPlant* plant;
   PassivityObserver observer;
   double h;
   Vector tau_held;
 
-  PlanarTick(PlanarLaw* l, SimulatedPlanar* p, double step, bool tdpa, double start_energy)
-      : law(l), plant(p), observer(tdpa, start_energy), h(step), tau_held(l->model.dof()) {
+  SideTick(SideLaw* l, SimulatedPlant* p, double step, bool tdpa, double energy_margin, double start_energy)
+      : law(l), plant(p), observer(tdpa, energy_margin, start_energy), h(step), tau_held(l->model.dof()) {
     if (!(h > 0.0) || !std::isfinite(h)) throw std::invalid_argument("h: expected a finite tick > 0 [s]");
     if (plant->model.dof() != law->model.dof())
       throw std::invalid_argument("the law and the simulated robot must have the same joints");

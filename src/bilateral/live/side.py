@@ -6,20 +6,15 @@ dynamics (eq. 1), gravity compensation and the remote robot's null-space sub-tas
 45), the nP+D law (eq. 7) with the error ``e = X - X_peer`` against the received position
 (eq. 4: the delay the controller sees is the network delay plus the packet's age), the
 saturation (eq. 2), and the operator force (local side) or the wall (remote side). The law is
-the offline kernel's: the same compiled functions (:func:`bilateral.robots.planar.planar_terms`,
-:func:`bilateral.subtask.null_space_velocity`, :func:`bilateral.controllers.npd.npd_torque`,
-:func:`bilateral.actuators.saturate_into`, :func:`bilateral.forces.force_value` /
-:func:`bilateral.forces.wall_force`, :func:`bilateral.sim.kernel.spd_solve`), composed for one
-robot instead of two. The robot sits behind a small driver interface (:class:`RobotDriver`:
-read the joints, write the torques, once per tick); the shipped one is the scenario's
-simulated robot, integrated by classical RK4 over each tick with the torque held (a digital
-controller's zero-order hold) and the peer's position constant over the tick. Planar robots use
-the compiled closed-form terms; URDF robots the compiled rigid-body terms of their kinematic tree
-(:class:`bilateral.robots.tree_dynamics.TreeTerms`, buffers per side; equal to Pinocchio's to
-round-off) at every evaluation, then the same compiled law (:func:`spatial_side_rhs`). Either
-way a tick is a few compiled calls, none per RK4 stage: the law at the state
-(:func:`side_rhs`, :func:`spatial_side_outputs`) and the plant over the tick
-(:func:`plant_step`, :func:`spatial_plant_step`).
+the offline closed loop's, on the compiled core: the same Side (``src/core/side.hpp``: the
+robot's terms, the sub-task, the law, the saturation, the force) serves one robot here and
+both in :class:`bilateral._core.ClosedLoop`. The robot sits behind a small driver interface
+(:class:`RobotDriver`: read the joints, write the torques, once per tick); the shipped one is
+the scenario's simulated robot, integrated by classical RK4 over each tick with the torque held
+(a digital controller's zero-order hold) and the peer's position constant over the tick.
+Planar chains and URDF robots (their kinematic trees) alike; on its simulated robot a tick is
+one compiled call (:class:`bilateral._core.SideTick`: the law, the passivity observer, the
+plant, the law again).
 
 Without a valid packet for the link timeout the node calls :meth:`Side.step` with
 ``coupled=False``: the coordination force is dropped (``e = 0``) and the side keeps only its
@@ -35,26 +30,10 @@ from typing import Protocol
 
 import numpy as np
 
-from bilateral._core import PlanarTick, SimulatedPlanar
-from bilateral.actuators import saturate_into
-from bilateral.controllers.npd import npd_torque
-from bilateral.forces import force_value, wall_force
-from bilateral.jit import njit
-from bilateral.robots.planar import planar_terms
-from bilateral.robots.tree_dynamics import TreeTerms, tree_terms_into
-from bilateral.sim.core_structures import planar_law, side_model
-from bilateral.sim.kernel import spd_solve
-from bilateral.sim.layout import kernel_index, scratch_size, scratch_views
-from bilateral.sim.spatial import load_terms
-from bilateral.subtask import (
-    cost_gradient_hessian_into,
-    null_space_velocity,
-    spatial_manipulability_into,
-    spatial_manipulability_work_size,
-)
+from bilateral._core import PassivityObserver, SideTick, SimulatedPlant
+from bilateral.sim.core_structures import side_law, side_model
 
-__all__ = ["LIVE_CONTROLLERS", "SIDES", "RobotDriver", "Side", "SimulatedRobot", "check_live_controller", "plant_rhs",
-           "plant_step", "side_rhs", "spatial_plant_step", "spatial_side_outputs"]
+__all__ = ["LIVE_CONTROLLERS", "SIDES", "RobotDriver", "Side", "SimulatedRobot", "check_live_controller"]
 
 SIDES = ("local", "remote")
 #: the outputs of the core's law a side shows as :attr:`Side.robot` (views of its buffers)
@@ -76,211 +55,6 @@ def check_live_controller(sc, allowed: tuple[str, ...] = LIVE_CONTROLLERS, reaso
         names = ", ".join(f'"{k}"' for k in allowed)
         raise ScenarioError(f"controller.kind = {sc.controller.kind!r}: expected one of {names} on a live side "
                             f"({reason})")
-
-
-@njit(cache=True, error_model="numpy")
-def side_rhs(t, y, dy, is_remote, peer_X, coupled, geom, grav, B, sigma, phi, shaping_code, b, sub_code, Q, cvec,
-             sub_gain, ops, env_code, env_params, robot, F, zero):
-    """Right-hand side of one side at ``(t, y)``, ``y = [q, qd]`` [rad, rad/s]; ``peer_X`` the
-    other side's received position [m] (unused when not ``coupled``). ``robot`` is a
-    :class:`bilateral.sim.layout.RemoteScratch` of this robot's size (its outputs: ``X``,
-    ``Xdot``, ``tau_cmd``, ``tau``, ``coordination``, ``zeta``, ``ste``), ``F`` the operator or
-    wall force [N] written here, ``zero`` an n-vector of zeros."""
-    robot_terms_into(y, geom, grav, robot)
-    if is_remote:
-        cost_gradient_hessian_into(sub_code, Q, cvec, sub_gain, geom, robot.q, robot.J, robot.grad, robot.hess,
-                                   robot.cost_work)
-    law_and_plant(t, dy, is_remote, peer_X, coupled, B, sigma, phi, shaping_code, b, ops, env_code, env_params, robot,
-                  F, zero)
-
-
-@njit(cache=True, error_model="numpy")
-def spatial_side_rhs(t, y, dy, is_remote, peer_X, coupled, Mu, Cp, Gp, X3, J6, Jd6, rows, B, sigma, phi,
-                     shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, robot, F, zero, mwork):
-    """:func:`side_rhs` for a URDF robot: its terms at ``y`` in the layout of Pinocchio's buffers
-    (:class:`bilateral.robots.tree_dynamics.TreeTerms`; ``rows`` the task axes), the remote's
-    sub-task the manipulability (``sub_code = 1``, scratch ``mwork``) or the quadratic family,
-    as :func:`bilateral.sim.spatial.spatial_rhs` composes them."""
-    n = robot.M.shape[0]
-    load_terms(Mu, Cp, Gp, X3, J6, Jd6, rows, 0, n, n, y, robot)
-    xdot_into(robot)
-    if is_remote:
-        if sub_code == 1:
-            spatial_manipulability_into(sub_gain, J6, rows, robot.grad, robot.hess, mwork)
-        else:
-            cost_gradient_hessian_into(0, Q, cvec, sub_gain, robot.J, robot.q, robot.J, robot.grad, robot.hess,
-                                       robot.cost_work)
-    law_and_plant(t, dy, is_remote, peer_X, coupled, B, sigma, phi, shaping_code, b, ops, env_code, env_params, robot,
-                  F, zero)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def xdot_into(robot):
-    """``Xdot = J qd`` into ``robot``."""
-    for j in range(robot.X.shape[0]):
-        a = 0.0
-        for i in range(robot.M.shape[0]):
-            a += robot.J[j, i] * robot.qd[i]
-        robot.Xdot[j] = a
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def law_and_plant(t, dy, is_remote, peer_X, coupled, B, sigma, phi, shaping_code, b, ops, env_code, env_params, robot,
-                  F, zero):
-    """Eq. (7) from the robot terms in ``robot`` (and, for the remote, its sub-task's gradient and
-    Hessian in ``robot.grad``, ``robot.hess``): the error against ``peer_X``, the null-space
-    velocity (eqs. 5, 45), the nP+D torque, the saturation (eq. 2), the side's force and the
-    acceleration (eq. 1) into ``dy``."""
-    n = robot.M.shape[0]
-    qd = robot.qd
-    for j in range(robot.X.shape[0]):
-        robot.e[j] = robot.X[j] - peer_X[j] if coupled else 0.0  # eq. (4), with the received position
-    zeta, zetad = zero, zero
-    if is_remote:
-        for i in range(n):
-            robot.psi[i] = -robot.grad[i]
-            a = 0.0
-            for k in range(n):
-                a += robot.hess[i, k] * qd[k]
-            robot.psid[i] = -a
-        null_space_velocity(robot.J, robot.Jdot, robot.psi, robot.psid, qd, robot.gram, robot.gram_inverse,
-                            robot.null_space_work, robot.zeta, robot.zetad, robot.ste)
-        zeta, zetad = robot.zeta, robot.zetad
-    npd_torque(robot.M, robot.C, robot.G, robot.J, zeta, zetad, qd, robot.e, phi, shaping_code, b, sigma,
-               robot.tau_cmd, robot.coordination)  # eq. (7)
-    saturate_into(robot.tau_cmd, B, robot.tau)  # eq. (2)
-    side_force(t, is_remote, ops, env_code, env_params, robot, F)
-    plant_acceleration(robot, robot.tau, F, dy)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def robot_terms_into(y, geom, grav, robot):
-    """The planar chain's terms (eqs. 1, 3) at ``y = [q, qd]`` into ``robot``, with ``Xdot = J qd``."""
-    n = robot.M.shape[0]
-    q, qd = robot.q, robot.qd
-    for i in range(n):
-        q[i] = y[i]
-        qd[i] = y[n + i]
-    planar_terms(geom, grav, q, qd, robot.terms_work, robot.M, robot.C, robot.G, robot.X, robot.J, robot.Jdot)
-    xdot_into(robot)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def side_force(t, is_remote, ops, env_code, env_params, robot, F):
-    """The side's external force [N] into ``F``: the operator's (local) or the wall's (remote)."""
-    z = robot.X.shape[0]
-    if not is_remote:
-        for j in range(z):
-            F[j] = force_value(ops[j], t)
-    elif env_code == 1:
-        wall_force(env_params, robot.X, robot.Xdot, F)
-    else:
-        for j in range(z):
-            F[j] = 0.0
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def plant_acceleration(robot, tau, F, dy):
-    """Eq. (1) from the terms in ``robot``: ``M qdd = tau + J^T F - C qd - G``; ``dy = [qd, qdd]``."""
-    n = robot.M.shape[0]
-    z = robot.X.shape[0]
-    qd = robot.qd
-    rhs = robot.dynamics_rhs
-    for i in range(n):
-        a = tau[i] - robot.G[i]
-        for j in range(z):
-            a += robot.J[j, i] * F[j]
-        for k in range(n):
-            a -= robot.C[i, k] * qd[k]
-        rhs[i] = a
-    spd_solve(robot.M, rhs, robot.qdd, robot.cholesky)
-    for i in range(n):
-        dy[i] = qd[i]
-        dy[n + i] = robot.qdd[i]
-
-
-@njit(cache=True, error_model="numpy")
-def plant_rhs(t, y, dy, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F):
-    """The simulated robot alone (eq. 1) under the applied torque ``tau`` [N m] held, with its
-    operator force or wall: what :class:`SimulatedRobot` integrates between two commands."""
-    robot_terms_into(y, geom, grav, robot)
-    side_force(t, is_remote, ops, env_code, env_params, robot, F)
-    plant_acceleration(robot, tau, F, dy)
-
-
-@njit(cache=True, error_model="numpy")
-def spatial_plant_rhs(y, dy, tau, t, is_remote, Mu, Cp, Gp, X3, J6, Jd6, rows, ops, env_code, env_params, robot, F):
-    """:func:`plant_rhs` for a URDF robot, its terms from Pinocchio's buffers at ``y``."""
-    n = robot.M.shape[0]
-    load_terms(Mu, Cp, Gp, X3, J6, Jd6, rows, 0, n, n, y, robot)
-    xdot_into(robot)
-    side_force(t, is_remote, ops, env_code, env_params, robot, F)
-    plant_acceleration(robot, tau, F, dy)
-
-
-@njit(cache=True, error_model="numpy")
-def spatial_plant_stage(t, y, dy, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops, env_code,
-                        env_params, robot, F):
-    """:func:`spatial_plant_rhs` at ``y`` with the robot's terms computed there by the compiled
-    tree (:func:`bilateral.robots.tree_dynamics.tree_terms_into`, buffers ``Mu .. Jd6`` and
-    ``twork`` of the side's own)."""
-    n = robot.M.shape[0]
-    tree_terms_into(tf, ti, y[:n], y[n:], Mu, Cp, Gp, X3, J6, Jd6, twork)
-    spatial_plant_rhs(y, dy, tau, t, is_remote, Mu, Cp, Gp, X3, J6, Jd6, rows, ops, env_code, env_params, robot, F)
-
-
-@njit(cache=True, error_model="numpy")
-def spatial_plant_step(t, h, y, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops, env_code,
-                       env_params, robot, F, k1, k2, k3, k4, ys):
-    """One classical RK4 step of ``h`` [s] of a URDF robot (:func:`spatial_plant_stage`) with
-    ``tau`` [N m] held, in one compiled call; ``y`` is updated."""
-    m = y.shape[0]
-    spatial_plant_stage(t, y, k1, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops, env_code,
-                        env_params, robot, F)
-    for a in range(m):
-        ys[a] = y[a] + 0.5 * h * k1[a]
-    spatial_plant_stage(t + 0.5 * h, ys, k2, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops,
-                        env_code, env_params, robot, F)
-    for a in range(m):
-        ys[a] = y[a] + 0.5 * h * k2[a]
-    spatial_plant_stage(t + 0.5 * h, ys, k3, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops,
-                        env_code, env_params, robot, F)
-    for a in range(m):
-        ys[a] = y[a] + h * k3[a]
-    spatial_plant_stage(t + h, ys, k4, tau, is_remote, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, ops, env_code,
-                        env_params, robot, F)
-    for a in range(m):
-        y[a] = y[a] + h / 6.0 * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
-
-
-@njit(cache=True, error_model="numpy")
-def spatial_side_outputs(t, y, dy, is_remote, peer_X, coupled, tf, ti, Mu, Cp, Gp, X3, J6, Jd6, twork, rows, B,
-                         sigma, phi, shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, robot, F,
-                         zero, mwork):
-    """:func:`spatial_side_rhs` at ``y`` with the robot's terms computed there by the compiled
-    tree, in one compiled call (a live URDF side's law per tick)."""
-    n = robot.M.shape[0]
-    tree_terms_into(tf, ti, y[:n], y[n:], Mu, Cp, Gp, X3, J6, Jd6, twork)
-    spatial_side_rhs(t, y, dy, is_remote, peer_X, coupled, Mu, Cp, Gp, X3, J6, Jd6, rows, B, sigma, phi,
-                     shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params, robot, F, zero, mwork)
-
-
-@njit(cache=True, error_model="numpy")
-def plant_step(t, h, y, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F, k1, k2, k3, k4, ys):
-    """One classical RK4 step of ``h`` [s] of :func:`plant_rhs` with ``tau`` held; ``y`` is updated."""
-    m = y.shape[0]
-    plant_rhs(t, y, k1, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F)
-    for a in range(m):
-        ys[a] = y[a] + 0.5 * h * k1[a]
-    plant_rhs(t + 0.5 * h, ys, k2, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F)
-    for a in range(m):
-        ys[a] = y[a] + 0.5 * h * k2[a]
-    plant_rhs(t + 0.5 * h, ys, k3, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F)
-    for a in range(m):
-        ys[a] = y[a] + h * k3[a]
-    plant_rhs(t + h, ys, k4, tau, is_remote, geom, grav, ops, env_code, env_params, robot, F)
-    for a in range(m):
-        y[a] = y[a] + h / 6.0 * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
 
 
 def operator_encodings(sc) -> tuple:
@@ -316,44 +90,35 @@ def models_plan(sc):
     from bilateral.sim.plan import compile_plan
 
     solver = {"solver.method": "rk4", "solver.step": 1e-3} if sc.controller.kind == "tdpa" else {
-        "solver.method": "auto"}
+        "solver.method": "auto", "solver.step": None}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a step warning of the offline integrator does not concern a tick
         return compile_plan(sc.with_changes(solver))
 
 
+def _tree(spec):
+    """A robot's kinematic tree for the core (None for a planar chain, run in closed form)."""
+    return spec.chain().kinematic_tree() if spec.model == "urdf" else None
+
+
 class SimulatedRobot:
-    """The scenario's planar robot behind the :class:`RobotDriver` interface: each
-    :meth:`write` integrates it (eq. 1, classical RK4) over one ``period`` with the torque held,
-    as a digital controller's zero-order hold applies it; the operator force (local) or the
-    wall (remote) acts on it."""
+    """The scenario's robot (planar chain or URDF tree) behind the :class:`RobotDriver`
+    interface: each :meth:`write` integrates it (eq. 1, classical RK4 on the compiled core) over
+    one ``period`` with the torque held, as a digital controller's zero-order hold applies it;
+    the operator force (local) or the wall (remote) acts on it."""
 
     def __init__(self, sc, which: str, rate: float = 1000.0) -> None:
         plan = models_plan(sc)
         self.period, self.t = 1.0 / rate, 0.0
         self.is_remote = which == "remote"
         spec = sc.remote if self.is_remote else sc.local
-        self.n = n = spec.dof
+        self.n = spec.dof
         z = sc.task_dim
         self.y = np.concatenate([np.asarray(spec.q0, float), np.asarray(spec.qd0, float)])
-        self._work = np.zeros(scratch_size(1, n, z))
-        self._robot = scratch_views(self._work, kernel_index(1, n, z))[1]
         ops = operator_encodings(sc)
-        geom, grav = (plan.rgeom, plan.rgrav) if self.is_remote else (plan.lgeom, plan.lgrav)
-        self._args = (geom, grav, ops, plan.env_code, plan.env_params)
-        self.operator_encodings = ops[:z]  # what set_operator_force writes
-        self._F = np.zeros(z)
-        self._bufs = tuple(np.zeros(2 * n) for _ in range(5))
-        # a URDF robot: its compiled tree terms at every stage (buffers of this robot's own);
-        # a planar one: the compiled core's simulated robot
-        self._urdf: tuple | None = None
-        self._core = None
-        if spec.model == "urdf":
-            self._urdf = (TreeTerms(spec.chain().kinematic_tree()), np.asarray(plan.task_rows, dtype=np.int64))
-        else:
-            self._core = SimulatedPlanar(model=side_model(plan, which, ops[:z]))
-            # what set_operator_force writes: the core's own encodings, views of its model
-            self.operator_encodings = tuple(self._core.operator_encoding(j) for j in range(z))
+        self._core = SimulatedPlant(model=side_model(plan, which, ops[:z], _tree(spec)))
+        # what set_operator_force writes: the core's own encodings, views of its model
+        self.operator_encodings = tuple(self._core.operator_encoding(j) for j in range(z))
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles [rad] and rates [rad/s] now."""
@@ -361,22 +126,8 @@ class SimulatedRobot:
 
     def write(self, tau: np.ndarray) -> None:
         """Apply ``tau`` [N m] for one period (the simulated time advances by it)."""
-        tau = np.ascontiguousarray(tau, dtype=float)
-        if self._core is not None:
-            self._core.step(self.t, self.period, self.y, tau)
-        else:
-            self._spatial_step(tau)
+        self._core.step(self.t, self.period, self.y, np.ascontiguousarray(tau, dtype=float))
         self.t += self.period
-
-    def _spatial_step(self, tau: np.ndarray) -> None:
-        """Classical RK4 over the period for a URDF robot, its tree terms at each stage: one
-        compiled call (:func:`spatial_plant_step`)."""
-        assert self._urdf is not None  # a URDF robot (a planar one steps on the core)
-        terms_of, rows = self._urdf
-        _, _, ops, env_code, env_params = self._args
-        spatial_plant_step(self.t, self.period, self.y, tau, self.is_remote, terms_of.tf, terms_of.ti,
-                           *terms_of.buffers, terms_of.work, rows, ops, env_code, env_params, self._robot, self._F,
-                           *self._bufs)
 
 
 def _energy_slot(index: int, doc: str) -> property:
@@ -423,57 +174,35 @@ class Side:
         q, qd = self.driver.read()
         self.y = np.concatenate([q, qd])
         z = self.task_dim = sc.task_dim
-        # the RemoteScratch of a kernel index sized for this robot (it has every field either side needs)
-        self._work = np.zeros(scratch_size(1, n, z))
-        self._robot = scratch_views(self._work, kernel_index(1, n, z))[1]
         ops = operator_encodings(sc)
-        if self.is_remote:
-            args = (plan.rgeom, plan.rgrav, plan.rB, plan.rsigma)
-        else:
-            args = (plan.lgeom, plan.lgrav, plan.lB, plan.lsigma)
-        self._args = (*args, plan.phi, plan.shaping_code, plan.b, plan.sub_code, plan.Q, plan.cvec, plan.sub_gain,
-                      ops, plan.env_code, plan.env_params)
-        self._operator = ops[:z]
-        self._phi, self._sigma = plan.phi, args[3]
-        self.F = np.zeros(z)
-        self._zero = np.zeros(n)
-        self._dy = np.zeros(2 * n)
+        # the compiled core's law; its buffers seen as arrays, its gains set in place
+        self._law = side_law(plan, which, ops[:z], _tree(spec))
+        self._robot = SimpleNamespace(**{f: getattr(self._law, f) for f in CORE_OUTPUTS})
+        self.F = self._law.F
+        self._phi, self._sigma = self._law.phi, self._law.sigma
+        self._operator = tuple(self._law.operator_encoding(j) for j in range(z))
         self._peer = np.zeros(z)
-        self._urdf: tuple | None = None
-        self._law = None
-        if spec.model == "urdf":  # the tree terms, buffers of this side's own; the manipulability scratch
-            self._urdf = (TreeTerms(spec.chain().kinematic_tree()), np.asarray(plan.task_rows, dtype=np.int64),
-                          np.zeros(spatial_manipulability_work_size(n, z)))
-        else:  # a planar robot: the compiled core's law; its buffers seen as arrays, its gains set in place
-            self._law = planar_law(plan, which, ops[:z])
-            self._robot = SimpleNamespace(**{f: getattr(self._law, f) for f in CORE_OUTPUTS})
-            self.F = self._law.F
-            self._phi, self._sigma = self._law.phi, self._law.sigma
-            self._operator = tuple(self._law.operator_encoding(j) for j in range(z))
-        if isinstance(self.driver, SimulatedRobot):
-            # load the compiled plant now, not in the first tick of a real-time loop
-            y0, t0 = self.driver.y.copy(), self.driver.t
-            self.driver.write(np.zeros(n))
-            self.driver.y[:], self.driver.t = y0, t0
         # the passivity observer of the time-domain passivity approach, kept for every law (its
-        # energies are sent in every packet); the controller acts only for controller.kind = "tdpa".
-        # Each side starts with half the coupling's spring energy as input, as offline.
+        # energies are sent in every packet); the controller acts only for controller.kind = "tdpa",
+        # with the scenario's energy margin. Each side starts with half the coupling's spring energy
+        # as input, as offline.
         from bilateral.sim.plan import initial_coupling_energy
 
         self.passivity_control = sc.controller.kind == "tdpa"
+        self.energy_margin = float(sc.controller.energy_margin) if self.passivity_control else 0.0
         start = 0.5 * initial_coupling_energy(sc)
-        # a planar side on its simulated robot ticks in one compiled call (law, observer, plant, law)
+        # on its simulated robot a side ticks in one compiled call (law, observer, plant, law)
         self._tick = None
         self._sim: SimulatedRobot | None = None
-        if self._law is not None and isinstance(self.driver, SimulatedRobot) and self.driver._core is not None:
+        if isinstance(self.driver, SimulatedRobot):
             self._sim = self.driver
-            self._tick = PlanarTick(law=self._law, plant=self.driver._core, h=self.h, tdpa=self.passivity_control,
-                                    start_energy=start)
+            self._tick = SideTick(law=self._law, plant=self.driver._core, h=self.h, tdpa=self.passivity_control,
+                                  energy_margin=self.energy_margin, start_energy=start)
             self._energy = self._tick.energy  # a view of the core's observer
-        else:
-            # energy_in, energy_out, peer_energy_in, observed_energy [J], the damper of the last tick [N s/m]
-            self._energy = np.array([start, 0.0, start, start, 0.0])
-        self._B = args[2]
+        else:  # another driver: the core's observer, stepped between the law and the driver's write
+            self._observer = PassivityObserver(tdpa=self.passivity_control, energy_margin=self.energy_margin,
+                                               start_energy=start)
+            self._energy = self._observer.energy  # a view of it
         self.outputs()  # the outputs at t = 0, uncoupled
 
     energy_in = _energy_slot(0, "This side's input energy into the coupling [J] (sent in every packet).")
@@ -518,42 +247,19 @@ class Side:
         coupled = peer_X is not None
         if coupled:
             self._peer[:] = peer_X
-        if self._law is not None:
-            self._law.outputs(self.t, self.y, self._peer if coupled else None)
-            return
-        assert self._urdf is not None  # a URDF robot (a planar one's law is the core's)
-        terms_of, rows, mwork = self._urdf
-        _, _, B, sigma, phi, shaping_code, b, sub_code, Q, cvec, sub_gain, ops, env_code, env_params = self._args
-        spatial_side_outputs(self.t, self.y, self._dy, self.is_remote, self._peer, coupled, terms_of.tf, terms_of.ti,
-                             *terms_of.buffers, terms_of.work, rows, B, sigma, phi, shaping_code, b, sub_code, Q, cvec,
-                             sub_gain, ops, env_code, env_params, self._robot, self.F, self._zero, mwork)
+        self._law.outputs(self.t, self.y, self._peer if coupled else None)
 
     def passivity_step(self, peer_energy_in: float | None) -> None:
         """The sampled time-domain passivity approach for this tick (Ryu, Artigas & Preusche 2010,
-        eqs. 10-12), after :meth:`outputs`: the port power ``p = Xdot . coordination`` [W] is split
-        into input and output energies; the observer ``W = E_in,peer - E_out - max(-p, 0) h`` [J]
-        uses the newest input energy the peer sent (None: none received yet, its initial one);
-        with :attr:`passivity_control` and ``W < 0`` the damper ``alpha = -W / (h |Xdot|^2)``
-        [N s/m] is added to the coupling (``tau -= alpha J^T Xdot``, saturated again), which makes
-        ``W = 0``. The observer runs for every law (nothing acts unless ``tdpa``)."""
-        r = self._robot
-        h = self.h
-        if peer_energy_in is not None:
-            self.peer_energy_in = float(peer_energy_in)
-        p = float(r.Xdot @ r.coordination)
-        out = max(-p, 0.0) * h
-        W = self.peer_energy_in - self.energy_out - out
-        v2 = float(r.Xdot @ r.Xdot)
-        self.damper = 0.0
-        if self.passivity_control and W < 0.0 and v2 > 0.0:
-            self.damper = -W / (h * v2)
-            r.coordination[:] += self.damper * r.Xdot  # the scratch is a named tuple of views: write into them
-            r.tau_cmd[:] -= self.damper * (r.J.T @ r.Xdot)
-            np.clip(r.tau_cmd, -self._B, self._B, out=r.tau)  # eq. (2)
-            out += W
-        self.energy_out += out
-        self.energy_in += max(p, 0.0) * h
-        self.observed_energy = self.peer_energy_in - self.energy_out
+        eqs. 10-12), after :meth:`outputs`, on the core (``src/core/law/passivity.hpp``): the port
+        power ``p = Xdot . coordination`` [W] split into input and output energies, the observer
+        ``W = E_in,peer - E_out`` [J] with the newest input energy the peer sent (None: none
+        received yet, its initial one) and, with :attr:`passivity_control`, the offline law's
+        damper at the gate of the energy margin, raised so that a tick never lets out more than
+        ``max(W, 0)``. The observer runs for every law (nothing acts unless ``tdpa``)."""
+        if self._tick is not None:
+            raise RuntimeError("a side on its simulated robot runs the observer inside its tick (Side.step)")
+        self._observer.step(self.h, self._law, math.nan if peer_energy_in is None else float(peer_energy_in))
 
     def step(self, peer_X=None, peer_energy_in: float | None = None) -> None:
         """One tick: the law at the current state against ``peer_X`` [m] (None: uncoupled, the

@@ -60,7 +60,7 @@ def _collect_new_objects_only() -> Iterator[None]:
     (:func:`gc.freeze`; :func:`gc.unfreeze` on exit).
 
     Figures are cyclic garbage, collected by the collector; its full collections would
-    otherwise also walk every object of the process (the simulator, numba, Pinocchio:
+    otherwise also walk every object of the process (the simulator, Pinocchio:
     ~160 000 objects after a run), which took about 10 % of :func:`write_figures`.  Nothing
     is changed when objects are already frozen (by the caller).
     """

@@ -1,9 +1,9 @@
-"""A disk cache of proven model bounds, beside the compile cache.
+"""A disk cache of proven model bounds.
 
 A proof over a joint-limit box costs seconds for a 7-joint arm (:mod:`bilateral.robots.proven_bounds`)
 and is a deterministic function of the robot's constants, the box, the tolerance and the code that
 proves it. So its result is stored as JSON numbers under ``<cache>/proven-bounds/<key>.json``, where
-``<cache>`` is the parent of the compile cache folder (:func:`bilateral.jit.cache_location`) and
+``<cache>`` is the package's cache folder (:func:`bilateral.cache.cache_location`) and
 ``key`` a SHA-256 of the kinematic tree's constants, the tolerance and the sources of the three
 modules that compute it: any change to any of them is a different key. A file that does not parse
 or does not have the expected shape is ignored (and recomputed); nothing in it is executed. With
@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bilateral.cache import cache_location
 from bilateral.robots.kinematic_tree import KinematicTree
 from bilateral.robots.proven_bounds import BoundPair, ProvenBounds
 
@@ -47,10 +48,8 @@ def cache_key(tree: KinematicTree, **arguments) -> str:
 
 
 def _folder() -> Path | None:
-    from bilateral.jit import cache_location
-
     path = cache_location().path
-    return None if path is None else path.parent / "proven-bounds"
+    return None if path is None else path / "proven-bounds"
 
 
 def _pair(d) -> BoundPair:

@@ -418,8 +418,8 @@ class UrdfChain:
         next call with that ``data``): ``(M_upper, C, G, X3, J6, Jdot6)`` -- the upper triangle
         of ``M`` [kg m^2] (``crba``), the Coriolis matrix [kg m^2/s], gravity torques [N m], the
         end-effector position in the world [m] and the 6 x n frame Jacobian and its time
-        variation (linear rows 0-2, angular rows 3-5, world aligned). The per-step path of
-        :mod:`bilateral.sim.spatial`, which gives each robot its own ``data``
+        variation (linear rows 0-2, angular rows 3-5, world aligned), from Pinocchio: the
+        test oracle of the core's own tree dynamics; each computation gets its own ``data``
         (:meth:`create_data`)."""
         import pinocchio as pin
 

@@ -2,8 +2,8 @@
 its time [s], so that a run that cannot fit stops with an error naming the fields to change
 instead of a ``MemoryError`` traceback (or an hour-long run with no warning).
 
-The estimate counts the arrays that grow with the scenario (the kernel's and the URDF path's
-allocations, :mod:`bilateral.sim.run`, :mod:`bilateral.sim.spatial`):
+The estimate counts the arrays that grow with the scenario (the delay line and the rows the
+drivers of :mod:`bilateral.sim.run` allocate for the core):
 
 * the workspace sampling of :func:`bilateral.sim.plan.fastest_modes`: ``samples`` mass matrices,
   their inverses and the scaled symmetric matrices, ``3 samples n^2`` floats per robot;

@@ -1,19 +1,18 @@
-"""A scenario's planar sides as the compiled core's structures (:mod:`bilateral._core`, built
-from ``src/core`` when the package is installed): one :class:`~bilateral._core.SideModel` per
-robot from the plan's arrays, the law's gains beside it, and the offline closed loop of both
-(:func:`planar_closed_loop`). The live sides and the offline planar RK4 loop run on the core;
-the adaptive method and URDF robots still run on the numba kernels, behind the differential
-tests of ``tests/test_core_side.py`` and ``tests/test_core_closed_loop.py``."""
+"""A scenario's sides as the compiled core's structures (:mod:`bilateral._core`, built from
+``src/core`` when the package is installed): one :class:`~bilateral._core.SideModel` per robot
+(a planar chain from the plan's arrays, or a URDF robot's kinematic tree) with the law's gains
+beside it, and the offline closed loop of both (:func:`closed_loop`). Every per-step
+computation runs there: the offline integrators, the live sides and the console."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from bilateral._core import ClosedLoop, PlanarLaw, SideModel
+from bilateral._core import ClosedLoop, SideLaw, SideModel
 from bilateral.robots.tree_dynamics import pack_tree
 from bilateral.sim.layout import kernel_index
 
-__all__ = ["closed_loop", "planar_law", "side_model"]
+__all__ = ["closed_loop", "side_law", "side_model"]
 
 
 def _array(a) -> np.ndarray:
@@ -41,10 +40,11 @@ def side_model(plan, which: str, operator_encodings, tree=None) -> SideModel:
                            operator_force=[_array(e) for e in operator_encodings])
 
 
-def planar_law(plan, which: str, operator_encodings) -> PlanarLaw:
-    """The core's law (eq. 7) of side ``which`` with the plan's gains."""
+def side_law(plan, which: str, operator_encodings, tree=None) -> SideLaw:
+    """The core's law (eq. 7) of side ``which`` with the plan's gains (``tree``: the robot's
+    kinematic tree for a URDF robot, as :func:`side_model`)."""
     sigma = plan.rsigma if which == "remote" else plan.lsigma
-    return PlanarLaw(model=side_model(plan, which, operator_encodings), phi=_array(plan.phi),
+    return SideLaw(model=side_model(plan, which, operator_encodings, tree), phi=_array(plan.phi),
                            sigma=_array(sigma), shaping=int(plan.shaping_code), b=float(plan.b))
 
 

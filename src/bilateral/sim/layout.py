@@ -1,4 +1,4 @@
-"""The layouts of the kernel's flat arrays, each written once as a table of named slots.
+"""The layouts of the compiled core's flat arrays, each written once as a table of named slots.
 
 A :class:`Layout` lays its slots end to end in one flat float buffer; a slot's shape is
 written in the symbols :data:`N` (local joints), :data:`M` (remote joints) and :data:`Z`
@@ -12,75 +12,44 @@ written in the symbols :data:`N` (local joints), :data:`M` (remote joints) and :
 - :data:`AUX`, the outputs of one right-hand side: :data:`RECORDED_OUTPUTS`, then V1 and V3
   (eqs. 15, 17);
 - :data:`ROW`, one recorded row; its slots name their columns, so
-  :func:`bilateral.sim.trajectory.trajectory_columns` reads them from here;
-- :data:`LOCAL_SCRATCH`, :data:`REMOTE_SCRATCH`, :data:`SHARED_SCRATCH`, the scratch of
-  :func:`bilateral.sim.kernel.coupled_rhs`, in that order in one buffer of
-  :func:`scratch_size` floats, viewed by :func:`scratch_views` as three named tuples.
+  :func:`bilateral.sim.trajectory.trajectory_columns` reads them from here.
 
-Python code uses :meth:`Layout.offset`, :meth:`Layout.slice` and :meth:`Layout.size`.
-Compiled code never evaluates the tables: :func:`kernel_index` evaluates them once per run, in
-Python, for the run's ``(n, m, z)``, into a :class:`KernelIndex` of small integer arrays that
-the kernel receives, and the kernel names a slot by its member of the layout's ``IntEnum``
-(numba folds the member to its integer): ``at.state[StateSlot.remote_q]`` is the first index
-of ``q_r`` in ``y``, ``at.aux[AuxSlot.penetration]`` the penetration's place in ``aux``.
-
-Why not polynomials in ``n, m, z`` evaluated inside the compiled code (an earlier version of
-this module): the kernel inlines its callees at numba's IR level (``inline="always"``, see
-:mod:`bilateral.sim.kernel`), and numba's inliner copies a callee's IR once per block with
-all of its variables, a cost that grows as blocks times variables. Each inlined offset
-polynomial added some fifty variables to :func:`bilateral.sim.kernel.coupled_rhs`; together
-they nearly doubled its variables and more than doubled the cold compile (74 s to 164 s). An
-element of an integer array costs the compiler a few variables and the warm kernel nothing
-measurable (the offsets are loaded once per right-hand side, outside its loops).
+Python code uses :meth:`Layout.offset`, :meth:`Layout.slice` and :meth:`Layout.size`. The
+compiled core (``src/core/closed_loop.hpp``) never evaluates the tables: :func:`kernel_index`
+evaluates them once per run, in Python, for the run's ``(n, m, z)``, into a
+:class:`KernelIndex` of small integer arrays that the core receives and reads by slot name (its
+enums follow the tables' order, which a test checks): one definition of every layout.
 """
 
 from __future__ import annotations
 
 import functools
-from collections import namedtuple
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple, cast
 
 import numpy as np
 
-from bilateral.expression import MAX_STACK
-from bilateral.jit import njit
-
 __all__ = [
     "AUX",
     "HISTORY",
     "INDEX_LAYOUTS",
-    "LOCAL_SCRATCH",
     "ONE",
     "RECORDED_OUTPUTS",
-    "REMOTE_SCRATCH",
     "ROW",
-    "SCRATCH_LAYOUTS",
-    "SHARED_SCRATCH",
     "STATE",
     "AuxSlot",
     "Extent",
     "HistorySlot",
     "KernelIndex",
     "Layout",
-    "LocalScratch",
     "M",
     "N",
-    "RemoteScratch",
-    "RemoteSlot",
-    "RobotSlot",
     "RowSlot",
-    "SharedScratch",
-    "SharedSlot",
     "Slot",
     "StateSlot",
     "Z",
-    "flat_kernel_index",
     "kernel_index",
-    "kernel_index_view",
-    "scratch_size",
-    "scratch_views",
 ]
 
 # The monomials an offset is a polynomial in (a slot's size is a product of two extents).
@@ -214,7 +183,7 @@ def _evaluate_python(c: np.ndarray, n: int, m: int, z: int) -> int:
     return total
 
 
-# ---- the integrated state y (module docstring of bilateral.sim.kernel) ----------------------
+# ---- the integrated state y (src/core/closed_loop.hpp) ----------------------------------------
 STATE = Layout("state", (
     Slot("local_q", (N,)),      # joint angles [rad], eq. (1)
     Slot("local_qd", (N,)),     # joint rates [rad/s]
@@ -288,218 +257,35 @@ ROW = Layout("row", (
 RowSlot = ROW.slot_enum("RowSlot")
 
 
-# ---- the scratch of one right-hand side ------------------------------------------------------
-def _robot_scratch(dof: Extent) -> tuple[Slot, ...]:
-    """What each robot needs, for a robot of ``dof`` joints."""
-    return (
-        Slot("M", (dof, dof)),         # inertia, eq. (1)
-        Slot("C", (dof, dof)),         # Coriolis
-        Slot("G", (dof,)),             # gravity torques
-        Slot("X", (Z,)),               # end-effector position, eq. (3)
-        Slot("J", (Z, dof)),           # task Jacobian
-        Slot("Jdot", (Z, dof)),
-        Slot("terms_work", (7 * dof,)),  # scratch of bilateral.robots.planar.planar_terms
-        Slot("Xdot", (Z,)),            # J qd
-        Slot("tau_cmd", (dof,)),       # commanded torque, eq. (7)
-        Slot("tau", (dof,)),           # applied torque S(tau_cmd), eq. (2)
-        Slot("dynamics_rhs", (dof,)),  # S(tau) + J^T F - C qd - G, eq. (1)
-        Slot("cholesky", (dof, dof)),  # Cholesky factor of M
-        Slot("e", (Z,)),               # position error, eq. (4)
-        Slot("coordination", (Z,)),    # Phi P(e), eq. (7)
-        Slot("qdd", (dof,)),           # joint accelerations
-        Slot("q", (dof,)),             # joint angles, from y
-        Slot("qd", (dof,)),            # joint rates, from y
-    )
-
-
-ROBOT_SLOTS = _robot_scratch(N)
-SUBTASK_SLOTS = (  # the remote side's sub-task and null-space terms, eqs. (5), (45)
-    Slot("grad", (M,)),                # gradient of the sub-task cost f(q)
-    Slot("hess", (M, M)),              # its Hessian
-    Slot("psi", (M,)),                 # Psi = -grad f
-    Slot("psid", (M,)),                # its time derivative
-    Slot("gram", (Z, Z)),              # J J^T
-    Slot("gram_inverse", (Z, Z)),
-    Slot("zeta", (M,)),                # null-space velocity
-    Slot("zetad", (M,)),
-    Slot("ste", (M,)),                 # sub-task tracking error
-    Slot("cost_work", (4 * M + 4,)),   # scratch of bilateral.subtask.cost_gradient_hessian_into
-    Slot("null_space_work", (5 * Z + 2 * M,)),  # scratch of bilateral.subtask.null_space_velocity
-)
-LOCAL_SCRATCH = Layout("local scratch", ROBOT_SLOTS)
-REMOTE_SCRATCH = Layout("remote scratch", _robot_scratch(M) + SUBTASK_SLOTS)
-SHARED_SCRATCH = Layout("shared scratch", (
-    Slot("delayed_position", (Z,)),  # X_r(t - d_r), then X_l(t - d_l), eq. (4)
-    Slot("F_op", (Z,)),              # operator force [N]
-    Slot("F_env", (Z,)),             # environment force [N]
-    Slot("zero_zeta", (N,)),         # the local side's zeta and zetadot: no sub-task, stays 0
-    Slot("controller_rates", (3 * Z + 5 * ONE,)),  # d/dt of [wave_target, wave_sent, port_energy]
-    Slot("delayed_joints", (N + M,)),  # q_r(t - d_r) (M), then q_l(t - d_l) (N), joint-space P+d
-    Slot("stack", (MAX_STACK * ONE,)),  # evaluation stack of the delay expressions
-))
-SCRATCH_LAYOUTS = (LOCAL_SCRATCH, REMOTE_SCRATCH, SHARED_SCRATCH)  # in buffer order
-RobotSlot = Layout("robot scratch", ROBOT_SLOTS).slot_enum("RobotSlot")  # the first slots of both robots
-RemoteSlot = REMOTE_SCRATCH.slot_enum("RemoteSlot")
-SharedSlot = SHARED_SCRATCH.slot_enum("SharedSlot")
-# named tuples, which numba compiles (its fields are the table's names, hence not literals for mypy)
-LocalScratch = namedtuple("LocalScratch", LOCAL_SCRATCH.names)  # type: ignore[misc]
-RemoteScratch = namedtuple("RemoteScratch", REMOTE_SCRATCH.names)  # type: ignore[misc]
-SharedScratch = namedtuple("SharedScratch", SHARED_SCRATCH.names)  # type: ignore[misc]
-
-
-
 # ---- the tables evaluated once per run, for compiled code -------------------------------------
 class KernelIndex(NamedTuple):
     """Where every slot of the tables lies for one run's ``(n, m, z)``: small integer arrays
-    made once per run by :func:`kernel_index` (in Python, from the tables) and passed into the
-    compiled code, which reads them by slot, e.g. ``at.state[StateSlot.remote_q]``.
+    made once per run by :func:`kernel_index` (in Python, from the tables) and passed to the
+    compiled core, which reads them by slot.
 
     Attributes
     ----------
     state, history, aux, row : (slots + 1,) int64 arrays
         The first index of each slot of :data:`STATE`, :data:`HISTORY`, :data:`AUX` and
         :data:`ROW` in table order, then the length of the buffer.
-    local, remote, shared : (slots + 1, 3) int64 arrays
-        For each slot of :data:`LOCAL_SCRATCH`, :data:`REMOTE_SCRATCH` and
-        :data:`SHARED_SCRATCH`: its first float in the one scratch buffer of
-        :func:`scratch_views` (the three layouts end to end), its rows and its columns (1 for
-        a vector); the last row is ``[end of the layout, 0, 0]``.
     """
 
     state: np.ndarray
     history: np.ndarray
     aux: np.ndarray
     row: np.ndarray
-    local: np.ndarray
-    remote: np.ndarray
-    shared: np.ndarray
 
 
-INDEX_LAYOUTS = (STATE, HISTORY, AUX, ROW)  # the offset fields of KernelIndex, in its order
-# lengths of the fields of KernelIndex, for kernel_index_view (numba folds module-level ints)
-_N_STATE, _N_HISTORY, _N_AUX, _N_ROW = (len(lay.slots) + 1 for lay in INDEX_LAYOUTS)
-_N_LOCAL, _N_REMOTE, _N_SHARED = (len(lay.slots) + 1 for lay in SCRATCH_LAYOUTS)
-
-
-def scratch_size(n: int, m: int, z: int) -> int:
-    """Floats of the flat scratch buffer of :func:`scratch_views`."""
-    return sum(lay.size(n, m, z) for lay in SCRATCH_LAYOUTS)
+INDEX_LAYOUTS = (STATE, HISTORY, AUX, ROW)  # the fields of KernelIndex, in its order
 
 
 def kernel_index(n: int, m: int, z: int) -> KernelIndex:
     """The tables evaluated for ``n`` local joints, ``m`` remote joints and task dimension ``z``
-    (a copy of each table: the caller may keep or change them; evaluating the layouts once per
-    shape saves ~0.5 ms per run, a twentieth of a sweep point)."""
+    (a copy of each table: the caller may keep or change them)."""
     return KernelIndex(*(a.copy() for a in _evaluated_kernel_index(n, m, z)))
 
 
 @functools.lru_cache(maxsize=64)
 def _evaluated_kernel_index(n: int, m: int, z: int) -> KernelIndex:
-    offsets = [np.array([lay.offset(k, n, m, z) for k in range(len(lay.slots))] + [lay.size(n, m, z)],
-                        dtype=np.int64) for lay in INDEX_LAYOUTS]
-    placements = []
-    base = 0
-    for lay in SCRATCH_LAYOUTS:
-        rows = []
-        for k, slot in enumerate(lay.slots):
-            shape = lay.shape(k, n, m, z)
-            rows.append((base + lay.offset(k, n, m, z), shape[0], shape[1] if len(slot.shape) == 2 else 1))
-        base += lay.size(n, m, z)
-        rows.append((base, 0, 0))
-        placements.append(np.array(rows, dtype=np.int64))
-    return KernelIndex(*offsets, *placements)
-
-
-def flat_kernel_index(n: int, m: int, z: int) -> np.ndarray:
-    """The fields of :func:`kernel_index` raveled end to end into one int64 array, for code that
-    passes one array per call (:func:`kernel_index_view` reads it back)."""
-    return np.concatenate([np.ravel(a) for a in kernel_index(n, m, z)]).astype(np.int64)
-
-
-@njit(cache=True, inline="always")
-def kernel_index_view(flat):
-    """The :class:`KernelIndex` of :func:`flat_kernel_index` (views of ``flat``, no copy)."""
-    a = 0
-    state = flat[a:a + _N_STATE]
-    a += _N_STATE
-    history = flat[a:a + _N_HISTORY]
-    a += _N_HISTORY
-    aux = flat[a:a + _N_AUX]
-    a += _N_AUX
-    row = flat[a:a + _N_ROW]
-    a += _N_ROW
-    local = flat[a:a + 3 * _N_LOCAL].reshape((_N_LOCAL, 3))
-    a += 3 * _N_LOCAL
-    remote = flat[a:a + 3 * _N_REMOTE].reshape((_N_REMOTE, 3))
-    a += 3 * _N_REMOTE
-    shared = flat[a:a + 3 * _N_SHARED].reshape((_N_SHARED, 3))
-    return KernelIndex(state, history, aux, row, local, remote, shared)
-
-
-@njit(cache=True, inline="always")
-def _vector(work, place, slot):
-    first = place[slot, 0]
-    return work[first:first + place[slot, 1]]
-
-
-@njit(cache=True, inline="always")
-def _matrix(work, place, slot):
-    first = place[slot, 0]
-    rows = place[slot, 1]
-    cols = place[slot, 2]
-    return work[first:first + rows * cols].reshape((rows, cols))
-
-
-@njit(cache=True, inline="always")
-def _robot_views(work, place):
-    """The :data:`RobotSlot` views of one robot's scratch (``place``: its rows of
-    :class:`KernelIndex`), in table order."""
-    return (_matrix(work, place, RobotSlot.M),
-            _matrix(work, place, RobotSlot.C),
-            _vector(work, place, RobotSlot.G),
-            _vector(work, place, RobotSlot.X),
-            _matrix(work, place, RobotSlot.J),
-            _matrix(work, place, RobotSlot.Jdot),
-            _vector(work, place, RobotSlot.terms_work),
-            _vector(work, place, RobotSlot.Xdot),
-            _vector(work, place, RobotSlot.tau_cmd),
-            _vector(work, place, RobotSlot.tau),
-            _vector(work, place, RobotSlot.dynamics_rhs),
-            _matrix(work, place, RobotSlot.cholesky),
-            _vector(work, place, RobotSlot.e),
-            _vector(work, place, RobotSlot.coordination),
-            _vector(work, place, RobotSlot.qdd),
-            _vector(work, place, RobotSlot.q),
-            _vector(work, place, RobotSlot.qd))
-
-
-@njit(cache=True, inline="always")
-def scratch_views(work, at):
-    """The scratch of :func:`bilateral.sim.kernel.coupled_rhs` as views of one flat buffer of
-    at least :func:`scratch_size` floats, placed by the :class:`KernelIndex` ``at``:
-    ``(local, remote, shared)``, a :class:`LocalScratch`, :class:`RemoteScratch` and
-    :class:`SharedScratch` whose fields are the slots of :data:`LOCAL_SCRATCH`,
-    :data:`REMOTE_SCRATCH` and :data:`SHARED_SCRATCH`."""
-    local = LocalScratch(*_robot_views(work, at.local))
-    ro = at.remote
-    remote = RemoteScratch(*_robot_views(work, ro),
-                           _vector(work, ro, RemoteSlot.grad),
-                           _matrix(work, ro, RemoteSlot.hess),
-                           _vector(work, ro, RemoteSlot.psi),
-                           _vector(work, ro, RemoteSlot.psid),
-                           _matrix(work, ro, RemoteSlot.gram),
-                           _matrix(work, ro, RemoteSlot.gram_inverse),
-                           _vector(work, ro, RemoteSlot.zeta),
-                           _vector(work, ro, RemoteSlot.zetad),
-                           _vector(work, ro, RemoteSlot.ste),
-                           _vector(work, ro, RemoteSlot.cost_work),
-                           _vector(work, ro, RemoteSlot.null_space_work))
-    so = at.shared
-    shared = SharedScratch(_vector(work, so, SharedSlot.delayed_position),
-                           _vector(work, so, SharedSlot.F_op),
-                           _vector(work, so, SharedSlot.F_env),
-                           _vector(work, so, SharedSlot.zero_zeta),
-                           _vector(work, so, SharedSlot.controller_rates),
-                           _vector(work, so, SharedSlot.delayed_joints),
-                           _vector(work, so, SharedSlot.stack))
-    return local, remote, shared
+    return KernelIndex(*(np.array([lay.offset(k, n, m, z) for k in range(len(lay.slots))] + [lay.size(n, m, z)],
+                                  dtype=np.int64) for lay in INDEX_LAYOUTS))

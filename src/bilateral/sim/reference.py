@@ -1,7 +1,8 @@
 """A plain NumPy implementation of the same closed loop, for differential tests and as the
 benchmarks' baseline (slow: Python runs every step).
 
-It shares only the robot terms, the profile evaluators and the saturation with the kernel;
+It shares only the robot terms, the profile evaluators and the saturation with the compiled
+core;
 the delay line, the null-space terms (``numpy.linalg.pinv`` and an independent derivation of
 ``zetadot``), the control law (:func:`npd_torque_numpy`) and the integrator are written
 again here.
@@ -17,10 +18,27 @@ from bilateral.controllers.npd import npd_torque_numpy
 from bilateral.forces import force_value, wall_force
 from bilateral.robots.urdf import robot_terms
 from bilateral.scenario import Scenario
-from bilateral.sim.kernel import hermite_root
 from bilateral.sim.plan import Plan, compile_plan
 
-__all__ = ["ReferenceLoop"]
+__all__ = ["ReferenceLoop", "hermite_root"]
+
+
+def hermite_root(p0: float, m0: float, p1: float, m1: float) -> float:
+    """Root in (0, 1) of the cubic Hermite ``p(theta)`` with values ``p0, p1`` (of opposite
+    signs) and scaled slopes ``m0, m1``, by bisection to 1e-14 (the contact event of a step)."""
+    lo, hi, flo = 0.0, 1.0, p0
+    for _ in range(60):
+        th = 0.5 * (lo + hi)
+        om = 1.0 - th
+        f = ((1.0 + 2.0 * th) * om * om * p0 + th * om * om * m0 + th * th * (3.0 - 2.0 * th) * p1
+             + th * th * (th - 1.0) * m1)
+        if (f > 0.0) == (flo > 0.0):
+            lo, flo = th, f
+        else:
+            hi = th
+        if hi - lo < 1e-14:
+            break
+    return 0.5 * (lo + hi)
 
 
 class ReferenceLoop:

@@ -13,7 +13,7 @@ import numpy as np
 
 from bilateral.scenario import Scenario, ScenarioError, UrdfRobotSpec
 from bilateral.sim import budget
-from bilateral.sim import kernel as K
+from bilateral.sim import status as K
 from bilateral.sim.core_structures import closed_loop
 from bilateral.sim.layout import HISTORY
 from bilateral.sim.plan import Plan, check_controller_and_method, compile_plan, default_step, fastest_modes
@@ -295,8 +295,8 @@ def simulate(sc: Scenario, *, progress: bool | None = None, plan: Plan | None = 
     :class:`bilateral.sim.budget.ResourceError` when the run would need more than
     ``max_memory`` bytes, default half the machine's memory); divergence is a status.
 
-    Planar chains run in the compiled kernel; URDF robots through Pinocchio
-    (:mod:`bilateral.sim.spatial`)."""
+    Planar chains and URDF robots (their kinematic trees) run on the compiled core
+    (:func:`bilateral.sim.core_structures.closed_loop`)."""
     _check_runnable(sc)
     adaptive = sc.solver.method == "auto"
     if plan is None and adaptive:

@@ -25,7 +25,6 @@ def trajectory_columns(n: int, m: int, axes: tuple[str, ...] = ("x", "y")) -> tu
 
 @functools.lru_cache(maxsize=256)
 def _trajectory_columns(n: int, m: int, axes: tuple[str, ...]) -> tuple[str, ...]:
-    # imported here: the layout module is compiled (numba), and reading a Trajectory needs none of it
     from bilateral.sim.layout import ROW
 
     z = len(axes)

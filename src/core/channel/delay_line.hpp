@@ -17,6 +17,10 @@ struct DelayLine {
   double* val;            // (capacity, columns) row-major
   double* der;            // (capacity, columns) row-major
   std::size_t columns;
+  // the intervals found last (a delayed time moves little between calls, and a right-hand side
+  // reads at a few times: t - d_l, t - d_r, t - their bounds): checked before any search
+  mutable std::size_t recent[4] = {0, 0, 0, 0};
+  mutable std::size_t next_recent = 0;
 
   double& value_at(std::size_t k, std::size_t c) { return val[k * columns + c]; }
   double& rate_at(std::size_t k, std::size_t c) { return der[k * columns + c]; }
@@ -27,10 +31,21 @@ struct DelayLine {
   /// t_nstep), for t_grid[0] < s and nstep >= 1.
   std::size_t interval(std::size_t nstep, double s) const {
     if (s >= t_grid[nstep]) return nstep - 1;
+    for (std::size_t r : recent)
+      if (r + 1 <= nstep && t_grid[r] <= s && s < t_grid[r + 1]) return r;
+    const std::size_t u = search(nstep, s);
+    recent[next_recent] = u;
+    next_recent = (next_recent + 1) % 4;
+    return u;
+  }
+
+  /// The interval of `interval` without the recent ones: a guess, then bisection.
+  std::size_t search(std::size_t nstep, double s) const {
     // a guess from the first step (exact on a uniform grid), then bisection (adaptive steps)
     const double h0 = t_grid[1] - t_grid[0];
     // clamped in floating point first: a cast of a double beyond the integers is undefined
-    const double guess = std::min((s - t_grid[0]) / h0, static_cast<double>(nstep));
+    double guess = std::min((s - t_grid[0]) / h0, static_cast<double>(nstep));
+    if (!(guess >= 0.0)) guess = 0.0;  // also NaN
     long k = static_cast<long>(guess);
     k = std::min<long>(k, static_cast<long>(nstep) - 1);
     k = std::max<long>(k, 0);
