@@ -41,7 +41,8 @@ sanitize: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/pip install --quiet -e '.[test,bench]'
 	$(BIN)/python benchmarks/bench_scenarios.py
-	$(BIN)/python benchmarks/bench_urdf.py
+	$(BIN)/python benchmarks/bench_cold_start.py
+	$(BIN)/python benchmarks/bench_side.py
 	$(BIN)/python benchmarks/work_precision.py
 	$(BIN)/python benchmarks/bench_live.py
 

@@ -57,12 +57,12 @@ class RunResult:
         Right-hand-side evaluations (RK4: 4 per step, plus one per recorded row at the end;
         adaptive: 4 per attempted step, plus one per output row inside a step).
     wall_seconds : float
-        Wall-clock time of the kernel [s], compile time excluded.
+        Wall-clock time of the compiled core's integration [s].
     contact_events : int
         Steps split at a wall contact onset or release.
     compile_seconds : float
-        Time spent compiling (or loading from the disk cache) the kernel in this run [s]; 0
-        when it was already loaded in the process.
+        Time spent compiling at run time [s]: always 0 (the core is built when the package is
+        installed); kept so that summaries and scripts written for the former JIT still read it.
     method : str
         ``"rk4"`` or ``"auto"`` (:mod:`bilateral.sim.rosenbrock`).
     rejected_steps : int
