@@ -1,5 +1,7 @@
 """A live node: one :class:`bilateral.live.side.Side` in a real-time loop, exchanging
-authenticated packets (:mod:`bilateral.live.packets`) with the other node over UDP.
+authenticated packets (:mod:`bilateral.live.packets`) with the other node over UDP. Planar
+chains and URDF robots alike, in the scenario's task space (x, y or x, y, z: the packets and the
+record carry every axis).
 
 Before it moves, a node checks its tick rate against the scenario's gains and robots and the
 memory its record needs (:mod:`bilateral.live.preflight`), then binds its address. Start: the
@@ -101,11 +103,15 @@ def incoming_delay(sc, which: str) -> float:
     return certified_delay(sc.forward if which == "remote" else sc.backward, sc.duration).maximum
 
 
-def node_columns(n: int) -> list[str]:
-    """The columns of a node's ``trajectory.parquet`` for a robot of ``n`` joints."""
-    return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["x", "y", "xd", "yd"]
-            + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)] + ["fx", "fy"]
-            + ["peer_x", "peer_y", "peer_seq", "peer_age", "link_up", "lateness"]
+def node_columns(n: int, axes: tuple[str, ...] = ("x", "y")) -> list[str]:
+    """The columns of a node's ``trajectory.parquet`` for a robot of ``n`` joints in the task
+    space of the world ``axes`` (``("x", "y")`` planar, ``("x", "y", "z")`` a 3-D URDF scene):
+    time [s], joints [rad, rad/s], the end effector [m, m/s], the torques [N m], the force on
+    the robot [N], the peer position each tick used [m], the link, the lateness [s] and the
+    passivity observer's energies [J]."""
+    return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + list(axes)
+            + [f"{a}d" for a in axes] + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)]
+            + [f"f{a}" for a in axes] + [f"peer_{a}" for a in axes] + ["peer_seq", "peer_age", "link_up", "lateness"]
             + ["peer_energy_in", "energy_in", "energy_out", "observed_energy", "damper"])
 
 
@@ -116,15 +122,10 @@ def run_node(sc, cfg: NodeConfig) -> dict:
     from bilateral.results import check_output_dir
 
     check_output_dir(Path(cfg.out))  # refused before the run, not after it
-    if sc.task_dim != 2:
-        from bilateral.scenario import ScenarioError
-
-        raise ScenarioError(f"task_axes = {list(sc.task_axes)}: a live node records a planar task space (x, y); "
-                            "3-D task spaces run in the console (bilateral console) and offline")
     warnings_ = check_tick_rate(sc, cfg.rate)
     ticks = round(cfg.duration * cfg.rate)
     side = Side(sc, cfg.which, cfg.rate)
-    check_record_memory(ticks, len(node_columns(side.n)), cfg.duration, cfg.rate)
+    check_record_memory(ticks, len(node_columns(side.n, sc.task_axes)), cfg.duration, cfg.rate)
     for w in warnings_:
         print(f"bilateral node: warning: {w}", file=sys.stderr, flush=True)
     # until the first packet arrives the peer holds its initial position, as offline (every
@@ -150,7 +151,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
         gc.disable()
         scheduling = request_realtime(cfg.realtime)
         try:
-            rows, columns, status, message = _loop(side, link, cfg, started.start, stop, peer_start)
+            rows, columns, status, message = _loop(side, link, cfg, started.start, stop, peer_start, sc.task_axes)
         finally:
             if was_enabled:
                 gc.enable()
@@ -189,11 +190,17 @@ def release_realtime(scheduling: tuple[str, tuple[int, os.sched_param] | None]) 
 
 
 def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dict,
-          peer_start: np.ndarray) -> tuple:
+          peer_start: np.ndarray, axes: tuple[str, ...]) -> tuple:
     h = 1.0 / cfg.rate
     ticks = round(cfg.duration * cfg.rate)
-    n = side.n
-    columns = node_columns(n)
+    n, z = side.n, len(axes)
+    columns = node_columns(n, axes)
+    # where each group of a row starts (node_columns' order)
+    c_x = 1 + 2 * n
+    c_tau_cmd = c_x + 2 * z
+    c_f = c_tau_cmd + 2 * n
+    c_peer = c_f + z
+    c_seq = c_peer + z
     rows = np.full((ticks + 1, len(columns)), np.nan)
     status, message = "finished", f"ran {cfg.duration:g} s"
     k = 0
@@ -213,24 +220,24 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
         r = side.robot
         row = rows[k]
         row[0] = side.t
-        row[1:1 + 2 * n] = side.y
-        row[1 + 2 * n:3 + 2 * n] = r.X
-        row[3 + 2 * n:5 + 2 * n] = r.Xdot
-        row[5 + 2 * n:5 + 3 * n] = r.tau_cmd
-        row[5 + 3 * n:5 + 4 * n] = r.tau
-        row[5 + 4 * n:7 + 4 * n] = side.F
+        row[1:c_x] = side.y
+        row[c_x:c_x + z] = r.X
+        row[c_x + z:c_tau_cmd] = r.Xdot
+        row[c_tau_cmd:c_tau_cmd + n] = r.tau_cmd
+        row[c_tau_cmd + n:c_f] = r.tau
+        row[c_f:c_peer] = side.F
         if peer is not None:
-            row[7 + 4 * n:9 + 4 * n] = peer  # the position the step uses (bilateral replay reads it)
+            row[c_peer:c_seq] = peer  # the position the step uses (bilateral replay reads it)
         if newest is not None and link_ok:
-            row[9 + 4 * n] = newest.seq
-            row[10 + 4 * n] = link.age
-        row[11 + 4 * n] = 1.0 if link_ok else 0.0
-        row[12 + 4 * n] = lateness
+            row[c_seq] = newest.seq
+            row[c_seq + 1] = link.age
+        row[c_seq + 2] = 1.0 if link_ok else 0.0
+        row[c_seq + 3] = lateness
         peer_energy = link.peer_energy()
         # the passivity observer (TDPA): the peer's input energy the step uses (NaN: its initial
         # one, nothing received), then this side's energies and damper after the previous tick
-        row[13 + 4 * n] = np.nan if peer_energy is None else peer_energy
-        row[14 + 4 * n:18 + 4 * n] = (side.energy_in, side.energy_out, side.observed_energy, side.damper)
+        row[c_seq + 4] = np.nan if peer_energy is None else peer_energy
+        row[c_seq + 5:c_seq + 9] = (side.energy_in, side.energy_out, side.observed_energy, side.damper)
         if not np.all(np.isfinite(side.y)):
             status, message = "diverged", f"the state stopped being finite at t = {side.t:.6g} s"
             break
@@ -262,7 +269,8 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
     ages = ages[np.isfinite(ages)]
     certified = incoming_delay(sc, cfg.which)
     summary = {
-        "side": cfg.which, "scenario": sc.name, "status": status, "message": message, "rate": cfg.rate,
+        "side": cfg.which, "scenario": sc.name, "task_axes": list(sc.task_axes), "status": status,
+        "message": message, "rate": cfg.rate,
         "ticks": int(rows.shape[0]), "t_final": float(rows[-1, 0]),
         "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
                      "max": float(late.max())},

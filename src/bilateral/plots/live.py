@@ -20,9 +20,10 @@ def draw_live_report(local: dict, remote: dict, names: dict, out: pathlib.Path) 
     out = pathlib.Path(out)
     ticks = min(local["t"].shape[0], remote["t"].shape[0])
     t = local["t"][:ticks]
+    axes = [a for a in ("x", "y", "z") if a in local and a in remote]  # a 3-D record has z
     paths = []
-    fig, panels = st.figure(2, 1, sharex=True)
-    for ax, a in zip(panels, ("x", "y"), strict=True):
+    fig, panels = st.figure(len(axes), 1, sharex=True)
+    for ax, a in zip(panels, axes, strict=True):
         ax.plot(t, local[a][:ticks], color=st.LOCAL_COLOR, label=f"local ${a}_l$")
         ax.plot(t, remote[a][:ticks], color=st.REMOTE_COLOR, ls="--", label=f"remote ${a}_r$")
         ax.set_ylabel(st.axis_label(a))
@@ -33,7 +34,7 @@ def draw_live_report(local: dict, remote: dict, names: dict, out: pathlib.Path) 
     paths.append(st.save(fig, out / "positions.png"))
 
     fig, ax = st.figure()
-    err = np.hypot(local["x"][:ticks] - remote["x"][:ticks], local["y"][:ticks] - remote["y"][:ticks])
+    err = np.sqrt(sum((local[a][:ticks] - remote[a][:ticks]) ** 2 for a in axes))
     ax.semilogy(t, np.maximum(err, 1e-9), color="0.2")
     ax.set_xlabel(st.TIME_LABEL)
     ax.set_ylabel("|X_l - X_r| [m]")

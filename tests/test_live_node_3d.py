@@ -1,0 +1,68 @@
+"""Live nodes for URDF robots in a 3-D task space (``bilateral node ... panda-wall``): the local
+(haptic arm) and remote (Panda) nodes as two processes through the network emulator on
+loopback, against the offline run of the same network as a packet channel; the record replays
+to round-off and ``bilateral report`` draws every task axis."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from bilateral.scenario import load_scenario
+from bilateral.sim.run import simulate
+
+pytest.importorskip("pinocchio")
+
+
+def _node(side, bind, peer, key, out, duration):
+    code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
+    return subprocess.Popen([sys.executable, "-c", code, "node", side, "panda-wall", "--bind", f"127.0.0.1:{bind}",
+                             "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out), "--duration",
+                             str(duration)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _table(folder):
+    t = pq.read_table(folder / "trajectory.parquet")
+    return {c: t.column(c).to_numpy() for c in t.column_names}
+
+
+def test_panda_wall_nodes_follow_their_offline_network_twin_in_3d_and_replay(link, tmp_path):
+    from bilateral.live.replay import replay_node
+
+    local_port, remote_port, relay_l, relay_r, key, _ = link  # paper-s1's delays: panda-wall's too
+    duration = 3.0
+    remote = _node("remote", remote_port, relay_r, key, tmp_path / "remote", duration)
+    local = _node("local", local_port, relay_l, key, tmp_path / "local", duration)
+    for p in (local, remote):
+        _, err = p.communicate(timeout=180)
+        assert p.returncode == 0, err
+    for side in ("local", "remote"):
+        s = json.loads((tmp_path / side / "summary.json").read_text())
+        assert s["status"] == "finished" and s["task_axes"] == ["x", "y", "z"]
+        assert s["ticks"] == 3001 and s["watchdog_trips"] == 0
+        assert s["packets"]["received"]["accepted"] > 2500
+    lt, rt = _table(tmp_path / "local"), _table(tmp_path / "remote")
+    assert {"z", "zd", "fz", "peer_z"} <= set(lt) and {"z", "peer_z"} <= set(rt)
+    net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
+    offline = simulate(load_scenario("panda-wall").with_changes({
+        "duration": duration, "channel.forward": net, "channel.backward": net}), progress=False).trajectory
+    rows = np.arange(len(offline.t)) * round(offline.t[1] / 1e-3)  # the node records every 1 ms tick
+    live = np.stack([lt[a][rows] for a in "xyz"] + [rt[a][rows] for a in "xyz"], axis=1)
+    ref = np.concatenate([offline.positions("local"), offline.positions("remote")], axis=1)
+    assert np.abs(live - ref).max() < 5e-3
+    # the record is the run: the same side, the same inputs, the same trajectory
+    for side, cols in (("local", lt), ("remote", rt)):
+        _, _, states = replay_node(tmp_path / side)
+        n = states.shape[1] // 2
+        recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
+        assert np.abs(states - recorded).max() <= 1e-9
+    code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
+    out = subprocess.run([sys.executable, "-c", code, "report", str(tmp_path / "local"), str(tmp_path / "remote"),
+                          "--out", str(tmp_path / "report")], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "report" / "positions.png").is_file()
