@@ -66,3 +66,51 @@ def test_panda_wall_nodes_follow_their_offline_network_twin_in_3d_and_replay(lin
                           "--out", str(tmp_path / "report")], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "report" / "positions.png").is_file()
+
+
+def _write_scenario(sc, path):
+    from bilateral.writers import write_scenario
+
+    write_scenario(sc, path)
+    return str(path)
+
+
+def test_the_remote_panda_on_mujoco_follows_touches_mujocos_table_and_stays_in_its_limits(link, tmp_path):
+    """The remote node on the MuJoCo driver: in free motion within 10 mm of the same pair on the
+    simulated driver, then pressed down onto the table it touches MuJoCo's table with a bounded
+    contact force, no joint limit breached; the record names the driver."""
+    pytest.importorskip("mujoco")
+    local_port, remote_port, relay_l, relay_r, key, _ = link
+    duration = 4.0
+    # panda-wall pressed down early: the push on z from 1 s, the table 2 cm below the hand
+    sc = load_scenario("panda-wall").with_changes({
+        "duration": duration, "environment.position": 0.57,
+        "operator.z": {"kind": "piecewise-linear", "points": [[1.0, 0.0], [1.5, -3.0], [4.0, -3.0]]}})
+    path = _write_scenario(sc, tmp_path / "pressed.toml")
+    runs = {}
+    for driver in ("simulated", "mujoco"):
+        out = tmp_path / driver
+        code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
+        procs = [subprocess.Popen([sys.executable, "-c", code, "node", side, path, "--bind", f"127.0.0.1:{bind}",
+                                   "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out / side),
+                                   "--duration", str(duration), *(["--driver", driver] if side == "remote" else [])],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                 for side, bind, peer in (("remote", remote_port, relay_r), ("local", local_port, relay_l))]
+        for p in procs:
+            _, err = p.communicate(timeout=180)
+            assert p.returncode == 0, err
+        runs[driver] = {side: (json.loads((out / side / "summary.json").read_text()), _table(out / side))
+                        for side in ("local", "remote")}
+    summary, mj = runs["mujoco"]["remote"]
+    assert summary["driver"]["kind"] == "mujoco" and summary["driver"]["version"]
+    assert summary["driver"]["substeps"] >= 1 and summary["driver"]["wall"] is True
+    assert runs["simulated"]["remote"][0]["driver"]["kind"] == "simulated"
+    assert summary["joint_limit_breach"] is None and summary["status"] == "finished"
+    sim = runs["simulated"]["remote"][1]
+    free = mj["t"] < 1.0  # before the push down: free motion
+    dx = np.max(np.abs(np.stack([mj[a][free] - sim[a][free] for a in "xyz"])))
+    assert dx < 10e-3
+    touching = mj["contact_force"] > 0.0
+    assert touching.any()  # MuJoCo's table was reached
+    assert np.nanmax(mj["contact_force"]) < 200.0  # pressed with ~3 N through the coupling: bounded
+    assert np.all(np.isnan(sim["contact_force"]))  # the simulated driver measures no contact

@@ -275,6 +275,11 @@ def _cmd_netem(args) -> int:
     return EXIT_OK
 
 
+#: the robot drivers of ``bilateral node --driver`` (bilateral.live.drivers.DRIVER_KINDS; a test keeps them
+#: equal, written out so that ``--help`` imports no numerical library)
+DRIVER_CHOICES = ("simulated", "mujoco")
+
+
 def _cmd_node(args) -> int:
     from bilateral.live.link import BindError, LinkError
     from bilateral.live.netem import parse_address
@@ -296,10 +301,12 @@ def _cmd_node(args) -> int:
             print(f"bilateral node: {name} {value!r}: expected a finite number > 0", file=sys.stderr)
             return EXIT_USAGE
     cfg = NodeConfig(args.side, bind, peer, key, Path(args.out), args.rate, args.duration, args.link_timeout,
-                     args.handshake_timeout, realtime=not args.no_realtime, max_age=args.max_age)
+                     args.handshake_timeout, realtime=not args.no_realtime, max_age=args.max_age, driver=args.driver)
+    from bilateral.live.drivers import DriverError
+
     try:
         summary = run_node(sc, cfg)
-    except (TickRateError, BindError) as exc:
+    except (TickRateError, BindError, DriverError) as exc:
         print(f"bilateral node: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except LinkError as exc:
@@ -757,7 +764,9 @@ def build_parser() -> argparse.ArgumentParser:
                                          "bilateral node remote paper-s1 --bind 127.0.0.1:9002 --peer 127.0.0.1:9102 "
                                          "--key link.key --out runs/live-remote"))
     nd.add_argument("side", choices=("local", "remote"), help="which robot this node runs")
-    nd.add_argument("scenario", help="the scenario (planar robots)")
+    nd.add_argument("scenario", help="the scenario (planar or URDF robots)")
+    nd.add_argument("--driver", choices=DRIVER_CHOICES, default=None,
+                    help="the robot this node drives (default: the scenario's [local|remote.driver], else simulated)")
     nd.add_argument("--bind", required=True, metavar="ADDR:PORT", help="this node's address")
     nd.add_argument("--peer", required=True, metavar="ADDR:PORT",
                     help="where to send (the other node, or the emulator's --bind-local/--bind-remote)")

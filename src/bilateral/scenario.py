@@ -57,9 +57,22 @@ MAX_FILE_BYTES = 16 * 2**20  # a scenario file is a few kB; beyond this it is no
 
 # ----------------------------------------------------------------------------- specs
 @dataclass(frozen=True)
+class DriverSpec:
+    """The robot a live node drives (``[local.driver]``, ``[remote.driver]``): ``kind`` one of
+    :data:`bilateral.live.drivers.DRIVER_KINDS`; ``substeps``: MuJoCo steps per tick."""
+
+    kind: str = "simulated"
+    substeps: int = 4
+
+    def options(self) -> dict:
+        """The keyword options of the driver kind (:func:`bilateral.live.drivers.make_driver`)."""
+        return {"substeps": self.substeps} if self.kind == "mujoco" else {}
+
+
+@dataclass(frozen=True)
 class RobotSpec:
     """One manipulator: model, geometry [m], masses [kg], gravity [m/s^2], torque limits
-    ``B_i`` [N m], initial joint angles [rad] and rates [rad/s]."""
+    ``B_i`` [N m], initial joint angles [rad] and rates [rad/s], the driver of a live node."""
 
     model: str
     link_lengths: tuple[float, ...]
@@ -68,6 +81,7 @@ class RobotSpec:
     torque_limit: tuple[float, ...]
     q0: tuple[float, ...]
     qd0: tuple[float, ...]
+    driver: DriverSpec = DriverSpec()
 
     @property
     def dof(self) -> int:
@@ -108,6 +122,7 @@ class UrdfRobotSpec:
     torque_limit: tuple[float, ...]
     q0: tuple[float, ...]
     qd0: tuple[float, ...]
+    driver: DriverSpec = DriverSpec()
     torque_limit_from_urdf: bool = False
 
     @property

@@ -770,8 +770,8 @@ def switch_kind(table_path: str, table: dict, kind: str) -> dict:
 
 
 # ----------------------------------------------------------------------------- the listing
-_LISTING_ORDER = ("scenario", "solver", "robot", "channel", "delay", "controller", "subtask", "operator", "force",
-                  "environment", "network", "loss")
+_LISTING_ORDER = ("scenario", "solver", "robot", "driver", "channel", "delay", "controller", "subtask", "operator",
+                  "force", "environment", "network", "loss")
 
 
 def _default_text(f: Field) -> str:
@@ -1027,6 +1027,13 @@ def _same_joints(c: Any, scope: Scope) -> None:
              'scheme ("npd", "pd", "wave", "tdpa")')
 
 
+def _driver_fits_robot(driver, scope: Scope) -> None:
+    """A MuJoCo driver needs a URDF robot (MuJoCo reads the file)."""
+    if driver.kind == "mujoco":
+        fail(f"{scope.path}.driver.kind", "mujoco", "a URDF robot (model = \"urdf\"): MuJoCo simulates the robot "
+             "from its URDF file")
+
+
 def _build_urdf_robot(values: dict, scope: Scope):
     from bilateral.scenario import UrdfRobotSpec
 
@@ -1119,6 +1126,8 @@ _PLANAR_FIELDS = (
           "actuator limits B_i of the saturation S(tau) (eq. 2)"),
     Field("q0", Vector(PER_JOINT, unit="rad"), "initial joint angles (q1 from +X, q_i from link i-1)"),
     Field("qd0", Vector(PER_JOINT, unit="rad/s"), "initial joint rates", default=_zeros, default_text="zeros"),
+    Field("driver", Sub("driver"), "the robot a live node drives (bilateral node)", default={"kind": "simulated"},
+          check=_driver_fits_robot),
 )
 
 TABLES: dict[str, TableSchema] = {}
@@ -1182,6 +1191,8 @@ _declare(
             Field("q0", Vector(PER_JOINT, unit="rad"), "initial joint angles, inside the URDF's joint limits",
                   check=_inside_urdf_limits),
             Field("qd0", Vector(PER_JOINT, unit="rad/s"), "initial joint rates", default=_zeros, default_text="zeros"),
+            Field("driver", Sub("driver"), "the robot a live node drives (bilateral node)",
+                  default={"kind": "simulated"}),
         ), build=_build_urdf_robot),
     )),
     TableSchema("channel", "channel", "channel", kind_key=None, kinds=(Kind(None, "", (
@@ -1340,6 +1351,15 @@ _declare(
             Field("loss_good", _PROBABILITY, "loss probability in the good state", default=0.0),
             Field("loss_bad", _PROBABILITY, "loss probability in the bad state", default=1.0),
         ), build=netem.GilbertElliott),
+    )),
+    TableSchema("driver", "robot drivers", "local.driver, remote.driver", kind_default="simulated", kind_attr="kind",
+                kinds=(
+        Kind("simulated", "the scenario's robot integrated by the compiled core (RK4 over each tick, torque held)",
+             (), build=_scenario_class("DriverSpec")),
+        Kind("mujoco", "MuJoCo simulates the URDF robot: its dynamics, joint limits, integrator and contact with the "
+             "scenario's wall (the mujoco extra)", (
+            Field("substeps", Integer(lo=1, hi=1000), "MuJoCo steps per tick", default=4),
+        ), build=_scenario_class("DriverSpec")),
     )),
     TableSchema("environment", "environments", "environment", kinds=(
         Kind("none", "free motion", (), build=lambda values, scope: None, matches=lambda w: w is None),

@@ -89,6 +89,7 @@ class NodeConfig:
     handshake_timeout: float = 30.0
     realtime: bool = True  # ask for SCHED_FIFO during the loop (granted to root / CAP_SYS_NICE)
     max_age: float | None = None
+    driver: str | None = None  # the robot driver's kind (None: the scenario's [local|remote.driver])
 
     def link_settings(self, sc) -> LinkSettings:
         """The link's settings, ``max_age`` resolved for scenario ``sc``."""
@@ -108,11 +109,12 @@ def node_columns(n: int, axes: tuple[str, ...] = ("x", "y")) -> list[str]:
     space of the world ``axes`` (``("x", "y")`` planar, ``("x", "y", "z")`` a 3-D URDF scene):
     time [s], joints [rad, rad/s], the end effector [m, m/s], the torques [N m], the force on
     the robot [N], the peer position each tick used [m], the link, the lateness [s] and the
-    passivity observer's energies [J]."""
+    passivity observer's energies [J], and the contact force the driver measured [N] (MuJoCo's
+    wall; NaN for a driver without one)."""
     return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + list(axes)
             + [f"{a}d" for a in axes] + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)]
             + [f"f{a}" for a in axes] + [f"peer_{a}" for a in axes] + ["peer_seq", "peer_age", "link_up", "lateness"]
-            + ["peer_energy_in", "energy_in", "energy_out", "observed_energy", "damper"])
+            + ["peer_energy_in", "energy_in", "energy_out", "observed_energy", "damper", "contact_force"])
 
 
 def run_node(sc, cfg: NodeConfig) -> dict:
@@ -124,7 +126,8 @@ def run_node(sc, cfg: NodeConfig) -> dict:
     check_output_dir(Path(cfg.out))  # refused before the run, not after it
     warnings_ = check_tick_rate(sc, cfg.rate)
     ticks = round(cfg.duration * cfg.rate)
-    side = Side(sc, cfg.which, cfg.rate)
+    driver = node_driver(sc, cfg)
+    side = Side(sc, cfg.which, cfg.rate, driver=driver)
     check_record_memory(ticks, len(node_columns(side.n, sc.task_axes)), cfg.duration, cfg.rate)
     for w in warnings_:
         print(f"bilateral node: warning: {w}", file=sys.stderr, flush=True)
@@ -151,14 +154,17 @@ def run_node(sc, cfg: NodeConfig) -> dict:
         gc.disable()
         scheduling = request_realtime(cfg.realtime)
         try:
-            rows, columns, status, message = _loop(side, link, cfg, started.start, stop, peer_start, sc.task_axes)
+            limits = JointLimits.of(sc, cfg.which)
+            rows, columns, status, message = _loop(side, link, cfg, started.start, stop, peer_start, sc.task_axes,
+                                                   limits)
         finally:
             if was_enabled:
                 gc.enable()
             if froze:
                 gc.unfreeze()
             release_realtime(scheduling)
-        summary = _write(sc, cfg, columns, rows, link, 1.0 / cfg.rate, status, message, warnings_, scheduling[0])
+        summary = _write(sc, cfg, columns, rows, link, 1.0 / cfg.rate, status, message, warnings_, scheduling[0],
+                         driver, limits)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -189,8 +195,47 @@ def release_realtime(scheduling: tuple[str, tuple[int, os.sched_param] | None]) 
         os.sched_setscheduler(0, policy, param)
 
 
+def node_driver(sc, cfg: NodeConfig):
+    """The robot driver of a node: ``cfg.driver`` when given, else the scenario's
+    ``[local.driver]`` / ``[remote.driver]`` with its options (:func:`bilateral.live.drivers.make_driver`)."""
+    from bilateral.live.drivers import make_driver
+
+    spec = (sc.remote if cfg.which == "remote" else sc.local).driver
+    kind = cfg.driver or spec.kind
+    return make_driver(sc, cfg.which, cfg.rate, kind, **(spec.options() if kind == spec.kind else {}))
+
+
+@dataclass
+class JointLimits:
+    """The joint position limits [rad] a remote node watches (its URDF's; none for a planar chain
+    or a local side), and the first breach: from it on the side runs uncoupled (its damping and
+    gravity compensation hold the robot) to the end of the run."""
+
+    lower: np.ndarray | None
+    upper: np.ndarray | None
+    breach: dict | None = None
+
+    @classmethod
+    def of(cls, sc, which: str) -> JointLimits:
+        spec = sc.remote if which == "remote" else sc.local
+        if which != "remote" or spec.model != "urdf":
+            return cls(None, None)
+        lower, upper = spec.chain().position_limits
+        return cls(np.asarray(lower, dtype=float), np.asarray(upper, dtype=float))
+
+    def check(self, t: float, q: np.ndarray) -> bool:
+        """Whether the robot is held; records the first joint outside its limits."""
+        if self.breach is None and self.lower is not None and self.upper is not None:
+            out = np.flatnonzero((q < self.lower) | (q > self.upper))
+            if out.size:
+                j = int(out[0])
+                self.breach = {"t": float(t), "joint": j + 1, "q": float(q[j]),
+                               "limits": [float(self.lower[j]), float(self.upper[j])]}
+        return self.breach is not None
+
+
 def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dict,
-          peer_start: np.ndarray, axes: tuple[str, ...]) -> tuple:
+          peer_start: np.ndarray, axes: tuple[str, ...], limits: JointLimits) -> tuple:
     h = 1.0 / cfg.rate
     ticks = round(cfg.duration * cfg.rate)
     n, z = side.n, len(axes)
@@ -238,6 +283,7 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
         # one, nothing received), then this side's energies and damper after the previous tick
         row[c_seq + 4] = np.nan if peer_energy is None else peer_energy
         row[c_seq + 5:c_seq + 9] = (side.energy_in, side.energy_out, side.observed_energy, side.damper)
+        row[c_seq + 9] = getattr(side.driver, "contact_force", np.nan)
         if not np.all(np.isfinite(side.y)):
             status, message = "diverged", f"the state stopped being finite at t = {side.t:.6g} s"
             break
@@ -250,6 +296,8 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
         if link.peer_gone:
             status, message = "peer_stopped", f"the peer said bye at t = {side.t:.6g} s"
             break
+        if limits.check(side.t, side.y[:n]):
+            peer = None  # held: a joint left its limits, the law stops (damping and gravity compensation)
         side.step(peer, peer_energy)
     for _ in range(3):
         link.send(pk.BYE, side.t)
@@ -257,7 +305,7 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
 
 
 def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status: str, message: str,
-           warnings_: list[str], scheduling: str) -> dict:
+           warnings_: list[str], scheduling: str, driver, limits: JointLimits) -> dict:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -283,6 +331,7 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
                       "max": float(ages.max())} if ages.size else None),
         "peer_said_bye": link.peer_gone, "run_id": link.run_id.hex() if link.run_id else None,
         "scenario_digest": scenario_digest(sc).hex(), "warnings": warnings_, "scheduling": scheduling,
+        "driver": driver.info(), "joint_limit_breach": limits.breach,
     }
     with atomic_folder(cfg.out) as folder:
         pq.write_table(pa.table({c: rows[:, i] for i, c in enumerate(columns)}), folder / "trajectory.parquet")

@@ -82,6 +82,8 @@ class RobotDriver(Protocol):
 
     def write(self, tau: np.ndarray) -> None: ...
 
+    def info(self) -> dict: ...
+
 
 def models_plan(sc):
     """The scenario's plan for its gains and models only (a live side has no offline grid):
@@ -128,6 +130,13 @@ class SimulatedRobot:
         """Apply ``tau`` [N m] for one period (the simulated time advances by it)."""
         self._core.step(self.t, self.period, self.y, np.ascontiguousarray(tau, dtype=float))
         self.t += self.period
+
+    def info(self) -> dict:
+        """The driver's name, version and settings, for the record."""
+        from bilateral import __version__
+
+        return {"kind": "simulated", "version": __version__, "integrator": "rk4 over the tick, torque held",
+                "period": self.period}
 
 
 def _energy_slot(index: int, doc: str) -> property:

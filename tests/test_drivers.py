@@ -1,0 +1,63 @@
+"""The robot drivers of a live node (bilateral.live.drivers): chosen per side in the scenario
+(``[remote.driver]``) or by ``bilateral node --driver``, listed by ``bilateral list``, refused by
+name where they cannot run; the MuJoCo driver against the core's simulated robot."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bilateral.live.drivers import DRIVER_KINDS, DriverError, MujocoRobot, make_driver
+from bilateral.scenario import ScenarioError, load_scenario
+
+
+def test_the_cli_offers_exactly_the_driver_kinds():
+    from bilateral.cli import DRIVER_CHOICES
+
+    assert tuple(DRIVER_KINDS) == DRIVER_CHOICES
+
+
+def test_bilateral_list_lists_the_drivers(capsys):
+    from bilateral.cli import main
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "robot drivers" in out and "mujoco" in out and "simulated" in out
+
+
+def test_a_scenario_chooses_its_driver_per_side_and_bad_ones_are_refused_by_name():
+    sc = load_scenario("panda-wall").with_changes({"remote.driver": {"kind": "mujoco", "substeps": 8}})
+    assert sc.remote.driver.kind == "mujoco" and sc.remote.driver.substeps == 8
+    assert sc.local.driver.kind == "simulated"
+    with pytest.raises(ScenarioError, match=r"remote.driver.kind = 'mujoco': expected a URDF robot"):
+        load_scenario("paper-s1").with_changes({"remote.driver": {"kind": "mujoco"}})
+    with pytest.raises(ScenarioError, match=r"remote.driver.kind = 'franky': expected one of 'simulated', 'mujoco'"):
+        sc.with_changes({"remote.driver": {"kind": "franky"}})
+    with pytest.raises(ScenarioError, match=r"remote.driver.substeps = 0: expected an integer in \[1, 1000\]"):
+        sc.with_changes({"remote.driver": {"kind": "mujoco", "substeps": 0}})
+    with pytest.raises(DriverError, match="driver = 'franky': expected one of simulated, mujoco"):
+        make_driver(sc, "remote", 1000.0, "franky")
+    with pytest.raises(DriverError, match="driver 'mujoco': unknown option"):
+        make_driver(sc, "remote", 1000.0, "mujoco", stiffness=3)
+    with pytest.raises(DriverError, match="expected a URDF robot"):
+        MujocoRobot(load_scenario("paper-s1"), "remote")
+
+
+def test_mujoco_holds_the_panda_like_the_core_and_refuses_a_non_finite_torque():
+    """Gravity compensated and damped, uncoupled for 2 s: MuJoCo's Panda (its own dynamics from the
+    URDF) and the core's agree to micrometres; the end effector MuJoCo reports is the scenario's."""
+    pytest.importorskip("mujoco")
+    from bilateral.live.side import Side
+
+    sc = load_scenario("panda-wall")
+    mj = Side(sc, "remote", 1000.0, driver=MujocoRobot(sc, "remote", 1000.0))
+    core = Side(sc, "remote", 1000.0)
+    assert np.abs(mj.driver.end_effector() - np.asarray(core.robot.X)).max() < 1e-12
+    for _ in range(2000):
+        mj.step(None)
+        core.step(None)
+    assert np.abs(np.asarray(mj.robot.X) - np.asarray(core.robot.X)).max() < 1e-4  # measured 6.8e-6 m
+    info = mj.driver.info()
+    assert info["kind"] == "mujoco" and info["timestep"] == pytest.approx(1e-3 / info["substeps"])
+    with pytest.raises(DriverError, match="expected 7 finite values"):
+        mj.driver.write(np.full(7, np.nan))
