@@ -61,3 +61,25 @@ def test_mujoco_holds_the_panda_like_the_core_and_refuses_a_non_finite_torque():
     assert info["kind"] == "mujoco" and info["timestep"] == pytest.approx(1e-3 / info["substeps"])
     with pytest.raises(DriverError, match="expected 7 finite values"):
         mj.driver.write(np.full(7, np.nan))
+
+
+def test_a_remote_node_holds_at_the_first_joint_limit_breach_and_records_it():
+    """JointLimits (bilateral.live.node): the remote URDF robot's limits, the first joint outside
+    them recorded (time, joint, angle, limits) and the hold kept from then on; none for a local
+    side or a planar chain."""
+    from bilateral.live.node import JointLimits
+
+    sc = load_scenario("panda-wall")
+    limits = JointLimits.of(sc, "remote")
+    lower, upper = sc.remote.chain().position_limits
+    q = np.asarray(sc.remote.q0, dtype=float)
+    assert not limits.check(0.5, q) and limits.breach is None
+    q_out = q.copy()
+    q_out[3] = upper[3] + 0.01  # joint 4 past its upper limit
+    assert limits.check(1.25, q_out)
+    assert limits.breach == {"t": 1.25, "joint": 4, "q": pytest.approx(upper[3] + 0.01),
+                             "limits": [pytest.approx(lower[3]), pytest.approx(upper[3])]}
+    assert limits.check(1.5, q)  # held to the end, the first breach kept
+    assert limits.breach["t"] == 1.25
+    assert JointLimits.of(sc, "local").lower is None and not JointLimits.of(sc, "local").check(0.0, q_out)
+    assert JointLimits.of(load_scenario("paper-s1"), "remote").lower is None
