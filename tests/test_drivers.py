@@ -29,7 +29,7 @@ def test_a_scenario_chooses_its_driver_per_side_and_bad_ones_are_refused_by_name
     sc = load_scenario("panda-wall").with_changes({"remote.driver": {"kind": "mujoco", "substeps": 8}})
     assert sc.remote.driver.kind == "mujoco" and sc.remote.driver.substeps == 8
     assert sc.local.driver.kind == "simulated"
-    with pytest.raises(ScenarioError, match=r"remote.driver.kind = 'mujoco': expected a URDF robot"):
+    with pytest.raises(ScenarioError, match=r"remote.driver.kind = .mujoco.: expected a URDF robot"):
         load_scenario("paper-s1").with_changes({"remote.driver": {"kind": "mujoco"}})
     with pytest.raises(ScenarioError, match=r"remote.driver.kind = 'franky': expected one of 'simulated', 'mujoco'"):
         sc.with_changes({"remote.driver": {"kind": "franky"}})

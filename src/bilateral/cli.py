@@ -277,7 +277,7 @@ def _cmd_netem(args) -> int:
 
 #: the robot drivers of ``bilateral node --driver`` (bilateral.live.drivers.DRIVER_KINDS; a test keeps them
 #: equal, written out so that ``--help`` imports no numerical library)
-DRIVER_CHOICES = ("simulated", "mujoco")
+DRIVER_CHOICES = ("simulated", "mujoco", "franka")
 
 
 def _cmd_node(args) -> int:
@@ -319,7 +319,8 @@ def _cmd_node(args) -> int:
           f"{summary['too_old_ticks']} ticks with a packet older than {summary['max_age']:.4g} s (dropped), "
           f"{summary['beyond_certified_ticks']} beyond the certified {summary['certified_delay']:.4g} s (used); "
           f"packets {summary['packets']}; wrote {args.out}/")
-    return {"diverged": EXIT_DIVERGED, "interrupted": EXIT_INTERRUPTED}.get(summary["status"], EXIT_OK)
+    return {"diverged": EXIT_DIVERGED, "interrupted": EXIT_INTERRUPTED,
+            "robot_error": EXIT_LINK}.get(summary["status"], EXIT_OK)
 
 
 def _cmd_console(args) -> int:

@@ -32,10 +32,12 @@ from bilateral.schema import TASK_AXES, ScenarioError
 
 __all__ = [
     "CONTROLLER_KINDS",
+    "LIVE_SCENARIOS",
     "ROBOT_MODELS",
     "SCENARIOS",
     "TASK_AXES",
     "ControllerSpec",
+    "DriverSpec",
     "RobotSpec",
     "Scenario",
     "ScenarioError",
@@ -51,7 +53,9 @@ __all__ = [
 
 ROBOT_MODELS = schema.kinds("local")  # ("planar", "planar-rods", "urdf")
 CONTROLLER_KINDS = schema.kinds("controller")  # ("npd", "pd")
-SCENARIOS = ("paper-s1", "paper-s2", "paper-s3", "panda-wall")
+SCENARIOS = ("paper-s1", "paper-s2", "paper-s3", "panda-wall")  # the reproduction's (bilateral reproduce)
+#: shipped scenarios made for a live pair on a real arm (loaded by name like the others)
+LIVE_SCENARIOS = ("haptic-fr3",)
 MAX_FILE_BYTES = 16 * 2**20  # a scenario file is a few kB; beyond this it is not one
 
 
@@ -59,14 +63,21 @@ MAX_FILE_BYTES = 16 * 2**20  # a scenario file is a few kB; beyond this it is no
 @dataclass(frozen=True)
 class DriverSpec:
     """The robot a live node drives (``[local.driver]``, ``[remote.driver]``): ``kind`` one of
-    :data:`bilateral.live.drivers.DRIVER_KINDS`; ``substeps``: MuJoCo steps per tick."""
+    :data:`bilateral.live.drivers.DRIVER_KINDS`; ``substeps``: MuJoCo steps per tick; ``host``,
+    ``torque_rate`` [N m/s]: a Franka arm's address and torque-rate limit."""
 
     kind: str = "simulated"
     substeps: int = 4
+    host: str = "127.0.0.1"
+    torque_rate: float = 1000.0
 
     def options(self) -> dict:
         """The keyword options of the driver kind (:func:`bilateral.live.drivers.make_driver`)."""
-        return {"substeps": self.substeps} if self.kind == "mujoco" else {}
+        if self.kind == "mujoco":
+            return {"substeps": self.substeps}
+        if self.kind == "franka":
+            return {"host": self.host, "torque_rate": self.torque_rate}
+        return {}
 
 
 @dataclass(frozen=True)
@@ -397,14 +408,15 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     text: str
     base_dir: Path | None
     key = str(name_or_path)
-    if key in SCENARIOS:
+    if key in SCENARIOS or key in LIVE_SCENARIOS:
         folder = resources.files("bilateral.scenarios")
         text = folder.joinpath(f"{key}.toml").read_text()
         source, base_dir = key, Path(str(folder))
     else:
         path = Path(name_or_path)
         if not path.is_file():
-            raise ScenarioError(f"scenario {key!r}: neither a shipped scenario ({', '.join(SCENARIOS)}) nor a file")
+            raise ScenarioError(f"scenario {key!r}: neither a shipped scenario "
+                                f"({', '.join(SCENARIOS + LIVE_SCENARIOS)}) nor a file")
         if path.stat().st_size > MAX_FILE_BYTES:
             raise ScenarioError(f"{path}: {path.stat().st_size} bytes; expected a scenario file of at most "
                                 f"{MAX_FILE_BYTES} bytes")

@@ -1028,10 +1028,10 @@ def _same_joints(c: Any, scope: Scope) -> None:
 
 
 def _driver_fits_robot(driver, scope: Scope) -> None:
-    """A MuJoCo driver needs a URDF robot (MuJoCo reads the file)."""
-    if driver.kind == "mujoco":
-        fail(f"{scope.path}.driver.kind", "mujoco", "a URDF robot (model = \"urdf\"): MuJoCo simulates the robot "
-             "from its URDF file")
+    """The MuJoCo and Franka drivers need a URDF robot (MuJoCo reads the file; a Franka arm is one)."""
+    if driver.kind in ("mujoco", "franka"):
+        fail(f"{scope.path}.driver.kind", driver.kind, "a URDF robot (model = \"urdf\") for this driver: MuJoCo "
+             "simulates the robot from its URDF file, a Franka arm's model is its URDF")
 
 
 def _build_urdf_robot(values: dict, scope: Scope):
@@ -1359,6 +1359,12 @@ _declare(
         Kind("mujoco", "MuJoCo simulates the URDF robot: its dynamics, joint limits, integrator and contact with the "
              "scenario's wall (the mujoco extra)", (
             Field("substeps", Integer(lo=1, hi=1000), "MuJoCo steps per tick", default=4),
+        ), build=_scenario_class("DriverSpec")),
+        Kind("franka", "a Franka arm over the libfranka protocol (pylibfranka: an FR3, or franky-sim), 1 kHz "
+             "torque control, gravity added by the robot (the franka extra)", (
+            Field("host", Text(), "the robot's address (franky-sim: 127.0.0.x)", default="127.0.0.1"),
+            Field("torque_rate", Number(lo=0.0, lo_open=True, hi=1000.0, unit="N m/s"),
+                  "largest change of a joint torque per second (libfranka's limit: 1000)", default=1000.0),
         ), build=_scenario_class("DriverSpec")),
     )),
     TableSchema("environment", "environments", "environment", kinds=(

@@ -57,8 +57,9 @@ using IndexIn1 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::
 SideModel side_model(nb::object geometry, double gravity, bool is_remote, const In1& torque_limit, int subtask_code,
                      const In2& Q, const In1& c, double subtask_gain, int environment, const In1& environment_params,
                      const std::vector<In1>& operator_force, nb::object tree_constants, nb::object tree_indices,
-                     nb::object task_rows) {
+                     nb::object task_rows, bool gravity_compensation) {
   SideModel m;
+  m.gravity_compensation = gravity_compensation;
   if (!tree_constants.is_none()) {
     if (!geometry.is_none()) throw std::invalid_argument("geometry and tree_constants: expected one robot, not both");
     const In1 tf = nb::cast<In1>(tree_constants);
@@ -161,7 +162,7 @@ NB_MODULE(_core, m) {
            nb::arg("torque_limit"), nb::arg("subtask_code"), nb::arg("Q"), nb::arg("c"), nb::arg("subtask_gain"),
            nb::arg("environment"), nb::arg("environment_params"), nb::arg("operator_force"),
            nb::arg("tree_constants").none() = nb::none(), nb::arg("tree_indices").none() = nb::none(),
-           nb::arg("task_rows").none() = nb::none())
+           nb::arg("task_rows").none() = nb::none(), nb::arg("gravity_compensation") = true)
       .def_prop_ro("dof", &SideModel::dof);
 
   nb::class_<SideLaw>(m, "SideLaw", "The law of eq. (7) for one planar side, its gains and last outputs.")

@@ -135,6 +135,9 @@ struct ClosedLoop {
     local.check();
     remote.check();
     if (remote.task_dim() != z) throw std::invalid_argument("sides: expected the same task axes on both sides");
+    if (!local.gravity_compensation || !remote.gravity_compensation)
+      throw std::invalid_argument("sides: offline the law compensates gravity (gravity_compensation = false is for a "
+                                  "live robot that adds it itself)");
     at.check(n, m, z);
     if (local_gains.phi.size() != z || remote_gains.phi.size() != z || local_gains.sigma.size() != n ||
         remote_gains.sigma.size() != m)

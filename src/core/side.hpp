@@ -37,6 +37,7 @@ struct SideModel {
   Environment environment = Environment::none;
   Vector environment_params;
   std::vector<ForceProfile> operator_force;
+  bool gravity_compensation = true;  // false: the robot compensates gravity itself (a Franka arm)
 
   std::size_t dof() const { return robot.dof(); }
   std::size_t task_dim() const { return robot.task_dim(); }
@@ -143,7 +144,8 @@ inline double remote_subtask(const SideModel& model, SideData& d) {
 /// tau_cmd = -Theta - J^T coordination - Sigma (qd - zeta), eqs. (6), (7), with any task-space
 /// coupling force `coordination` [N] (Phi P(e) for nP+D, a baseline scheme's own otherwise) and
 /// -Theta = M zetadot + C zeta + G. Returns max_i |(M zetadot + C zeta)_i| [N m] (Remark 5).
-inline double task_space_torque(SideData& d, const double* zeta, const double* zetad, const Vector& sigma) {
+inline double task_space_torque(SideData& d, const double* zeta, const double* zetad, const Vector& sigma,
+                                bool gravity = true) {
   const std::size_t n = d.q.size(), z = d.coordination.size();
   double diss = 0.0;
   for (std::size_t i = 0; i < n; ++i) {
@@ -152,7 +154,7 @@ inline double task_space_torque(SideData& d, const double* zeta, const double* z
     diss = std::max(diss, std::abs(mz));
     double jf = 0.0;
     for (std::size_t j = 0; j < z; ++j) jf += d.terms.J(j, i) * d.coordination[j];
-    d.tau_cmd[i] = mz + d.terms.G[i] - jf - sigma[i] * (d.qd[i] - zeta[i]);
+    d.tau_cmd[i] = mz + (gravity ? d.terms.G[i] : 0.0) - jf - sigma[i] * (d.qd[i] - zeta[i]);
   }
   return diss;
 }
@@ -186,7 +188,7 @@ inline double side_law(const SideModel& model, const LawGains& g, double t, cons
     zetad = d.zetad.data();
   }
   for (std::size_t j = 0; j < z; ++j) d.coordination[j] = g.phi[j] * shape_value(g.shaping, g.b, d.e[j]);
-  const double diss = task_space_torque(d, zeta, zetad, g.sigma);
+  const double diss = task_space_torque(d, zeta, zetad, g.sigma, model.gravity_compensation);
   saturate(model.torque_limit, d);
   side_force(model, t, d);
   return diss;

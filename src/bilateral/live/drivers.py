@@ -8,6 +8,12 @@ it once per tick (:class:`bilateral.live.side.RobotDriver`).
               URDF: MuJoCo's own rigid-body dynamics, joint limits, integrator and contact (the
               scenario's wall as a MuJoCo plane touched by a small sphere at the end effector),
               the torque applied as generalised forces over ``substeps`` MuJoCo steps per tick
+``franka``    a Franka arm (FR3 on recent firmware) over the libfranka protocol through
+              pylibfranka (the ``franka`` extra; tested against ``franky-sim``): 1 kHz torque
+              control paced by the robot, the robot adding gravity itself (the law leaves ``G``
+              out), each torque checked finite and its rate limited before it is sent, the
+              robot's errors counted and ending the run as ``robot_error``, a stop that ramps the
+              torque to zero
 ========== ================================================================================
 
 Every driver reports :meth:`info` (its name, version and settings) for the node's record.
@@ -17,16 +23,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-__all__ = ["DRIVER_KINDS", "DriverError", "MujocoRobot", "make_driver"]
+__all__ = ["DRIVER_KINDS", "FRANKA_TORQUE_RATE", "DriverError", "FrankaRobot", "MujocoRobot", "make_driver"]
 
 #: the driver kinds a node runs, with one line each (``bilateral list``)
 DRIVER_KINDS = {
     "simulated": "the scenario's robot integrated by the compiled core (RK4 over each tick, torque held)",
     "mujoco": "MuJoCo simulates the URDF robot (its dynamics, joint limits, contact with the scenario's wall)",
+    "franka": "a Franka arm over the libfranka protocol (pylibfranka; FR3, or franky-sim): 1 kHz torque control",
 }
+
+#: the libfranka torque-rate limit [N m/s] (Franka's documentation: 1 000 N m/s per joint)
+FRANKA_TORQUE_RATE = 1000.0
 
 #: radius of the sphere MuJoCo's contact uses at the end effector [m] (the wall plane is shifted
 #: by it, so contact starts when the end-effector point reaches the plane, as in the scenario)
@@ -153,6 +164,128 @@ class MujocoRobot:
                 "wall": bool(self.has_wall)}
 
 
+class FrankaRobot:
+    """A Franka arm over the libfranka protocol (pylibfranka), in torque control at 1 kHz.
+
+    The robot paces the loop: :meth:`write` sends a torque and waits for the robot's next cycle,
+    whose state :meth:`read` returns. The robot adds gravity itself (:attr:`adds_gravity`: the
+    law leaves ``G`` out). Every torque is checked finite (a non-finite one is replaced by the
+    previous torque and counted) and its change limited to ``torque_rate * period`` per tick
+    before it is sent (counted). A control or network error of the robot ends the control:
+    :attr:`error` says it, the node stops with status ``robot_error``. :meth:`stop` ramps the
+    torque to zero within the rate limit, then ends the motion.
+
+    Parameters
+    ----------
+    sc : Scenario
+        A URDF robot with 7 joints on side ``which`` (the scenario's URDF is the law's model).
+    which : "local" or "remote"
+    rate : float
+        Must be 1000 Hz: libfranka's control rate.
+    host : str
+        The robot's (or franky-sim's) address.
+    torque_rate : float
+        The largest change of a joint torque per second [N m/s].
+    """
+
+    adds_gravity = True
+    paced_by_robot = True
+
+    def __init__(self, sc, which: str, rate: float = 1000.0, host: str = "127.0.0.1",
+                 torque_rate: float = FRANKA_TORQUE_RATE) -> None:
+        try:
+            import pylibfranka
+        except ImportError as exc:  # the optional extra
+            raise DriverError("driver = 'franka' needs pylibfranka: pip install 'bilateral[franka]' "
+                              f"({exc})") from None
+        spec = sc.remote if which == "remote" else sc.local
+        if spec.model != "urdf" or spec.dof != 7:
+            raise DriverError(f"{which}.driver = 'franka': expected a 7-joint URDF robot (a Franka arm), got "
+                              f"{spec.model!r} with {spec.dof} joints")
+        if rate != 1000.0:
+            raise DriverError(f"--rate {rate:g}: the franka driver runs at libfranka's 1000 Hz")
+        if not (math.isfinite(torque_rate) and 0.0 < torque_rate <= FRANKA_TORQUE_RATE):
+            raise DriverError(f"torque_rate = {torque_rate!r}: expected a number in (0, {FRANKA_TORQUE_RATE:g}] N m/s")
+        self._pf = pylibfranka
+        self.period, self.host, self.torque_rate, self.t = 1.0 / rate, host, float(torque_rate), 0.0
+        try:
+            self.robot = pylibfranka.Robot(host, pylibfranka.RealtimeConfig.kIgnore)
+            state = self.robot.read_once()
+        except Exception as exc:  # noqa: BLE001 - pylibfranka raises its own and RuntimeError
+            raise DriverError(f"franka: no robot at {host} ({type(exc).__name__}: {exc})") from None
+        self.q, self.dq = np.array(state.q, dtype=float), np.array(state.dq, dtype=float)
+        self.n = 7
+        self._control: Any = None  # pylibfranka's ActiveControlBase, from the first torque on
+        self.tau = np.zeros(7)  # the torque sent last [N m]
+        self.limited_ticks = 0  # ticks whose torque change was limited to torque_rate * period
+        self.nonfinite_ticks = 0  # ticks whose torque was not finite (the previous one sent instead)
+        self.robot_time = 0.0  # the robot's own clock over the control [s]
+        self.max_torque_rate = 0.0  # the largest change of a sent joint torque per second [N m/s]
+        self.error: str | None = None
+        self.errors = 0
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles [rad] and rates [rad/s] of the robot's last cycle."""
+        return self.q.copy(), self.dq.copy()
+
+    def write(self, tau: np.ndarray) -> None:
+        """Send ``tau`` [N m] (checked finite, rate limited) and wait for the robot's next cycle."""
+        if self.error is not None:
+            return
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (7,) or not np.all(np.isfinite(tau)):
+            self.nonfinite_ticks += 1
+            tau = self.tau
+        step = self.torque_rate * self.period
+        limited = np.clip(tau, self.tau - step, self.tau + step)
+        if np.any(limited != tau):
+            self.limited_ticks += 1
+        self._cycle(limited, finished=False)
+
+    def _cycle(self, tau: np.ndarray, finished: bool) -> None:
+        pf = self._pf
+        try:
+            if self._control is None:  # started at the first torque: the handshake may take seconds
+                self._control = self.robot.start_torque_control()
+                self._control.readOnce()
+            command = pf.Torques([float(v) for v in tau])
+            if finished:
+                command.motion_finished = True
+            self._control.writeOnce(command)
+            self.max_torque_rate = max(self.max_torque_rate, float(np.max(np.abs(tau - self.tau))) / self.period)
+            self.tau = np.array(tau, dtype=float)
+            if not finished:
+                state, duration = self._control.readOnce()
+                self.q, self.dq = np.array(state.q, dtype=float), np.array(state.dq, dtype=float)
+                self.robot_time += duration.to_sec()
+        except Exception as exc:  # noqa: BLE001 - a reflex, a lost connection: the run ends, named
+            self.errors += 1
+            self.error = f"{type(exc).__name__}: {exc}"
+        self.t += self.period
+
+    def stop(self) -> None:
+        """Ramp the torque to zero within the rate limit, then end the motion."""
+        step = self.torque_rate * self.period
+        while self.error is None and self._control is not None and np.any(self.tau != 0.0):
+            self._cycle(np.clip(0.0, self.tau - step, self.tau + step), finished=False)
+        if self.error is None and self._control is not None:
+            self._cycle(np.zeros(7), finished=True)
+
+    def info(self) -> dict:
+        """The driver's name, version and settings, and what it counted, for the record."""
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            client = version("pylibfranka")
+        except PackageNotFoundError:
+            client = "unknown"
+        return {"kind": "franka", "client": "pylibfranka", "version": client, "host": self.host,
+                "rate": 1.0 / self.period, "torque_rate_limit": self.torque_rate, "gravity": "added by the robot",
+                "limited_ticks": self.limited_ticks, "nonfinite_ticks": self.nonfinite_ticks,
+                "max_torque_rate": self.max_torque_rate,
+                "robot_time": self.robot_time, "errors": self.errors, "error": self.error}
+
+
 def make_driver(sc, which: str, rate: float, kind: str = "simulated", **options):
     """The driver ``kind`` (:data:`DRIVER_KINDS`) of side ``which`` of ``sc`` at ``rate`` [Hz];
     :class:`DriverError` for an unknown kind or options it does not take."""
@@ -167,4 +300,9 @@ def make_driver(sc, which: str, rate: float, kind: str = "simulated", **options)
         if unknown:
             raise DriverError(f"driver 'mujoco': unknown option(s) {sorted(unknown)}; allowed: substeps")
         return MujocoRobot(sc, which, rate, **options)
+    if kind == "franka":
+        unknown = set(options) - {"host", "torque_rate"}
+        if unknown:
+            raise DriverError(f"driver 'franka': unknown option(s) {sorted(unknown)}; allowed: host, torque_rate")
+        return FrankaRobot(sc, which, rate, **options)
     raise DriverError(f"driver = {kind!r}: expected one of {', '.join(DRIVER_KINDS)}")

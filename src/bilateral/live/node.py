@@ -249,15 +249,20 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
     rows = np.full((ticks + 1, len(columns)), np.nan)
     status, message = "finished", f"ran {cfg.duration:g} s"
     k = 0
+    # a robot that paces the loop (a Franka arm: each write waits for its next cycle) sets the
+    # ticks itself; the schedule is then the robot's, and the lateness says how far it runs
+    # behind the monotonic clock (franky-sim runs slower than real time)
+    paced = getattr(side.driver, "paced_by_robot", False)
     while time.monotonic() < t_start - SPIN:
         time.sleep(min(0.01, max(0.0, t_start - SPIN - time.monotonic())))
     for k in range(ticks + 1):
         target = t_start + k * h
-        while (now := time.monotonic()) < target:
+        while not paced and (now := time.monotonic()) < target:
             if target - now > SPIN:
                 time.sleep(target - now - SPIN)
+        now = time.monotonic()
         lateness = now - target
-        if lateness > MAX_BEHIND and k % YIELD_EVERY == 0:
+        if not paced and lateness > MAX_BEHIND and k % YIELD_EVERY == 0:
             time.sleep(YIELD)  # behind: leave the core to the others now and then while catching up
         link_ok = link.poll(now)
         peer = link.peer_position(peer_start)
@@ -287,7 +292,9 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
         if not np.all(np.isfinite(side.y)):
             status, message = "diverged", f"the state stopped being finite at t = {side.t:.6g} s"
             break
-        link.send(pk.DATA, side.t, r.X, r.Xdot, side.energy_in)
+        # stamped with the tick's time on the shared clock; a robot-paced node (slower than its
+        # schedule) with the time the packet leaves, so that its age at the peer is the network's
+        link.send(pk.DATA, time.monotonic() - t_start if paced else side.t, r.X, r.Xdot, side.energy_in)
         if k == ticks:
             break
         if stop["now"]:
@@ -299,6 +306,12 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
         if limits.check(side.t, side.y[:n]):
             peer = None  # held: a joint left its limits, the law stops (damping and gravity compensation)
         side.step(peer, peer_energy)
+        error = getattr(side.driver, "error", None)
+        if error is not None:  # the robot's control ended (a reflex, a lost connection)
+            status, message = "robot_error", f"the robot stopped at t = {side.t:.6g} s: {error}"
+            break
+    if hasattr(side.driver, "stop"):
+        side.driver.stop()  # the torque ramped to zero within the robot's rate limit
     for _ in range(3):
         link.send(pk.BYE, side.t)
     return rows[:k + 1], columns, status, message

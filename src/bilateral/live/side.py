@@ -185,7 +185,9 @@ class Side:
         z = self.task_dim = sc.task_dim
         ops = operator_encodings(sc)
         # the compiled core's law; its buffers seen as arrays, its gains set in place
-        self._law = side_law(plan, which, ops[:z], _tree(spec))
+        # a robot that adds gravity itself (a Franka arm): the law leaves G out
+        self.gravity_compensation = not getattr(self.driver, "adds_gravity", False)
+        self._law = side_law(plan, which, ops[:z], _tree(spec), self.gravity_compensation)
         self._robot = SimpleNamespace(**{f: getattr(self._law, f) for f in CORE_OUTPUTS})
         self.F = self._law.F
         self._phi, self._sigma = self._law.phi, self._law.sigma

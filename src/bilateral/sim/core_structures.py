@@ -19,12 +19,13 @@ def _array(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=float)
 
 
-def side_model(plan, which: str, operator_encodings, tree=None) -> SideModel:
+def side_model(plan, which: str, operator_encodings, tree=None, gravity_compensation: bool = True) -> SideModel:
     """The core's model of side ``which`` (``"local"`` or ``"remote"``) of a compiled ``plan``
     (:func:`bilateral.sim.plan.compile_plan`), with the operator's force profile per task axis
     in ``operator_encodings`` (:func:`bilateral.forces.encode_axis`): the plan's planar chain,
     or the :class:`bilateral.robots.kinematic_tree.KinematicTree` ``tree`` in the plan's task
-    rows."""
+    rows; ``gravity_compensation = False`` for a live robot that adds gravity itself (the law then
+    leaves ``G`` out of eq. 7's ``-Theta``)."""
     remote = which == "remote"
     geometry, gravity, torque_limit = ((plan.rgeom, plan.rgrav, plan.rB) if remote
                                        else (plan.lgeom, plan.lgrav, plan.lB))
@@ -33,18 +34,18 @@ def side_model(plan, which: str, operator_encodings, tree=None) -> SideModel:
         tf, ti = pack_tree(tree)
         robot = {"geometry": None, "tree_constants": tf, "tree_indices": ti,
                  "task_rows": np.array(plan.task_rows, dtype=np.int64)}
-    return SideModel(**robot, gravity=float(gravity), is_remote=remote,
+    return SideModel(**robot, gravity=float(gravity), is_remote=remote, gravity_compensation=gravity_compensation,
                            torque_limit=_array(torque_limit), subtask_code=int(plan.sub_code), Q=_array(plan.Q),
                            c=_array(plan.cvec), subtask_gain=float(plan.sub_gain), environment=int(plan.env_code),
                            environment_params=_array(plan.env_params),
                            operator_force=[_array(e) for e in operator_encodings])
 
 
-def side_law(plan, which: str, operator_encodings, tree=None) -> SideLaw:
-    """The core's law (eq. 7) of side ``which`` with the plan's gains (``tree``: the robot's
-    kinematic tree for a URDF robot, as :func:`side_model`)."""
+def side_law(plan, which: str, operator_encodings, tree=None, gravity_compensation: bool = True) -> SideLaw:
+    """The core's law (eq. 7) of side ``which`` with the plan's gains (``tree``,
+    ``gravity_compensation``: as :func:`side_model`)."""
     sigma = plan.rsigma if which == "remote" else plan.lsigma
-    return SideLaw(model=side_model(plan, which, operator_encodings, tree), phi=_array(plan.phi),
+    return SideLaw(model=side_model(plan, which, operator_encodings, tree, gravity_compensation), phi=_array(plan.phi),
                            sigma=_array(sigma), shaping=int(plan.shaping_code), b=float(plan.b))
 
 

@@ -1,0 +1,127 @@
+"""The franka driver against franky-sim (a MuJoCo FR3 with its hand speaking the libfranka
+protocol on loopback, started here): the remote node of ``haptic-fr3`` drives it in 1 kHz torque
+control through the network emulator, follows the local haptic arm, never exceeds the
+torque-rate limit (the driver measures what it sent), and a simulator killed mid-run ends the
+node as ``robot_error`` with its record written, not with a traceback. franky-sim runs slower
+than real time on two cores: the remote node's run is counted in the robot's ticks."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+pytest.importorskip("pylibfranka")
+pytest.importorskip("franky_sim")
+
+from bilateral.scenario import load_scenario
+
+CLI = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def _free_loopback_host() -> str:
+    """A 127.0.0.x whose libfranka ports (1337, 1338) are free."""
+    for last in range(40, 250):
+        host = f"127.0.0.{last}"
+        with socket.socket() as s:
+            if s.connect_ex((host, 1337)) != 0:
+                return host
+    raise RuntimeError("no free loopback address for franky-sim")
+
+
+@pytest.fixture
+def franky_sim(tmp_path):
+    host = _free_loopback_host()
+    exe = Path(sys.executable).parent / "franky-sim"
+    log = open(tmp_path / "franky-sim.log", "w")  # noqa: SIM115 - closed after the simulator
+    proc = subprocess.Popen([str(exe), "-s", "mujoco", "--hostname", host], stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex((host, 1337)) == 0:
+                break
+        if proc.poll() is not None:
+            log.close()
+            raise RuntimeError(f"franky-sim exited: {(tmp_path / 'franky-sim.log').read_text()}")
+        time.sleep(0.2)
+    else:
+        raise RuntimeError("franky-sim did not listen on 1337 within 60 s")
+    yield host, proc
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    log.close()
+
+
+def _pair(link, tmp_path, host, local_s, remote_s):
+    from bilateral.writers import write_scenario
+
+    local_port, remote_port, relay_l, relay_r, key, _ = link
+    # a stiffer coupling than the shipped one: the simulated FR3 (MuJoCo Menagerie's, with its hand,
+    # joint armature and damping) is more sluggish than its URDF, and the test has 2 s of it
+    sc = load_scenario("haptic-fr3").with_changes({"remote.driver": {"kind": "franka", "host": host},
+                                                   "controller.phi": 150.0})
+    path = tmp_path / "haptic-fr3.toml"
+    write_scenario(sc, path)
+    procs = {}
+    for side, bind, peer, duration in (("remote", remote_port, relay_r, remote_s),
+                                       ("local", local_port, relay_l, local_s)):
+        procs[side] = subprocess.Popen([sys.executable, "-c", CLI, "node", side, str(path), "--bind",
+                                        f"127.0.0.1:{bind}", "--peer", f"127.0.0.1:{peer}", "--key", str(key),
+                                        "--out", str(tmp_path / side), "--duration", str(duration)],
+                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return procs
+
+
+def _table(folder):
+    t = pq.read_table(folder / "trajectory.parquet")
+    return {c: t.column(c).to_numpy() for c in t.column_names}
+
+
+def test_the_remote_node_drives_franky_sim_in_torque_control_and_follows(link, tmp_path, franky_sim):
+    host, _ = franky_sim
+    # the local node runs until the remote one, 2 s of the robot's ticks, says bye
+    procs = _pair(link, tmp_path, host, local_s=60.0, remote_s=2.0)
+    outs = {side: p.communicate(timeout=240) for side, p in procs.items()}
+    assert procs["remote"].returncode == 0, outs["remote"][1]
+    assert json.loads((tmp_path / "local" / "summary.json").read_text())["status"] == "peer_stopped"
+    summary = json.loads((tmp_path / "remote" / "summary.json").read_text())
+    driver = summary["driver"]
+    assert driver["kind"] == "franka" and driver["client"] == "pylibfranka" and driver["host"] == host
+    assert driver["errors"] == 0 and driver["error"] is None and driver["nonfinite_ticks"] == 0
+    assert driver["max_torque_rate"] <= 1000.0 * (1 + 1e-9)  # never beyond libfranka's limit
+    assert summary["status"] == "finished" and summary["ticks"] == 2001
+    assert driver["robot_time"] > 1.99  # counted in the robot's time, however slow the simulator runs
+    rt, lt = _table(tmp_path / "remote"), _table(tmp_path / "local")
+    x_r = np.stack([rt[a] for a in "xyz"], axis=1)
+    start_gap = np.linalg.norm(x_r[0] - np.stack([lt[a] for a in "xyz"], axis=1)[0])
+    peer = np.stack([rt[f"peer_{a}"] for a in "xyz"], axis=1)
+    used = ~np.isnan(peer[:, 0])
+    gap = np.linalg.norm(x_r[used] - peer[used], axis=1)
+    assert start_gap > 0.05  # the haptic stylus starts 8.6 cm from the flange
+    assert gap[-1] < 0.5 * start_gap  # the arm was drawn toward the local side and follows it
+    assert np.all(np.isfinite(x_r))
+
+
+def test_a_killed_simulator_ends_the_remote_node_as_a_robot_error_not_a_traceback(link, tmp_path, franky_sim):
+    host, sim = franky_sim
+    procs = _pair(link, tmp_path, host, local_s=60.0, remote_s=30.0)
+    time.sleep(5.0)  # the handshake, then a few hundred ticks of control
+    os.killpg(sim.pid, signal.SIGKILL)
+    _, err = procs["remote"].communicate(timeout=120)
+    procs["local"].communicate(timeout=120)
+    assert procs["remote"].returncode == 7, err  # the link's exit code: the robot's link is gone
+    assert "Traceback" not in err
+    summary = json.loads((tmp_path / "remote" / "summary.json").read_text())
+    assert summary["status"] == "robot_error" and "the robot stopped" in summary["message"]
+    assert summary["driver"]["errors"] >= 1
