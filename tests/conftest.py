@@ -78,3 +78,19 @@ class PassThroughDriver:
 
     def write(self, tau):
         self.robot.write(tau)
+
+
+#: modules whose tests run real-time processes (nodes, the emulator, the console's network loop,
+#: franky-sim, a browser) and bound their timing: one xdist group, so that under ``pytest -n 2
+#: --dist loadgroup`` they run one after another in one worker, never two beside each other
+REALTIME_MODULES = frozenset({
+    "test_console_browser.py", "test_console_network.py", "test_live_errors.py", "test_live_franka.py",
+    "test_live_handshake.py", "test_live_netns.py", "test_live_node.py", "test_live_node_3d.py",
+    "test_live_node_status.py",
+})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in REALTIME_MODULES:
+            item.add_marker(pytest.mark.xdist_group("realtime"))
