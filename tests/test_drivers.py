@@ -83,3 +83,18 @@ def test_a_remote_node_holds_at_the_first_joint_limit_breach_and_records_it():
     assert limits.breach["t"] == 1.25
     assert JointLimits.of(sc, "local").lower is None and not JointLimits.of(sc, "local").check(0.0, q_out)
     assert JointLimits.of(load_scenario("paper-s1"), "remote").lower is None
+
+
+def test_a_remote_node_holds_when_a_joint_turns_faster_than_its_urdf_rate_limit():
+    from bilateral.live.node import JointLimits
+
+    sc = load_scenario("panda-wall")
+    limits = JointLimits.of(sc, "remote")
+    rate = sc.remote.chain().velocity_limits
+    assert rate.shape == (7,) and np.all(rate > 0)  # panda.urdf: 2.175-2.61 rad/s
+    q = np.asarray(sc.remote.q0, dtype=float)
+    qd = np.zeros(7)
+    assert not limits.check(0.1, q, qd)
+    qd[6] = -1.01 * rate[6]
+    assert limits.check(0.2, q, qd)
+    assert limits.breach == {"t": 0.2, "joint": 7, "qd": pytest.approx(qd[6]), "rate_limit": pytest.approx(rate[6])}

@@ -172,6 +172,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
     return summary
 
 
+STOP_RAMP = 0.05  # s: the torque's ramp to zero when a node is stopped by a signal
 REALTIME_PRIORITY = 20  # SCHED_FIFO priority of the loop (1..99; the kernel's own threads run at 50)
 
 
@@ -207,12 +208,13 @@ def node_driver(sc, cfg: NodeConfig):
 
 @dataclass
 class JointLimits:
-    """The joint position limits [rad] a remote node watches (its URDF's; none for a planar chain
-    or a local side), and the first breach: from it on the side runs uncoupled (its damping and
-    gravity compensation hold the robot) to the end of the run."""
+    """The joint position limits [rad] and rate limits [rad/s] a remote node watches (its URDF's;
+    none for a planar chain or a local side), and the first breach: from it on the side runs
+    uncoupled (its damping and gravity compensation hold the robot) to the end of the run."""
 
     lower: np.ndarray | None
     upper: np.ndarray | None
+    rate: np.ndarray | None = None
     breach: dict | None = None
 
     @classmethod
@@ -220,17 +222,26 @@ class JointLimits:
         spec = sc.remote if which == "remote" else sc.local
         if which != "remote" or spec.model != "urdf":
             return cls(None, None)
-        lower, upper = spec.chain().position_limits
-        return cls(np.asarray(lower, dtype=float), np.asarray(upper, dtype=float))
+        chain = spec.chain()
+        lower, upper = chain.position_limits
+        rate = np.asarray(chain.velocity_limits, dtype=float)
+        rate = np.where(rate > 0.0, rate, np.inf)  # a URDF without a velocity limit: none
+        return cls(np.asarray(lower, dtype=float), np.asarray(upper, dtype=float), rate)
 
-    def check(self, t: float, q: np.ndarray) -> bool:
-        """Whether the robot is held; records the first joint outside its limits."""
+    def check(self, t: float, q: np.ndarray, qd: np.ndarray | None = None) -> bool:
+        """Whether the robot is held; records the first joint outside its position limits or
+        faster than its rate limit."""
         if self.breach is None and self.lower is not None and self.upper is not None:
             out = np.flatnonzero((q < self.lower) | (q > self.upper))
             if out.size:
                 j = int(out[0])
                 self.breach = {"t": float(t), "joint": j + 1, "q": float(q[j]),
                                "limits": [float(self.lower[j]), float(self.upper[j])]}
+            elif qd is not None and self.rate is not None:
+                fast = np.flatnonzero(np.abs(qd) > self.rate)
+                if fast.size:
+                    j = int(fast[0])
+                    self.breach = {"t": float(t), "joint": j + 1, "qd": float(qd[j]), "rate_limit": float(self.rate[j])}
         return self.breach is not None
 
 
@@ -303,7 +314,7 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
         if link.peer_gone:
             status, message = "peer_stopped", f"the peer said bye at t = {side.t:.6g} s"
             break
-        if limits.check(side.t, side.y[:n]):
+        if limits.check(side.t, side.y[:n], side.y[n:]):
             peer = None  # held: a joint left its limits, the law stops (damping and gravity compensation)
         side.step(peer, peer_energy)
         error = getattr(side.driver, "error", None)
@@ -312,6 +323,11 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
             break
     if hasattr(side.driver, "stop"):
         side.driver.stop()  # the torque ramped to zero within the robot's rate limit
+    elif status == "interrupted":  # stopped by a signal: the held torque ramped to zero over 50 ms
+        tau = np.array(side.robot.tau)
+        ramp = max(1, round(STOP_RAMP * cfg.rate))
+        for k in range(1, ramp + 1):
+            side.driver.write(tau * (1.0 - k / ramp))
     for _ in range(3):
         link.send(pk.BYE, side.t)
     return rows[:k + 1], columns, status, message

@@ -346,6 +346,11 @@ class UrdfChain:
         return np.array(self._model.effortLimit, dtype=float)
 
     @property
+    def velocity_limits(self) -> np.ndarray:
+        """The URDF's ``<limit velocity>`` per joint [rad/s]."""
+        return np.array(self._model.velocityLimit, dtype=float)
+
+    @property
     def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """The URDF's joint limits ``(lower, upper)`` [rad]."""
         return np.array(self._model.lowerPositionLimit), np.array(self._model.upperPositionLimit)
