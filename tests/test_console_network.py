@@ -1,5 +1,6 @@
 """The console attached to a live pair: the console as the local node, a `bilateral node remote`
-in another process, the network emulator between them (paper-s1's delays), on loopback."""
+in another process, the network emulator between them (the paper's delays), on loopback; a
+planar pair and panda-wall's in 3-D."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import time
 
 import numpy as np
 import pyarrow.parquet as pq
+import pytest
 
 from bilateral.console.network import NetworkedConsoleLoop
 from bilateral.console.realtime import MAX_BEHIND, RealTimeConsole
@@ -20,31 +22,34 @@ from bilateral.scenario import load_scenario
 from udp_ports import wait_until_bound
 
 
-def test_a_person_at_the_console_drives_a_remote_node_over_the_emulated_network(tmp_path):
+@pytest.mark.parametrize("name, drag", [("paper-s1", 0.12), ("panda-wall", 0.05)])
+def test_a_person_at_the_console_drives_a_remote_node_over_the_emulated_network(tmp_path, name, drag):
     # the emulator in a process of its own, as the README runs it: in this process its thread
     # would share the interpreter with the console's real-time thread
+    if name == "panda-wall":
+        pytest.importorskip("pinocchio")
     local_port, remote_port, relay_l, relay_r = free_udp_ports(4)
     key = keygen(tmp_path / "link.key")
-    sc = load_scenario("paper-s1")
+    sc = load_scenario(name)
     code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
-    relay = subprocess.Popen([sys.executable, "-c", code, "netem", "paper-s1", "--local", f"127.0.0.1:{local_port}",
+    relay = subprocess.Popen([sys.executable, "-c", code, "netem", name, "--local", f"127.0.0.1:{local_port}",
                               "--remote", f"127.0.0.1:{remote_port}", "--bind-local", f"127.0.0.1:{relay_l}",
                               "--bind-remote", f"127.0.0.1:{relay_r}", "--duration", "300"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_until_bound(relay_r)
-        _drive(sc, local_port, remote_port, relay_l, relay_r, key, tmp_path)
+        _drive(sc, local_port, remote_port, relay_l, relay_r, key, tmp_path, drag)
     finally:
         relay.terminate()
         relay.communicate()
 
 
-def _drive(sc, local_port, remote_port, relay_l, relay_r, key, tmp_path):
+def _drive(sc, local_port, remote_port, relay_l, relay_r, key, tmp_path, drag):
     cfg = NodeConfig("local", ("127.0.0.1", local_port), ("127.0.0.1", relay_l), read_key(key),
                      tmp_path / "console", 1000.0, handshake_timeout=120.0)
     loop = NetworkedConsoleLoop(sc, cfg)  # its compiled code built (and cached) before the node starts
     code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
-    remote = subprocess.Popen([sys.executable, "-c", code, "node", "remote", "paper-s1", "--bind",
+    remote = subprocess.Popen([sys.executable, "-c", code, "node", "remote", sc.name, "--bind",
                                f"127.0.0.1:{remote_port}", "--peer", f"127.0.0.1:{relay_r}", "--key", str(key),
                                "--out", str(tmp_path / "remote"), "--duration", "5"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -58,7 +63,7 @@ def _drive(sc, local_port, remote_port, relay_l, relay_r, key, tmp_path):
             x0 = loop.local.robot.X.copy()
             frames = []
             for i in range(150):  # drag +x for 1.5 s, as a page would (every 10 ms)
-                console.set_input(x0 + np.array([0.12, 0.0]), i)
+                console.set_input(x0 + drag * np.eye(sc.task_dim)[0], i)
                 time.sleep(0.01)
                 frames.append(console.latest_frame()[1])
             console.set_input(None, 1000)
@@ -88,12 +93,15 @@ def _drive(sc, local_port, remote_port, relay_l, relay_r, key, tmp_path):
     rx, rt = table.column("x").to_numpy(), table.column("t").to_numpy()
     lt = pq.read_table(tmp_path / "console" / "local" / "trajectory.parquet")
     lx, lt_t = lt.column("x").to_numpy(), lt.column("t").to_numpy()
-    assert np.ptp(lx) > 0.02
+    assert np.ptp(lx) > 0.2 * drag
     during = (rt > lt_t[0]) & (rt < lt_t[-1])
-    assert np.ptp(rx[during]) > 0.01
+    assert np.ptp(rx[during]) > 0.1 * drag
+    if sc.task_dim == 3:  # the record carries every task axis
+        assert {"z", "peer_z", "op_fz"} <= set(lt.column_names) and "peer_z" in table.column_names
     summary = json.loads((tmp_path / "remote" / "summary.json").read_text())
     # ~3.5 s of the console's 1 kHz stream reach the remote node; a loaded machine's console
     # skips ticks (measured 2 747 in a full test run, ~3 400 alone)
     assert summary["packets"]["received"]["accepted"] > 2000 and summary["peer_said_bye"]
     local_summary = json.loads((tmp_path / "console" / "local" / "summary.json").read_text())
     assert local_summary["operator"] == "console" and local_summary["link_up_fraction"] > 0.95
+    assert local_summary["task_axes"] == list(sc.task_axes)

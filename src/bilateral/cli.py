@@ -790,7 +790,7 @@ def build_parser() -> argparse.ArgumentParser:
                         epilog=_examples("bilateral console paper-s1",
                                          "bilateral console my-setup.toml --bind 127.0.0.1:8800 "
                                          "--record-dir runs/console"))
-    co.add_argument("scenario", help="the scenario (planar robots)")
+    co.add_argument("scenario", help="the scenario (planar or URDF robots)")
     co.add_argument("--bind", default="127.0.0.1:8765", metavar="ADDR:PORT",
                     help="where to serve the page (default 127.0.0.1:8765, loopback)")
     co.add_argument("--allow-remote", action="store_true",

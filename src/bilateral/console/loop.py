@@ -40,8 +40,8 @@ from bilateral.live.side import Side
 from bilateral.scenario import Scenario
 from bilateral.shaping import ALL_SHAPING_CODES, shape, shape_integral
 
-__all__ = ["HISTORY", "ConsoleLoop", "ConsoleSettings", "VirtualCoupling", "console_scenario", "scaled_gains",
-           "starting_from"]
+__all__ = ["HISTORY", "ConsoleLoop", "ConsoleSettings", "VirtualCoupling", "chain_points", "console_scenario",
+           "scaled_gains", "starting_from"]
 
 #: seconds of past ticks kept by the delay line (the largest delay the console allows is less)
 HISTORY = 2.5
@@ -120,6 +120,12 @@ def scaled_gains(base, largest: float) -> list[float]:
     if largest == top:
         return [float(g) for g in base]
     return [float(g) * (largest / top) for g in base]
+
+
+def chain_points(chain, q) -> list:
+    """A robot's joints, base to tip, then its end effector [m] (2-D planar or 3-D URDF), as lists
+    for a page."""
+    return (chain.link_points(q) if hasattr(chain, "link_points") else chain.joint_points(q)).tolist()
 
 
 def console_scenario(sc: Scenario, settings: ConsoleSettings | None = None) -> Scenario:
@@ -346,9 +352,7 @@ class ConsoleLoop:
         lchain, rchain = self.sc.local.chain(), self.sc.remote.chain()
         z = self.z
 
-        def points(chain, q):  # joints, base to tip, then the end effector (2-D or 3-D) [m]
-            return (chain.link_points(q) if hasattr(chain, "link_points") else chain.joint_points(q)).tolist()
-
+        points = chain_points
         d_r = self.delays[1]
         now = np.r_[R.X, R.Xdot, self.remote.y[:self.remote.n]]
         seen = self._hist_r.at(self.t - d_r) if self._hist_r.count else now

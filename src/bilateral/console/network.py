@@ -20,7 +20,14 @@ import time
 
 import numpy as np
 
-from bilateral.console.loop import ConsoleLoop, ConsoleSettings, VirtualCoupling, console_scenario, starting_from
+from bilateral.console.loop import (
+    ConsoleLoop,
+    ConsoleSettings,
+    VirtualCoupling,
+    chain_points,
+    console_scenario,
+    starting_from,
+)
 from bilateral.live import packets as pk
 from bilateral.live.handshake import handshake
 from bilateral.live.link import PeerLink
@@ -38,7 +45,7 @@ class NetworkedConsoleLoop(ConsoleLoop):
     Parameters
     ----------
     sc : Scenario
-        The pair's scenario (planar robots), the same file the remote node runs.
+        The pair's scenario (planar or URDF robots, 2-D or 3-D), the same file the remote node runs.
     cfg : NodeConfig
         ``which = "local"``, this end's UDP ``bind``, the ``peer`` to send to, the shared ``key``,
         ``link_timeout`` and ``handshake_timeout``; its ``rate`` is the loop's.
@@ -48,10 +55,6 @@ class NetworkedConsoleLoop(ConsoleLoop):
     def __init__(self, sc: Scenario, cfg: NodeConfig, coupling: VirtualCoupling | None = None) -> None:
         if cfg.which != "local":
             raise ValueError(f"which = {cfg.which!r}: the console is the local side of a live pair")
-        if sc.task_dim != 2:
-            from bilateral.scenario import ScenarioError
-
-            raise ScenarioError(f"task_axes = {list(sc.task_axes)}: a live pair runs a planar task space (x, y)")
         check_tick_rate(sc, cfg.rate)  # as a node does, before it moves
         self.cfg = cfg
         self.link: PeerLink | None = None
@@ -65,7 +68,7 @@ class NetworkedConsoleLoop(ConsoleLoop):
         self.local = Side(self.sc, "local", self.rate)
         self.remote = None  # type: ignore[assignment]
         self.k = 0
-        self.operator_force = np.zeros(2)
+        self.operator_force = np.zeros(self.sc.task_dim)
         self.target = None
         # until the first packet the peer holds its initial position (as a node does)
         self.peer_start = Side(self.sc, "remote", self.rate).robot.X.copy()
@@ -138,12 +141,13 @@ class NetworkedConsoleLoop(ConsoleLoop):
         self.delays = (float("nan"), self.peer_age)
         L = self.local.robot
         self.target = None if target is None else np.asarray(target, dtype=float)
-        F = np.zeros(2) if self.target is None else self.coupling.force(self.target, L.X, L.Xdot)
+        F = np.zeros(self.sc.task_dim) if self.target is None else self.coupling.force(self.target, L.X, L.Xdot)
         self.operator_force = F
         self.local.set_operator_force(F)
         if self._record is not None:
             self._record.append(np.array([self.local.t, *self.local.y, *L.X, *L.Xdot, *L.tau_cmd, *L.tau, *self.local.F,
-                                          *(peer if peer is not None else (np.nan, np.nan)), *F, self.peer_age,
+                                          *(peer if peer is not None else np.full(self.sc.task_dim, np.nan)), *F,
+                                          self.peer_age,
                                           1.0 if ok else 0.0]))
         self.last_peers = (peer, L.X.copy())
         self.local.step(peer, link.peer_energy())
@@ -162,7 +166,7 @@ class NetworkedConsoleLoop(ConsoleLoop):
         X_r = np.array(received) if received is not None else self.peer_start
         return {
             "t": self.t,
-            "local": {"points": self.sc.local.chain().joint_points(self.local.y[:self.local.n]).tolist(),
+            "local": {"points": chain_points(self.sc.local.chain(), self.local.y[:self.local.n]),
                       "X": L.X.tolist(), "tau_cmd": L.tau_cmd.tolist(), "tau": L.tau.tolist(),
                       "limit": list(self.sc.local.torque_limit)},
             "remote": {"points": None, "X": X_r.tolist(), "seen_points": None, "seen_X": X_r.tolist(),
@@ -192,16 +196,18 @@ class NetworkedConsoleLoop(ConsoleLoop):
         from bilateral.results import atomic_folder
         from bilateral.writers import write_scenario
 
-        n = self.local.n
-        names = (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["x", "y", "xd", "yd"]
-                 + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)] + ["fx", "fy"]
-                 + ["peer_x", "peer_y", "op_fx", "op_fy", "peer_age", "link_up"])
+        n, axes = self.local.n, self.sc.task_axes
+        names = (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + list(axes)
+                 + [f"{a}d" for a in axes] + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)]
+                 + [f"f{a}" for a in axes] + [f"peer_{a}" for a in axes] + [f"op_f{a}" for a in axes]
+                 + ["peer_age", "link_up"])
         cols = {c: rows[:, i] for i, c in enumerate(names)}
         ticks = rows.shape[0]
         late = np.zeros(ticks) if lateness is None else np.asarray(lateness, dtype=float)[:ticks]
         cols["lateness"] = late
         cols["peer_seq"] = np.full(ticks, np.nan)
-        summary = {"side": "local", "scenario": self.original.name, "rate": self.rate, "ticks": int(ticks),
+        summary = {"side": "local", "scenario": self.original.name, "task_axes": list(axes), "rate": self.rate,
+                   "ticks": int(ticks),
                    "t_final": float(rows[-1, 0]), "operator": "console",
                    "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
                                 "max": float(late.max())},
