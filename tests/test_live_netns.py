@@ -60,15 +60,19 @@ def _in(ns, *args):
                             stderr=subprocess.PIPE, text=True)
 
 
-def test_two_hosts_over_a_veth_link_follow_the_offline_twin(hosts, tmp_path):
+@pytest.mark.parametrize("name, tolerance", [("paper-s1", 2e-3), ("panda-wall", 5e-3)])
+def test_two_hosts_over_a_veth_link_follow_the_offline_twin(hosts, tmp_path, name, tolerance):
+    """A planar pair, and panda-wall's haptic arm and Panda in a 3-D task space."""
+    if name == "panda-wall":
+        pytest.importorskip("pinocchio")
     a, b = hosts
     key = keygen(tmp_path / "link.key")
-    relay = _in(a, "netem", "paper-s1", "--local", "192.0.2.1:9001", "--remote", "192.0.2.2:9002", "--bind-local",
+    relay = _in(a, "netem", name, "--local", "192.0.2.1:9001", "--remote", "192.0.2.2:9002", "--bind-local",
                 "192.0.2.1:9101", "--bind-remote", "192.0.2.1:9102", "--duration", "60")
     try:
-        remote = _in(b, "node", "remote", "paper-s1", "--bind", "192.0.2.2:9002", "--peer", "192.0.2.1:9102",
+        remote = _in(b, "node", "remote", name, "--bind", "192.0.2.2:9002", "--peer", "192.0.2.1:9102",
                      "--key", str(key), "--out", str(tmp_path / "remote"), "--duration", "3")
-        local = _in(a, "node", "local", "paper-s1", "--bind", "192.0.2.1:9001", "--peer", "192.0.2.1:9101",
+        local = _in(a, "node", "local", name, "--bind", "192.0.2.1:9001", "--peer", "192.0.2.1:9101",
                     "--key", str(key), "--out", str(tmp_path / "local"), "--duration", "3")
         for p in (local, remote):
             _, err = p.communicate(timeout=120)
@@ -83,10 +87,12 @@ def test_two_hosts_over_a_veth_link_follow_the_offline_twin(hosts, tmp_path):
         t = pq.read_table(tmp_path / side / "trajectory.parquet")
         tables[side] = {c: t.column(c).to_numpy() for c in t.column_names}
     net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
-    twin = simulate(load_scenario("paper-s1").with_changes({"duration": 3.0, "channel.forward": net,
-                                                             "channel.backward": net}), progress=False).trajectory
-    rows = np.arange(len(twin.t)) * 10
+    sc = load_scenario(name)
+    twin = simulate(sc.with_changes({"duration": 3.0, "channel.forward": net, "channel.backward": net}),
+                    progress=False).trajectory
+    rows = np.arange(len(twin.t)) * round(twin.t[1] / 1e-3)  # the nodes record every 1 ms tick
     lt, rt = tables["local"], tables["remote"]
-    live = np.stack([lt["x"][rows], lt["y"][rows], rt["x"][rows], rt["y"][rows]], axis=1)
-    ref = np.stack([twin["local_x"], twin["local_y"], twin["remote_x"], twin["remote_y"]], axis=1)
-    assert np.abs(live - ref).max() < 2e-3
+    axes = sc.task_axes
+    live = np.stack([lt[a][rows] for a in axes] + [rt[a][rows] for a in axes], axis=1)
+    ref = np.concatenate([twin.positions("local"), twin.positions("remote")], axis=1)
+    assert np.abs(live - ref).max() < tolerance
