@@ -2,7 +2,7 @@
 state, the plant over the tick, the law at the new state), in this process, for the planar
 paper-s1 and the URDF panda-wall, each side coupled to a held peer position.
 
-Prints one JSON line per side: ``{"scenario", "side", "us_per_tick", "ratio_to_planar_local"}``
+Prints one JSON line per side: ``{"scenario", "side", "driver", "us_per_tick", "ratio_to_planar_local"}``
 (the ratio against paper-s1's local side measured in the same process), best of 5 runs of
 ``--ticks`` ticks each.
 
@@ -42,8 +42,17 @@ def main() -> None:
         for which in ("local", "remote"):
             us = us_per_tick(Side(sc, which), args.ticks)
             baseline = baseline or us
-            print(json.dumps({"scenario": name, "side": which, "us_per_tick": us,
+            print(json.dumps({"scenario": name, "side": which, "driver": "simulated", "us_per_tick": us,
                               "ratio_to_planar_local": us / baseline}), flush=True)
+    try:  # the Panda on MuJoCo (the mujoco extra): its own dynamics, 4 substeps per tick
+        from bilateral.live.drivers import MujocoRobot
+
+        sc = load_scenario("panda-wall")
+        us = us_per_tick(Side(sc, "remote", driver=MujocoRobot(sc, "remote")), args.ticks)
+        print(json.dumps({"scenario": "panda-wall", "side": "remote", "driver": "mujoco", "us_per_tick": us,
+                          "ratio_to_planar_local": us / baseline}), flush=True)
+    except ValueError as exc:  # DriverError: the mujoco extra is not installed
+        print(json.dumps({"driver": "mujoco", "skipped": str(exc)}), flush=True)
 
 
 if __name__ == "__main__":
