@@ -98,3 +98,31 @@ def test_a_remote_node_holds_when_a_joint_turns_faster_than_its_urdf_rate_limit(
     qd[6] = -1.01 * rate[6]
     assert limits.check(0.2, q, qd)
     assert limits.breach == {"t": 0.2, "joint": 7, "qd": pytest.approx(qd[6]), "rate_limit": pytest.approx(rate[6])}
+
+
+def test_a_franka_driver_without_a_robot_is_refused_by_name_before_anything_moves():
+    pytest.importorskip("pylibfranka")
+    sc = load_scenario("haptic-fr3")
+    with pytest.raises(DriverError, match=r"franka: no robot at 127\.0\.0\.251"):
+        make_driver(sc, "remote", 1000.0, "franka", host="127.0.0.251")
+    with pytest.raises(DriverError, match="runs at libfranka's 1000 Hz"):
+        make_driver(sc, "remote", 500.0, "franka", host="127.0.0.251")
+    with pytest.raises(DriverError, match="expected a 7-joint URDF robot"):
+        make_driver(sc, "local", 1000.0, "franka")  # the haptic arm is no Franka
+
+
+def test_the_fr3_scenario_loads_runs_offline_and_its_rate_is_safe_at_1_khz():
+    """haptic-fr3 (the live scenario for a Franka arm): loaded by name, its damping safe for a 1 kHz
+    hold (h lambda <= 1, no warning), and offline the FR3 reaches the haptic stylus it starts
+    8.6 cm from."""
+    from bilateral.live.preflight import check_tick_rate
+    from bilateral.scenario import LIVE_SCENARIOS
+    from bilateral.sim.run import simulate
+
+    assert "haptic-fr3" in LIVE_SCENARIOS
+    sc = load_scenario("haptic-fr3")
+    assert sc.remote.dof == 7 and sc.task_axes == ("x", "y", "z")
+    assert check_tick_rate(sc, 1000.0) == []
+    tr = simulate(sc.with_duration(3.0), progress=False).trajectory
+    gap = np.linalg.norm(tr.positions("local") - tr.positions("remote"), axis=1)
+    assert gap[0] == pytest.approx(0.0864, abs=5e-4) and gap[-1] < 1e-3
