@@ -140,6 +140,10 @@ def _certificate_table(cert) -> str:
             rows.append(f"          attained: Omega = [{', '.join(f'{x:.4g}' for x in r.omega_attained)}] N m, "
                         f"J_i,max = [{', '.join(f'{x:.4g}' for x in r.column_attained)}] m, "
                         f"J2_max = {r.jacobian2_attained:.4g} m^2 (largest gap {r.bounds_gap:.2%})")
+    if "rate" in q:  # the sampled loop (docs/sampled-loop.md)
+        rows.append(f"  sampled loop at {q['rate']:g} Hz: h = {q['h']:.4g} s, each one-way delay + 2 h, "
+                    f"T = {q['T_continuous']:.4g} + 4 h = {q['T_sampled']:.4g} s; lambda = max eig(M^-1 Sigma) "
+                    f"local {q['lambda']['local']:.4g}, remote {q['lambda']['remote']:.4g} 1/s (sampled, not proven)")
     if "sigma_over_phi_local" in q:
         rows.append(f"  (31) needs sigma_l >= {q['sigma_over_phi_local']:.4g} phi_max, "
                     f"sigma_r >= {q['sigma_over_phi_remote']:.4g} phi_max")
@@ -160,7 +164,7 @@ def _certificate_table(cert) -> str:
 def _cmd_stability(args) -> int:
     from bilateral.stability import certify
 
-    cert = certify(_load(args.scenario, args.duration), bounds=args.bounds)
+    cert = certify(_load(args.scenario, args.duration), bounds=args.bounds, rate=args.rate)
     if args.json:
         from bilateral.writers import _clean
 
@@ -189,16 +193,23 @@ def _cmd_tune(args) -> int:
 
     sc = _load(args.scenario)
     try:
-        tuned, cert = tune(sc, args.margin, bounds=args.bounds)
+        tuned, cert = tune(sc, args.margin, bounds=args.bounds, rate=args.rate)
     except ValueError as exc:
         print(f"bilateral tune: {exc}", file=sys.stderr)
         return EXIT_NOT_CERTIFIED
     old, c = sc.controller, tuned.controller
-    print(f"gains meeting Theorem 1 with a {args.margin * 100:g} % margin for {sc.name}:")
+    loop = "" if args.rate is None else f" (sampled loop at {args.rate:g} Hz)"
+    print(f"gains meeting Theorem 1 with a {args.margin * 100:g} % margin for {sc.name}{loop}:")
+    if args.rate is not None:
+        print(f"  phi set by {cert.quantities['tune_limited_by']}")
     for name, before, after in (("phi", old.phi, c.phi), ("sigma_local", old.sigma_local, c.sigma_local),
                                 ("sigma_remote", old.sigma_remote, c.sigma_remote)):
         print(f"  {name:13s} " + ", ".join(_change(b, a) for b, a in zip(before, after)))
     print(_certificate_table(cert))
+    if args.rate is not None and not cert.holds:  # never written: the sampled certificate refuses them
+        print(f"bilateral tune: no gains found that the sampled certificate at {args.rate:g} Hz accepts: "
+              f"{cert.verdict}", file=sys.stderr)
+        return EXIT_NOT_CERTIFIED
     if args.write:
         from bilateral.writers import retuned_toml, write_text_atomic
 
@@ -660,6 +671,20 @@ def _fraction(text: str) -> float:
     return value
 
 
+def _tick_rate(text: str) -> float:
+    """An argparse type: a tick rate [Hz], a finite number in [1, 10000]."""
+    from bilateral.stability import MAX_RATE, MIN_RATE
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and MIN_RATE <= value <= MAX_RATE):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected ticks per second, a finite number in "
+                                         f"[{MIN_RATE:g}, {MAX_RATE:g}] Hz")
+    return value
+
+
 def _examples(*lines: str) -> str:
     return "examples:\n" + "\n".join(f"  {line}" for line in lines)
 
@@ -696,6 +721,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--bounds", choices=("proven", "sampled"), default="proven",
                    help="a URDF robot's model bounds: proven over its joint limits (default; seconds) or "
                         "sampled (faster, and the verdict says it is not a proof)")
+    s.add_argument("--rate", type=_tick_rate, metavar="HZ",
+                   help="certify the sampled loop of a live side ticking at this rate [Hz], in [1, 10000]: each "
+                        "one-way delay + 2/rate and the zero-order-hold conditions (docs/sampled-loop.md)")
     s.set_defaults(func=_cmd_stability)
 
     t = sub.add_parser("tune", help="gains meeting Theorem 1 with a margin",
@@ -709,6 +737,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--bounds", choices=("proven", "sampled"), default="proven",
                    help="a URDF robot's model bounds: proven (default) or sampled (not a proof)")
     t.add_argument("--force", action="store_true", help="with --write: overwrite an existing file")
+    t.add_argument("--rate", type=_tick_rate, metavar="HZ",
+                   help="gains for the sampled loop at this tick rate [Hz], in [1, 10000] (the certificate of "
+                        "`bilateral stability --rate`)")
     t.set_defaults(func=_cmd_tune)
 
     sw = sub.add_parser("sweep", help="parameter sweep / Monte Carlo on Dask, resumable",

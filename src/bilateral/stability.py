@@ -24,11 +24,20 @@ column bound; the certificate requires it (the paper's (38) is reported beside i
 The model bounds are closed forms (planar chains) or proven over the joint limits (URDF robots,
 :func:`bilateral.robots.model_bounds.model_bounds`); ``bounds="sampled"`` trades the proof for
 speed and says so in the verdict.
+
+The sampled loop (``rate`` given, ``docs/sampled-loop.md``): a live side computes eq. (7) once per
+tick ``h = 1 / rate`` and holds it (zero-order hold), and sends its position once per tick. Each
+one-way delay bound then grows by ``2 h`` (the packet period and the hold), so ``T -> T + 4 h`` in
+every condition that uses a delay bound, and each robot adds the required condition
+``(ZOH) k``: ``h lambda_k <= 1`` with ``lambda_k = max_q max eig(M_k^-1 Sigma_k)`` (a sampled
+maximum over the workspace, :func:`bilateral.sim.plan.damping_rates`: not a proof, and the verdict
+says so).
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -38,7 +47,22 @@ from bilateral.robots.model_bounds import BOUND_KINDS, model_bounds
 from bilateral.scenario import ControllerSpec, Scenario
 from bilateral.shaping import shaping_bound
 
-__all__ = ["Certificate", "Condition", "RobotBounds", "certify", "robot_bounds", "tune"]
+__all__ = ["MAX_RATE", "MIN_RATE", "Certificate", "Condition", "RobotBounds", "certify", "check_rate",
+           "robot_bounds", "tune"]
+
+#: the tick rates [Hz] a sampled-loop certificate accepts (those a live side accepts)
+MIN_RATE = 1.0
+MAX_RATE = 10_000.0
+
+
+def check_rate(rate, option: str = "rate") -> float:
+    """``rate`` [Hz] as a float; raises :class:`ValueError` (naming ``option`` and the value) unless
+    it is a finite number in ``[MIN_RATE, MAX_RATE]``."""
+    if isinstance(rate, bool) or not isinstance(rate, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(rate) or not MIN_RATE <= rate <= MAX_RATE:
+        raise ValueError(f"{option} = {rate!r}: expected ticks per second, a finite number in "
+                         f"[{MIN_RATE:g}, {MAX_RATE:g}] Hz")
+    return float(rate)
 
 
 @dataclass(frozen=True)
@@ -178,7 +202,8 @@ def _joint_bounds(r: RobotBounds, T: float, n_max: float, diss: float = 0.0) -> 
     return out
 
 
-def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: str = "proven") -> Certificate:
+def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: str = "proven",
+            rate: float | None = None) -> Certificate:
     """Theorem 1 certificate of a scenario.
 
     Parameters
@@ -191,17 +216,30 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: s
     bounds : {"proven", "sampled"}
         How a URDF robot's model bounds are obtained: proven over its joint limits (default) or
         sampled (faster; the verdict then says it is not a proof).
+    rate : float, optional
+        The tick rate [Hz] of a sampled (zero-order-hold) loop, in ``[MIN_RATE, MAX_RATE]``: each
+        one-way delay bound grows by ``2 / rate`` (``T -> T + 4 / rate`` in every condition) and the
+        conditions ``(ZOH) local`` and ``(ZOH) remote``, ``h lambda_k <= 1``, are required
+        (``docs/sampled-loop.md``; ``lambda_k`` is sampled over the workspace, so the certificate
+        is then not a proof). Without it: the continuous-time controller of the paper.
 
     Raises
     ------
+    ValueError
+        If ``rate`` is not a finite number in ``[MIN_RATE, MAX_RATE]``.
     bilateral.controllers.UnknownControllerError
         If the controller's kind is not a known one (a scenario built with
         ``dataclasses.replace``): it is never certified as another kind.
     """
     c = sc.controller
     controller(c.kind)  # an unknown kind is refused by name before any bound is computed
+    h = None if rate is None else 1.0 / check_rate(rate)
     dl = certified_delay(sc.forward, sc.duration)
     dr = certified_delay(sc.backward, sc.duration)
+    T_continuous = dl.maximum + dr.maximum
+    if h is not None:  # the sampled loop: the packet period and the hold add 2 h to each one-way delay
+        dl = replace(dl, maximum=dl.maximum + 2 * h, method=f"{dl.method}; + 2 h = {2 * h:.4g} s (sampled loop)")
+        dr = replace(dr, maximum=dr.maximum + 2 * h, method=f"{dr.method}; + 2 h = {2 * h:.4g} s (sampled loop)")
     T = dl.maximum + dr.maximum
     n_max = shaping_bound(c.shaping, c.b)
     n_unit = shaping_bound(c.shaping, 1.0)
@@ -229,13 +267,20 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: s
         fixed[r.name] = _fixed_bound(r, T, n_max)
     sampled = [r.name for r in robots if r.bounds_kind == "sampled"]
     caveat = (f" (model bounds of {' and '.join(sampled)} sampled, not proven: not a proof)" if sampled else "")
+    zoh: list[Condition] = []
+    sampled_q: dict = {}
+    if h is not None:
+        zoh, sampled_q = _zoh_conditions(sc, h, T_continuous, T)
+        caveat += (f" (sampled loop at {1 / h:g} Hz: T = {T_continuous:.4g} + 4 h = {T:.4g} s; lambda of the ZOH "
+                   "conditions sampled over the workspace, not proven: not a proof)")
+    proof = not sampled and h is None
     if c.kind in ("wave", "tdpa", "pd-joint"):
         gravity = [cd for cd in conditions if cd.name.startswith("gravity")]
-        cert = _certify_baseline(sc, T, dl, dr, robots, gravity, gravity_fail)
-        return replace(cert, verdict=cert.verdict + caveat, proof=not sampled)
+        cert = _certify_baseline(sc, T, dl, dr, robots, gravity + zoh, gravity_fail)
+        return replace(cert, verdict=cert.verdict + caveat, proof=proof, quantities=cert.quantities | sampled_q)
     if c.kind == "pd":
-        pd = _certify_pd(sc, T, dl, dr, phi_max, robots, conditions, gravity_fail)
-        return replace(pd, verdict=pd.verdict + caveat, proof=not sampled)
+        pd = _certify_pd(sc, T, dl, dr, phi_max, robots, conditions + zoh, gravity_fail)
+        return replace(pd, verdict=pd.verdict + caveat, proof=proof, quantities=pd.quantities | sampled_q)
     if c.kind != "npd":  # a kind of the registry that has no certificate here
         raise UnknownControllerError(f"controller.kind = {c.kind!r}: no stability certificate for this kind")
     phi_fixed = min(fixed.values())
@@ -260,6 +305,7 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: s
         f"weakest: {weakest[1]} joint {weakest[2] + 1}; per joint: local "
         + ", ".join(f"{b:.4g}" for b in joint["local"]) + "; remote " + ", ".join(f"{b:.4g}" for b in joint["remote"])
         + " (docs/per-joint-saturation.md)"))
+    conditions.extend(zoh)
     # Remark 2: with Phi = I the bound on phi becomes a bound on the shaping amplitude b
     b_bounds = [min(_joint_bounds(r, T, n_unit, diss.get(r.name, 0.0))) for r in robots]
     b_max = min(min(b_bounds), 1.0)
@@ -288,9 +334,29 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: s
         "phi_joint": joint, "bound38_per_joint": bound38j, "bound38": bound38,
         "delay_method": {"forward": dl.method, "backward": dr.method},
         "delay_rate_max": {"forward": dl.max_rate, "backward": dr.max_rate},
-    }
+    } | sampled_q
     return Certificate(sc.name, holds and not gravity_fail, verdict, T, dl.maximum, dr.maximum, n_max, phi_max,
-                       robots, tuple(conditions), quantities, proof=not sampled)
+                       robots, tuple(conditions), quantities, proof=proof)
+
+
+def _zoh_conditions(sc: Scenario, h: float, T_continuous: float, T: float) -> tuple[list[Condition], dict]:
+    """The conditions ``(ZOH) k``: ``h lambda_k <= 1``, ``lambda_k = max_q max eig(M_k^-1 Sigma_k)``
+    sampled over robot ``k``'s workspace (:func:`bilateral.sim.plan.damping_rates`), and the
+    sampled-loop quantities (``docs/sampled-loop.md``)."""
+    from bilateral.sim.plan import WORKSPACE_SAMPLES, damping_rates
+
+    lam = damping_rates(sc)
+    conditions = [Condition(
+        f"(ZOH) {k}", "h lambda_k <= 1, lambda_k = max_q max eig(M_k^-1 Sigma_k)", h * lam[k], "<=", 1.0,
+        h * lam[k] <= 1.0,
+        f"h = {h:.4g} s, lambda_{k} = {lam[k]:.4g} 1/s: a sampled maximum over {WORKSPACE_SAMPLES} workspace "
+        f"configurations (the initial one among them), not a proven bound; the held damping keeps at least half its "
+        f"continuous dissipation for h lambda <= 1 (docs/sampled-loop.md); lowest rate {lam[k]:.4g} Hz")
+        for k in ("local", "remote")]
+    quantities = {"rate": 1.0 / h, "h": h, "T_continuous": T_continuous, "T_sampled": T,
+                  "lambda": dict(lam), "h_lambda": {k: h * v for k, v in lam.items()},
+                  "lambda_method": f"sampled over {WORKSPACE_SAMPLES} workspace configurations (not proven)"}
+    return conditions, quantities
 
 
 def _certify_pd(sc, T, dl, dr, kp_max, robots, conditions, gravity_fail) -> Certificate:
@@ -384,32 +450,52 @@ def _certify_baseline(sc, T, dl, dr, robots, conditions, gravity_fail) -> Certif
                        max(c.phi), robots, tuple(conditions), quantities)
 
 
-def tune(sc: Scenario, margin: float = 0.05, bounds: str = "proven") -> tuple[Scenario, Certificate]:
+def tune(sc: Scenario, margin: float = 0.05, bounds: str = "proven",
+         rate: float | None = None) -> tuple[Scenario, Certificate]:
     """Gains ``Phi = phi I``, ``Sigma_k = sigma_k I`` meeting (31) and (38) per joint with a
     relative ``margin``: ``phi = bound / (1 + margin)`` (phi near its bound, Remark 1) with the
     per-joint form of (38) (implied by the paper's (38), so never a smaller ``phi``) and
     ``sigma_k = (1 + margin) 2 T beta_k phi J2_k,max``. ``bounds`` as in :func:`certify`.
 
+    With ``rate`` [Hz] the gains are those of the sampled loop (:func:`certify` with ``rate``): ``T``
+    is the sampled one and ``(ZOH) k``, ``h sigma_k mu_k <= 1`` with ``mu_k = max_q max eig(M_k^-1)``
+    (sampled), is met with the same margin, ``sigma_k <= 1 / ((1 + margin) h mu_k)``. (31) ties
+    ``sigma_k`` to ``phi`` from below, so where the ZOH condition caps ``sigma_k`` it lowers ``phi``
+    with it: ``phi <= 1 / ((1 + margin)^2 h mu_k 2 T beta_k J2_k,max)``. The certificate's
+    ``quantities["tune_limited_by"]`` says which condition set ``phi``.
+
     Raises
     ------
     ValueError
-        When no gains satisfy Theorem 1 (a torque limit at or below the gravity bound).
+        When no gains satisfy Theorem 1 (a torque limit at or below the gravity bound), or for a
+        ``rate`` that is not a finite number in ``[MIN_RATE, MAX_RATE]``.
     """
     if not margin >= 0:
         raise ValueError(f"margin = {margin!r}: expected a number >= 0")
     if sc.controller.kind != "npd":
         raise ValueError(f"controller.kind = {sc.controller.kind!r}: tune designs the nP+D law ('npd') only")
-    base = certify(sc, bounds=bounds)
+    base = certify(sc, bounds=bounds, rate=rate)
     if base.verdict.startswith("no gains"):
         raise ValueError(base.verdict)
     # with uniform Sigma, omega_k = 1 and (38) no longer depends on sigma
     uniform = replace(sc, controller=replace(sc.controller, sigma_local=(1.0,) * sc.local.dof,
                                              sigma_remote=(1.0,) * sc.remote.dof))
-    cert = certify(uniform, bounds=bounds)
+    cert = certify(uniform, bounds=bounds, rate=rate)
     phi = cert.quantities["bound38_per_joint"] / (1 + margin)  # (38) per joint, implied by the paper's
-    sig_l = (1 + margin) * cert.quantities["sigma_over_phi_local"] * phi
-    sig_r = (1 + margin) * cert.quantities["sigma_over_phi_remote"] * phi
+    limited_by = "(38) per joint"
+    coef = {"local": cert.quantities["sigma_over_phi_local"], "remote": cert.quantities["sigma_over_phi_remote"]}
+    if rate is not None:
+        h, mu = cert.quantities["h"], cert.quantities["lambda"]  # with Sigma = I, lambda_k = mu_k
+        for k in ("local", "remote"):
+            cap = 1.0 / ((1 + margin) ** 2 * h * mu[k] * coef[k])
+            if cap < phi:
+                phi, limited_by = cap, f"(ZOH) {k} with (31) {k}"
+    sig_l = (1 + margin) * coef["local"] * phi
+    sig_r = (1 + margin) * coef["remote"] * phi
     ctrl: ControllerSpec = replace(sc.controller, phi=(phi,) * len(sc.controller.phi),
                                    sigma_local=(sig_l,) * sc.local.dof, sigma_remote=(sig_r,) * sc.remote.dof)
     tuned = replace(sc, controller=ctrl)
-    return tuned, certify(tuned, bounds=bounds)
+    result = certify(tuned, bounds=bounds, rate=rate)
+    if rate is None:
+        return tuned, result
+    return tuned, replace(result, quantities=result.quantities | {"tune_limited_by": limited_by})

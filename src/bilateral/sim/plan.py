@@ -28,7 +28,7 @@ from bilateral.shaping import ALL_SHAPING_CODES, shape_integral
 from bilateral.sim.layout import STATE
 from bilateral.subtask import SUBTASK_CODES, quadratic_cost_matrices
 
-__all__ = ["Plan", "StepWarning", "compile_plan", "default_step", "fastest_modes", "step_reason"]
+__all__ = ["Plan", "StepWarning", "compile_plan", "damping_rates", "default_step", "fastest_modes", "step_reason"]
 
 RK4_REAL_LIMIT = 2.785
 RK4_IMAG_LIMIT = 2.828
@@ -77,6 +77,54 @@ def fastest_modes(sc: Scenario, samples: int = WORKSPACE_SAMPLES) -> Modes:
                           sc.environment, samples)
 
 
+def damping_rates(sc: Scenario, samples: int = WORKSPACE_SAMPLES) -> dict[str, float]:
+    """``max_q max eig(M_k^{-1} Sigma_k)`` [1/s] of each robot ``k`` (``"local"``, ``"remote"``)
+    over the same sampled workspace as :func:`fastest_modes` (whose ``damping_rate`` is the
+    larger of the two): a sampled maximum, not a proven bound."""
+    rl, rr = _damping_rates(sc.local, sc.remote, sc.controller.sigma_local, sc.controller.sigma_remote, samples)
+    return {"local": rl, "remote": rr}
+
+
+def _robot_workspace(spec, sigma, rng, samples: int):
+    """One robot's sampled workspace (drawn from ``rng``, plus its initial configuration and the
+    stretched or mid-range pose): its largest ``eig(M^{-1} Sigma)`` [1/s], ``M^{-1}`` and ``J`` at
+    every sample."""
+    chain = spec.chain()
+    n = chain.dof
+    if spec.model == "urdf":
+        # inside the joint limits, through Pinocchio (a few microseconds per sample)
+        lower, upper = chain.position_limits
+        qs = rng.uniform(lower, upper, (samples, n))
+        qs[0] = spec.q0
+        qs[1] = 0.5 * (lower + upper)
+        Ms = np.empty((samples, n, n))
+        Js = np.empty((samples, chain.task_dim, n))
+        zero = np.zeros(n)
+        data = chain.create_data()  # this computation's own Pinocchio buffers
+        for k in range(samples):
+            Ms[k], _, _, _, Js[k], _ = chain.terms(qs[k], zero, data=data)
+    else:
+        qs = rng.uniform(-np.pi, np.pi, (samples, n))
+        qs[0] = spec.q0
+        qs[1] = 0.0
+        Ms = np.empty((samples, n, n))
+        Js = np.empty((samples, 2, n))
+        _mass_and_jacobians(chain.geometry, qs, Ms, Js)
+    Minv = np.linalg.inv(Ms)
+    s_half = np.sqrt(np.asarray(sigma, dtype=float))
+    # eig(M^{-1} Sigma) = eig(S^{1/2} M^{-1} S^{1/2}), symmetric
+    sym = s_half[None, :, None] * Minv * s_half[None, None, :]
+    return float(np.linalg.eigvalsh(sym)[:, -1].max()), Minv, Js
+
+
+@functools.lru_cache(maxsize=256)
+def _damping_rates(local, remote, sigma_local, sigma_remote, samples: int) -> tuple[float, float]:
+    rng = np.random.default_rng(12345)  # the same draws, in the same order, as _fastest_modes
+    rl = _robot_workspace(local, sigma_local, rng, samples)[0]
+    rr = _robot_workspace(remote, sigma_remote, rng, samples)[0]
+    return rl, rr
+
+
 @functools.lru_cache(maxsize=256)
 def _fastest_modes(local, remote, sigma_local, sigma_remote, environment, samples: int) -> Modes:
     rng = np.random.default_rng(12345)
@@ -84,32 +132,7 @@ def _fastest_modes(local, remote, sigma_local, sigma_remote, environment, sample
     omega = 0.0
     fastest = ""
     for spec, sigma, is_remote in ((local, sigma_local, False), (remote, sigma_remote, True)):
-        chain = spec.chain()
-        n = chain.dof
-        if spec.model == "urdf":
-            # inside the joint limits, through Pinocchio (a few microseconds per sample)
-            lower, upper = chain.position_limits
-            qs = rng.uniform(lower, upper, (samples, n))
-            qs[0] = spec.q0
-            qs[1] = 0.5 * (lower + upper)
-            Ms = np.empty((samples, n, n))
-            Js = np.empty((samples, chain.task_dim, n))
-            zero = np.zeros(n)
-            data = chain.create_data()  # this computation's own Pinocchio buffers
-            for k in range(samples):
-                Ms[k], _, _, _, Js[k], _ = chain.terms(qs[k], zero, data=data)
-        else:
-            qs = rng.uniform(-np.pi, np.pi, (samples, n))
-            qs[0] = spec.q0
-            qs[1] = 0.0
-            Ms = np.empty((samples, n, n))
-            Js = np.empty((samples, 2, n))
-            _mass_and_jacobians(chain.geometry, qs, Ms, Js)
-        Minv = np.linalg.inv(Ms)
-        s_half = np.sqrt(np.asarray(sigma, dtype=float))
-        # eig(M^{-1} Sigma) = eig(S^{1/2} M^{-1} S^{1/2}), symmetric
-        sym = s_half[None, :, None] * Minv * s_half[None, None, :]
-        robot_rate = float(np.linalg.eigvalsh(sym)[:, -1].max())
+        robot_rate, Minv, Js = _robot_workspace(spec, sigma, rng, samples)
         if robot_rate > rate:
             rate, fastest = robot_rate, ("remote" if is_remote else "local")
         if is_remote and environment is not None:
