@@ -23,7 +23,8 @@ reproduce: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks studies
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -q -n 2 -m "not realtime"
+	$(BIN)/python -m pytest -q -m realtime
 	$(MAKE) sanitize
 
 # the compiled core once more with AddressSanitizer and UndefinedBehaviorSanitizer, driven by

@@ -81,8 +81,9 @@ class PassThroughDriver:
 
 
 #: modules whose tests run real-time processes (nodes, the emulator, the console's network loop,
-#: franky-sim, a browser) and bound their timing: one xdist group, so that under ``pytest -n 2
-#: --dist loadgroup`` they run one after another in one worker, never two beside each other
+#: franky-sim, a browser) and bound their timing: marked ``realtime``, so that ``make test`` runs
+#: them one after another on an otherwise idle machine, after the rest ran in two workers
+#: (``pytest -n 2 -m "not realtime"``): beside another worker's tests their timing bounds failed
 REALTIME_MODULES = frozenset({
     "test_console_browser.py", "test_console_network.py", "test_live_errors.py", "test_live_franka.py",
     "test_live_handshake.py", "test_live_netns.py", "test_live_node.py", "test_live_node_3d.py",
@@ -93,4 +94,4 @@ REALTIME_MODULES = frozenset({
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in REALTIME_MODULES:
-            item.add_marker(pytest.mark.xdist_group("realtime"))
+            item.add_marker(pytest.mark.realtime)
