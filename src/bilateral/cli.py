@@ -513,12 +513,15 @@ def _cmd_show(args) -> int:
 
 
 def _cmd_list(args) -> int:
+    from bilateral.scenario import LIVE_SCENARIOS
     from bilateral.schema import describe, listing_text
 
     if getattr(args, "json", False):
-        print(json.dumps({"scenarios": list(_scenario_names()), "fields": describe()}, indent=2))
+        print(json.dumps({"scenarios": list(_scenario_names()), "live_scenarios": list(LIVE_SCENARIOS),
+                          "fields": describe()}, indent=2))
         return 0
-    print(f"scenarios: {', '.join(_scenario_names())}\n")
+    print(f"scenarios: {', '.join(_scenario_names())}")
+    print(f"live scenarios (a real arm: bilateral node ... --driver): {', '.join(LIVE_SCENARIOS)}\n")
     print(listing_text(), end="")
     return 0
 
