@@ -45,9 +45,9 @@ def model(core, n: int, remote: bool, rng, *, wall: bool = False, manipulability
 
 
 CLOSED_LOOP_CASES = "closed_loops.npz"
-LOOP_KEYS = ("phi", "local_sigma", "remote_sigma", "shaping", "b", "controller", "forward_code", "forward_params",
-             "backward_code", "backward_params", "dmax_forward", "dmax_backward", "rate_limit", "state_offsets",
-             "history_offsets", "aux_offsets", "row_offsets")
+LOOP_KEYS = ("phi", "local_sigma", "remote_sigma", "shaping", "b", "width", "controller", "forward_code",
+             "forward_params", "backward_code", "backward_params", "dmax_forward", "dmax_backward", "rate_limit",
+             "state_offsets", "history_offsets", "aux_offsets", "row_offsets")
 SIDE_KEYS = ("geometry", "gravity", "is_remote", "torque_limit", "subtask_code", "Q", "c", "subtask_gain",
              "environment", "environment_params")
 
@@ -70,8 +70,10 @@ def write_cases(path: Path) -> None:
     for k, sc in enumerate(scenarios):
         plan = compile_plan(sc, fastest_modes(sc))
         at = kernel_index(plan.n, plan.m, 2)
+        width = plan.width if k % 2 == 0 else 0.05  # a width other than 1 m on every other case
         values = dict(phi=plan.phi, local_sigma=plan.lsigma, remote_sigma=plan.rsigma, shaping=plan.shaping_code,
-                      b=plan.b, controller=plan.ctrl, forward_code=plan.fwd_code, forward_params=plan.fwd_params,
+                      b=plan.b, width=width, controller=plan.ctrl, forward_code=plan.fwd_code,
+                      forward_params=plan.fwd_params,
                       backward_code=plan.bwd_code, backward_params=plan.bwd_params, dmax_forward=plan.dmax_fwd,
                       dmax_backward=plan.dmax_bwd, rate_limit=plan.rate_limit, state_offsets=at.state,
                       history_offsets=at.history, aux_offsets=at.aux, row_offsets=at.row, t_grid=plan.t_grid,
@@ -177,7 +179,7 @@ def main() -> int:
             for manipulability in (False, True):
                 limit, m = model(core, n, remote, rng, wall=remote, manipulability=manipulability)
                 law = core.SideLaw(model=m, phi=np.array([2.0, 3.0]), sigma=rng.uniform(0.5, 5.0, n), shaping=n % 3,
-                                     b=0.8)
+                                     b=0.8, width=1.0 if remote else 0.05)
                 plant = core.SimulatedPlant(model=m)
                 views = (law.X, law.tau, law.M, law.J, law.coordination, law.operator_encoding(0))
                 for k in range(200):

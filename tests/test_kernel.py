@@ -31,10 +31,12 @@ def _positions(result) -> np.ndarray:
     return np.stack([tr["local_x"], tr["local_y"], tr["remote_x"], tr["remote_y"]], axis=1)
 
 
-@pytest.mark.parametrize("name", ["paper-s1", "paper-s2", "paper-s3"])
+@pytest.mark.parametrize("name", ["paper-s1", "paper-s2", "paper-s3", "paper-s1 width 0.02 m"])
 def test_kernel_matches_numpy_reference_loop(name):
     # same grid, same delay interpolation, independent code: agreement to round-off
-    sc = shortened(name, 0.4, record_every=0.001)
+    sc = shortened(name.split()[0], 0.4, record_every=0.001)
+    if "width" in name:  # a shaping width other than 1 m: the coupling saturates at 2 cm
+        sc = sc.with_changes({"controller.width": 0.02})
     res = simulate(sc, progress=False)
     t, Y = ReferenceLoop(sc, res.plan).run()
     rows = Y[res.plan.record_index]

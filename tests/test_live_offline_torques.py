@@ -23,6 +23,7 @@ from conftest import PassThroughDriver as _Driver
 DAMPING = {"sigma_local": 1.86, "sigma_remote": 6.24}
 KINDS = {
     "npd": {},
+    "npd-width": {"controller": {"kind": "npd", "phi": 2.0, "width": 0.05, **DAMPING}},
     "pd": {"controller": {"kind": "pd", "kp": 2.0, **DAMPING}},
     "tdpa-0.01": {"controller": {"kind": "tdpa", "phi": 2.0, "energy_margin": 0.01, **DAMPING}},
     "tdpa-5": {"controller": {"kind": "tdpa", "phi": 2.0, "energy_margin": 5.0, **DAMPING}},

@@ -253,7 +253,8 @@ def test_kind_keys_are_the_keys_each_kind_takes():
     assert schema.kind_keys("subtask", "none") == {"kind"}
     assert schema.kind_keys("subtask", "joint-centering") == {"kind", "center", "weight"}
     assert schema.kind_keys("controller", "pd") == {"kind", "kp", "sigma_local", "sigma_remote"}
-    assert schema.kind_keys("controller", "npd") == {"kind", "phi", "shaping", "b", "sigma_local", "sigma_remote"}
+    assert schema.kind_keys("controller", "npd") == {"kind", "phi", "shaping", "b", "width", "sigma_local",
+                                                      "sigma_remote"}
     assert schema.kind_keys("operator.y", "hann") == {"kind", "amplitude", "start", "width"}
     assert "end_effector" in schema.kind_keys("remote", "urdf") and "model" in schema.kind_keys("remote", "urdf")
     with pytest.raises(KeyError, match="no kind 'gamma'"):

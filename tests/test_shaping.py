@@ -137,3 +137,43 @@ def test_shape_integral_of_an_array_is_the_scalar_one_elementwise(code):
     assert isinstance(shape_integral(code, b, np.float64(0.5)), float)  # a scalar stays a float
     pair = shape_integral(code, b, [0.5, -0.5])  # a list is an array, and the integral even
     assert pair.shape == (2,) and pair[0] == pair[1]
+
+
+WIDTHS = [0.01, 0.05, 0.3, 1.0, 4.0]  # m
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("width", WIDTHS)
+def test_a_width_keeps_the_papers_properties_and_scales_the_bound(kind, width):
+    # p_w(e) = w p_1(e / w): odd, strictly increasing, |p(e)| <= |e|, slope b at 0, sup = b w N_1
+    b, code = 0.7, SHAPING_CODES[kind]
+    e = np.concatenate([-np.geomspace(1e-6, 1e3, 400)[::-1], [0.0], np.geomspace(1e-6, 1e3, 400)])
+    p = shape(kind, b, e, width)
+    assert np.array_equal(p, -shape(kind, b, -e, width))
+    assert np.all(np.diff(p) >= 0) and np.all(np.diff(p[np.abs(e) < 5 * width]) > 0)  # (tanh rounds to N beyond)
+    assert np.all(np.abs(p) <= np.abs(e) * (1 + 1e-15))
+    assert shape_value(code, b, 1e-9 * width, width) == pytest.approx(b * 1e-9 * width, rel=1e-12)
+    n = shaping_bound(kind, b, width)
+    assert n == pytest.approx(width * shaping_bound(kind, b), rel=1e-15)
+    assert np.all(np.abs(p) <= n) and shape_value(code, b, 1e6 * width, width) == pytest.approx(n, rel=1e-5)
+    # concave for e > 0: the slope falls
+    pos = p[e > 0]
+    assert np.all(np.diff(pos) / np.diff(e[e > 0]) <= b * (1 + 1e-9))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("width", WIDTHS)
+def test_the_integral_of_a_width_is_its_quadrature(kind, width):
+    code = SHAPING_CODES[kind]
+    for x in (-3.0 * width, 0.2 * width, 7.0 * width, 0.9):
+        ref, _ = quad(lambda g: shape_value(code, 0.8, g, width), 0.0, x, epsabs=1e-15, epsrel=1e-12)
+        assert shape_integral(code, 0.8, x, width) == pytest.approx(ref, rel=1e-9, abs=1e-15)
+    xs = np.array([-2.0, 0.01, 0.5, 30.0]) * width
+    assert np.allclose(shape_integral(code, 0.8, xs, width), [shape_integral(code, 0.8, float(x), width) for x in xs],
+                       rtol=1e-14, atol=0)
+
+
+def test_the_linear_shaping_does_not_depend_on_the_width():
+    for w in WIDTHS:
+        assert shape_value(2, 0.6, 0.37, w) == pytest.approx(0.6 * 0.37, rel=1e-15)
+        assert shape_integral(2, 0.6, 0.37, w) == pytest.approx(0.5 * 0.6 * 0.37**2, rel=1e-15)

@@ -146,3 +146,12 @@ def test_certificate_of_a_reparsed_scenario_is_unchanged():
     fresh = certify(load_scenario("paper-s3")).to_dict()
     again = certify(load_scenario("paper-s3")).to_dict()
     assert first == fresh == again
+
+
+def test_a_shaping_width_scales_the_phi_bound_of_38_and_leaves_31_alone():
+    # (38) bounds phi N_max and N_max = b w pi / 2, so its bound on phi grows as 1 / w; (31) has no N
+    base = certify(load_scenario("paper-s1"))
+    narrow = certify(load_scenario("paper-s1").with_changes({"controller.width": 0.1}))
+    assert narrow.shaping_bound == pytest.approx(0.1 * base.shaping_bound, rel=1e-15)
+    assert narrow.quantities["bound38_per_joint"] == pytest.approx(10 * base.quantities["bound38_per_joint"], rel=1e-12)
+    assert narrow.quantities["sigma_over_phi_local"] == base.quantities["sigma_over_phi_local"]

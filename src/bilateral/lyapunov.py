@@ -53,5 +53,5 @@ def reference_v1_v3(sc: Scenario, traj: Trajectory) -> tuple[np.ndarray, np.ndar
     dx = traj.positions("local") - traj.positions("remote")
     v3 = np.zeros(len(traj))
     for j, phi in enumerate(sc.controller.phi):
-        v3 += phi * shape_integral(code, sc.controller.b, dx[:, j])
+        v3 += phi * shape_integral(code, sc.controller.b, dx[:, j], sc.controller.width)
     return v1, v3

@@ -215,11 +215,11 @@ def _netem():
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """The control law: ``"npd"`` (eq. 7) with ``phi`` per task axis [N/m], shaping ``P`` and
-    its amplitude ``b``; or ``"pd"``, the classical task-space P+D law ``tau = -Theta - J^T K_p e
-    - Sigma phi``, stored as ``phi = K_p`` [N/m] with a linear ``P`` (shaping ``"linear"``); or a
-    baseline scheme of :mod:`bilateral.controllers.baselines`: ``"wave"`` (``phi`` = 0), ``"tdpa"``
-    (eq. 7's coupling with ``phi``, ``P``, ``b``, made passive) or
+    """The control law: ``"npd"`` (eq. 7) with ``phi`` per task axis [N/m], shaping ``P``,
+    its amplitude ``b`` and width ``width`` [m]; or ``"pd"``, the classical task-space P+D law
+    ``tau = -Theta - J^T K_p e - Sigma phi``, stored as ``phi = K_p`` [N/m] with a linear ``P``
+    (shaping ``"linear"``); or a baseline scheme of :mod:`bilateral.controllers.baselines`:
+    ``"wave"`` (``phi`` = 0), ``"tdpa"`` (eq. 7's coupling with ``phi``, ``P``, ``b``, made passive) or
     ``"pd-joint"`` (``phi`` = 0). Damping ``sigma_local``/``sigma_remote`` per joint [N m s/rad]."""
 
     kind: str
@@ -236,6 +236,7 @@ class ControllerSpec:
     wave_scaling: str = "time-varying"  # "wave": "time-varying" (sqrt(1 - d')) or "none"
     energy_margin: float = 0.0  # "tdpa": the passivity controller's margin eps [J]
     joint_kp: float = 0.0  # "pd-joint": the joint stiffness K [N m/rad]
+    width: float = 1.0  # "npd", "tdpa": the shaping's width w [m]: P(e) = b w atan(e / w)
 
 
 @dataclass(frozen=True)

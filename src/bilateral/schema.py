@@ -999,6 +999,9 @@ def _inside_urdf_limits(q0: tuple[float, ...], scope: Scope) -> None:
         raise ScenarioError(f"{scope.at('q0')} = {list(q0)}: {exc}") from None
 
 
+_SHAPING_WIDTH = Field("width", Number(lo=0.0, lo_open=True, unit="m"),
+                       "width w of P: the error at which the coupling bends from the spring phi b e to its bound "
+                       "phi N (1: the paper's b atan(e), e in m; docs/shaping-width.md)", default=1.0)
 _SIGMA_LOCAL = Field("sigma_local", PerItem(PER_LOCAL_JOINT, lo=0.0, lo_open=True, unit="N m s/rad"),
                      "joint damping Sigma_l (B_l) of the local robot")
 _SIGMA_REMOTE = Field("sigma_remote", PerItem(PER_REMOTE_JOINT, lo=0.0, lo_open=True, unit="N m s/rad"),
@@ -1238,10 +1241,11 @@ _declare(
     TableSchema("controller", "controllers", "controller", kind_default="npd", kind_attr="kind", kinds=(
         Kind("npd", "the paper's nP+D law, eq. (7): bounded proportional term phi P(e) plus damping", (
             Field("phi", PerItem(PER_TASK_AXIS, lo=0.0, lo_open=True, unit="N/m"), "proportional gain Phi"),
-            Field("shaping", Choice({"atan": "P(e) = b atan(e), bound N = b pi/2",
-                                     "tanh": "P(e) = b tanh(e), bound N = b"}, title="shaping functions"),
+            Field("shaping", Choice({"atan": "P(e) = b w atan(e / w), bound N = b w pi/2",
+                                     "tanh": "P(e) = b w tanh(e / w), bound N = b w"}, title="shaping functions"),
                   "the bounded function P", default="atan"),
             Field("b", Number(lo=0.0, lo_open=True, hi=1.0), "amplitude of P", default=1.0),
+            _SHAPING_WIDTH,
             Field("sigma_local", PerItem(PER_LOCAL_JOINT, lo=0.0, lo_open=True, unit="N m s/rad"),
                   "joint damping Sigma_l of the local robot"),
             Field("sigma_remote", PerItem(PER_REMOTE_JOINT, lo=0.0, lo_open=True, unit="N m s/rad"),
@@ -1278,10 +1282,11 @@ _declare(
         Kind("tdpa", "the time-domain passivity approach (Ryu, Artigas & Preusche 2010) around eq. (7)'s coupling "
              "phi P(e): passivity observers on each side, a variable damper when the observed energy runs out", (
             Field("phi", PerItem(PER_TASK_AXIS, lo=0.0, lo_open=True, unit="N/m"), "proportional gain Phi"),
-            Field("shaping", Choice({"atan": "P(e) = b atan(e)", "tanh": "P(e) = b tanh(e)",
+            Field("shaping", Choice({"atan": "P(e) = b w atan(e / w)", "tanh": "P(e) = b w tanh(e / w)",
                                      LINEAR: "P(e) = e (classical P+D)"}, title="TDPA couplings"),
                   "the function P", default=LINEAR),
             Field("b", Number(lo=0.0, lo_open=True, hi=1.0), "amplitude of P (atan, tanh)", default=1.0),
+            _SHAPING_WIDTH,
             Field("energy_margin", Number(lo=0.0, lo_open=True, unit="J"),
                   "the observed energy below which the damper acts", default=0.01),
             _SIGMA_LOCAL, _SIGMA_REMOTE,

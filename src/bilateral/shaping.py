@@ -3,8 +3,14 @@
 Each ``p_j`` is strictly increasing, odd, bounded by ``N_j``, with ``|p_j(e)| <= |e|``
 (the paper's requirements, Section 3). Registered by name:
 
-* ``"atan"``: ``p(e) = b atan(e)``, ``N = b pi / 2``, ``0 < b <= 1``;
-* ``"tanh"``: ``p(e) = b tanh(e)``, ``N = b``, ``0 < b <= 1``.
+* ``"atan"``: ``p(e) = b w atan(e / w)``, ``N = b w pi / 2``, ``0 < b <= 1``;
+* ``"tanh"``: ``p(e) = b w tanh(e / w)``, ``N = b w``, ``0 < b <= 1``.
+
+The width ``w`` [m] (``controller.width``, default 1 m: the paper's ``b atan(e)`` with ``e`` in
+metres) is the error at which the coupling bends from the spring ``phi b e`` to its bound ``phi
+N``. ``p_w(e) = w p_1(e / w)`` keeps every property above for each ``w > 0``, and the paper's lemmas
+on ``p`` (A.1-A.3) hold for ``p_w`` by the change of variable ``e -> e / w``
+(``docs/shaping-width.md``): a smaller width gives a stiffer coupling at the same force bound.
 
 Plain Python and NumPy, for the tests, the reference loop and analysis (:func:`shape` and
 :func:`shape_integral` take arrays); the simulation's per-step versions are the compiled
@@ -25,8 +31,16 @@ LINEAR = "linear"
 ALL_SHAPING_CODES = {**SHAPING_CODES, LINEAR: 2}
 
 
-def shape_value(code: int, b: float, e: float) -> float:
-    """``p(e)`` for shaping ``code`` (0 atan, 1 tanh, 2 linear) and amplitude ``b``; ``e`` in m."""
+def shape_value(code: int, b: float, e: float, width: float = 1.0) -> float:
+    """``p(e)`` [m] for shaping ``code`` (0 atan, 1 tanh, 2 linear), amplitude ``b`` and width
+    ``width`` [m]; ``e`` in m."""
+    if width != 1.0:
+        return width * _unit_shape_value(code, b, e / width)
+    return _unit_shape_value(code, b, e)
+
+
+def _unit_shape_value(code: int, b: float, e: float) -> float:
+    """:func:`shape_value` of width 1 m."""
     if code == 0:
         return b * math.atan(e)
     if code == 2:
@@ -34,8 +48,9 @@ def shape_value(code: int, b: float, e: float) -> float:
     return b * math.tanh(e)
 
 
-def shape_integral(code: int, b: float, x):
-    """``int_0^x p(gamma) d gamma`` (the integrand of V3, eq. (17)), non-negative [m^2].
+def shape_integral(code: int, b: float, x, width: float = 1.0):
+    """``int_0^x p(gamma) d gamma`` (the integrand of V3, eq. (17)), non-negative [m^2]: for a
+    width ``w`` [m], ``w^2`` times the integral of width 1 m at ``x / w``.
 
     Parameters
     ----------
@@ -45,6 +60,8 @@ def shape_integral(code: int, b: float, x):
         Amplitude of the shaping function.
     x : float or array_like
         Upper limit(s) of the integral [m].
+    width : float
+        The shaping's width ``w`` [m] (module docstring).
 
     Returns
     -------
@@ -56,6 +73,9 @@ def shape_integral(code: int, b: float, x):
         the last bit differently from the C library's: the two agree to ``1e-15`` relative
         (atan) and to a few ``1e-16 b`` absolute (tanh, whose formula cancels near 0).
     """
+    if width != 1.0:
+        return width * width * shape_integral(code, b, np.asarray(x, dtype=float) / width if np.ndim(x) else
+                                              float(x) / width)
     if np.ndim(x) == 0:
         return _shape_integral_scalar(code, b, float(x))
     x = np.asarray(x, dtype=float)
@@ -88,24 +108,25 @@ def _shape_integral_scalar(code: int, b: float, x: float) -> float:
     return b * (ax + math.log1p(math.exp(-2.0 * ax)) - math.log(2.0))
 
 
-def shaping_bound(kind: str, b: float) -> float:
-    """``N = sup_e p(e)`` [m] for the named shaping function."""
+def shaping_bound(kind: str, b: float, width: float = 1.0) -> float:
+    """``N = sup_e p(e)`` [m] for the named shaping function of amplitude ``b`` and width
+    ``width`` [m]."""
     if kind == "atan":
-        return b * math.pi / 2.0
+        return b * width * math.pi / 2.0
     if kind == "tanh":
-        return b
+        return b * width
     if kind == LINEAR:
         return math.inf
     raise ValueError(f"shaping {kind!r}: expected one of {sorted(SHAPING_CODES)}")
 
 
-def shape(kind: str, b, e) -> np.ndarray:
-    """Vectorised ``P(e)``: ``b * atan(e)`` or ``b * tanh(e)``."""
+def shape(kind: str, b, e, width: float = 1.0) -> np.ndarray:
+    """Vectorised ``P(e)`` [m]: ``b w atan(e / w)`` or ``b w tanh(e / w)`` (``w = width`` [m])."""
     e = np.asarray(e, dtype=float)
     if kind == "atan":
-        return b * np.arctan(e)
+        return b * width * np.arctan(e / width)
     if kind == "tanh":
-        return b * np.tanh(e)
+        return b * width * np.tanh(e / width)
     if kind == LINEAR:
         return b * e
     raise ValueError(f"shaping {kind!r}: expected one of {sorted(SHAPING_CODES)}")

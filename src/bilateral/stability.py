@@ -241,8 +241,8 @@ def certify(sc: Scenario, dissipation: dict[str, float] | None = None, bounds: s
         dl = replace(dl, maximum=dl.maximum + 2 * h, method=f"{dl.method}; + 2 h = {2 * h:.4g} s (sampled loop)")
         dr = replace(dr, maximum=dr.maximum + 2 * h, method=f"{dr.method}; + 2 h = {2 * h:.4g} s (sampled loop)")
     T = dl.maximum + dr.maximum
-    n_max = shaping_bound(c.shaping, c.b)
-    n_unit = shaping_bound(c.shaping, 1.0)
+    n_max = shaping_bound(c.shaping, c.b, c.width)
+    n_unit = shaping_bound(c.shaping, 1.0, c.width)
     phi_max = max(c.phi)
     robots = (robot_bounds("local", sc.local, c.sigma_local, bounds),
               robot_bounds("remote", sc.remote, c.sigma_remote, bounds))

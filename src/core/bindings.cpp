@@ -135,15 +135,22 @@ DelayLine delay_line(const ClosedLoop& loop, const In1& t_grid, Out2& hist_val, 
   return DelayLine{t_grid.data(), hist_val.data(), hist_der.data(), loop.columns};
 }
 
+/// The shaping's width [m]: finite and > 0 (law/shaping.hpp divides by it).
+double checked_width(double width) {
+  if (!(std::isfinite(width) && width > 0.0))
+    throw std::invalid_argument("width " + std::to_string(width) + ": expected the shaping's width, a finite number > 0 m");
+  return width;
+}
+
 ClosedLoop closed_loop(const SideModel& local, const SideModel& remote, const In1& phi,
                                     const In1& local_sigma, const In1& remote_sigma, int shaping, double b,
-                                    const In1& controller, int forward_code, const In1& forward_params,
+                                    double width, const In1& controller, int forward_code, const In1& forward_params,
                                     int backward_code, const In1& backward_params, double dmax_forward,
                                     double dmax_backward, double rate_limit, const Index1& state_offsets,
                                     const Index1& history_offsets, const Index1& aux_offsets,
                                     const Index1& row_offsets) {
-  LawGains lg{vector_of(phi), vector_of(local_sigma), shaping_of(shaping), b};
-  LawGains rg{vector_of(phi), vector_of(remote_sigma), shaping_of(shaping), b};
+  LawGains lg{vector_of(phi), vector_of(local_sigma), shaping_of(shaping), b, checked_width(width)};
+  LawGains rg{vector_of(phi), vector_of(remote_sigma), shaping_of(shaping), b, width};
   Layouts at{offsets_of(state_offsets, "state"), offsets_of(history_offsets, "history"),
              offsets_of(aux_offsets, "aux"), offsets_of(row_offsets, "row")};
   return ClosedLoop(local, remote, lg, rg, Controller(vector_of(controller)),
@@ -168,11 +175,13 @@ NB_MODULE(_core, m) {
   nb::class_<SideLaw>(m, "SideLaw", "The law of eq. (7) for one planar side, its gains and last outputs.")
       .def(
           "__init__",
-          [](SideLaw* self, const SideModel& model, const In1& phi, const In1& sigma, int shaping, double b) {
-            LawGains g{vector_of(phi), vector_of(sigma), shaping_of(shaping), b};
+          [](SideLaw* self, const SideModel& model, const In1& phi, const In1& sigma, int shaping, double b,
+             double width) {
+            LawGains g{vector_of(phi), vector_of(sigma), shaping_of(shaping), b, checked_width(width)};
             new (self) SideLaw(model, g);
           },
-          nb::kw_only(), nb::arg("model"), nb::arg("phi"), nb::arg("sigma"), nb::arg("shaping"), nb::arg("b"))
+          nb::kw_only(), nb::arg("model"), nb::arg("phi"), nb::arg("sigma"), nb::arg("shaping"), nb::arg("b"),
+          nb::arg("width"))
       .def(
           "outputs",
           [](SideLaw& s, double t, const In1& y, nb::object peer) {
@@ -393,7 +402,8 @@ NB_MODULE(_core, m) {
                          "The offline closed loop of two robots (planar chains or kinematic trees) over the delayed "
                          "channel.")
       .def(nb::new_(&closed_loop), nb::kw_only(), nb::arg("local"), nb::arg("remote"), nb::arg("phi"),
-           nb::arg("local_sigma"), nb::arg("remote_sigma"), nb::arg("shaping"), nb::arg("b"), nb::arg("controller"),
+           nb::arg("local_sigma"), nb::arg("remote_sigma"), nb::arg("shaping"), nb::arg("b"), nb::arg("width"),
+           nb::arg("controller"),
            nb::arg("forward_code"), nb::arg("forward_params"), nb::arg("backward_code"), nb::arg("backward_params"),
            nb::arg("dmax_forward"), nb::arg("dmax_backward"), nb::arg("rate_limit"), nb::arg("state_offsets"),
            nb::arg("history_offsets"), nb::arg("aux_offsets"), nb::arg("row_offsets"))

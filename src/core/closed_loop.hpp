@@ -248,8 +248,8 @@ struct ClosedLoop {
       }
     } else {  // tdpa: the coupling of eq. (7), observed and damped
       for (std::size_t j = 0; j < z; ++j) {
-        l.coordination[j] = local_gains.phi[j] * shape_value(local_gains.shaping, local_gains.b, l.e[j]);
-        r.coordination[j] = local_gains.phi[j] * shape_value(local_gains.shaping, local_gains.b, r.e[j]);
+        l.coordination[j] = local_gains.phi[j] * shape_value(local_gains.shaping, local_gains.b, local_gains.width, l.e[j]);
+        r.coordination[j] = local_gains.phi[j] * shape_value(local_gains.shaping, local_gains.b, local_gains.width, r.e[j]);
         p_l += l.Xdot[j] * l.coordination[j];
         p_r += r.Xdot[j] * r.coordination[j];
       }
@@ -288,7 +288,7 @@ struct ClosedLoop {
       for (std::size_t k = 0; k < m; ++k) v1 += 0.5 * (r.qd[i] - r.zeta[i]) * r.terms.M(i, k) * (r.qd[k] - r.zeta[k]);
     double v3 = 0.0;
     for (std::size_t j = 0; j < z; ++j)
-      v3 += local_gains.phi[j] * shape_integral(local_gains.shaping, local_gains.b, l.terms.X[j] - r.terms.X[j]);
+      v3 += local_gains.phi[j] * shape_integral(local_gains.shaping, local_gains.b, local_gains.width, l.terms.X[j] - r.terms.X[j]);
     aux[ao(a_lyapunov_v1)] = v1;
     aux[ao(a_lyapunov_v3)] = v3;
   }
@@ -303,8 +303,8 @@ struct ClosedLoop {
     // the V4 integrands w_k = Xd_k^T Phi P(Xd_k) (eq. 18)
     double wl = 0.0, wr = 0.0;
     for (std::size_t j = 0; j < z; ++j) {
-      wl += local_gains.phi[j] * l.Xdot[j] * shape_value(local_gains.shaping, local_gains.b, l.Xdot[j]);
-      wr += local_gains.phi[j] * r.Xdot[j] * shape_value(local_gains.shaping, local_gains.b, r.Xdot[j]);
+      wl += local_gains.phi[j] * l.Xdot[j] * shape_value(local_gains.shaping, local_gains.b, local_gains.width, l.Xdot[j]);
+      wr += local_gains.phi[j] * r.Xdot[j] * shape_value(local_gains.shaping, local_gains.b, local_gains.width, r.Xdot[j]);
     }
     const std::size_t h_Xl = ho(h_local_position), h_Xr = ho(h_remote_position);
     if (store) {
@@ -338,11 +338,11 @@ struct ClosedLoop {
     double p_l = 0.0, p_r = 0.0, diss = 0.0;
     if (controller.kind == ControllerKind::npd) {
       for (std::size_t j = 0; j < z; ++j) {
-        l.coordination[j] = local_gains.phi[j] * shape_value(local_gains.shaping, local_gains.b, l.e[j]);
+        l.coordination[j] = local_gains.phi[j] * shape_value(local_gains.shaping, local_gains.b, local_gains.width, l.e[j]);
       }
       task_space_torque(l, l.zero.data(), l.zero.data(), local_gains.sigma);
       for (std::size_t j = 0; j < z; ++j) {
-        r.coordination[j] = remote_gains.phi[j] * shape_value(remote_gains.shaping, remote_gains.b, r.e[j]);
+        r.coordination[j] = remote_gains.phi[j] * shape_value(remote_gains.shaping, remote_gains.b, remote_gains.width, r.e[j]);
       }
       diss = task_space_torque(r, r.zeta.data(), r.zetad.data(), remote_gains.sigma);
       for (std::size_t a = 0; a < 3 * z; ++a) rates[a] = 0.0;

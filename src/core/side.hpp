@@ -64,6 +64,7 @@ struct LawGains {
   Vector phi, sigma;
   Shaping shaping = Shaping::atan;
   double b = 1.0;
+  double width = 1.0;  // [m], the shaping's width (law/shaping.hpp)
 };
 
 /// The outputs and scratch of one evaluation of a side (the Data of its Model).
@@ -187,7 +188,7 @@ inline double side_law(const SideModel& model, const LawGains& g, double t, cons
     zeta = d.zeta.data();
     zetad = d.zetad.data();
   }
-  for (std::size_t j = 0; j < z; ++j) d.coordination[j] = g.phi[j] * shape_value(g.shaping, g.b, d.e[j]);
+  for (std::size_t j = 0; j < z; ++j) d.coordination[j] = g.phi[j] * shape_value(g.shaping, g.b, g.width, d.e[j]);
   const double diss = task_space_torque(d, zeta, zetad, g.sigma, model.gravity_compensation);
   saturate(model.torque_limit, d);
   side_force(model, t, d);

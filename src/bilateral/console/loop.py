@@ -311,9 +311,10 @@ class ConsoleLoop:
         self.local.set_operator_force(F)
         # V's integrals, by the rectangle rule over the tick (eqs. 16, 18)
         kind, b, phi = self.sc.controller.shaping, self.sc.controller.b, np.asarray(self.sc.controller.phi)
+        w = self.sc.controller.width
         self.v2 -= (float(L.Xdot @ F) + float(R.Xdot @ self.remote.F)) * self.h
-        self._power.push([float(L.Xdot @ (phi * shape(kind, b, L.Xdot))),
-                          float(R.Xdot @ (phi * shape(kind, b, R.Xdot)))])
+        self._power.push([float(L.Xdot @ (phi * shape(kind, b, L.Xdot, w))),
+                          float(R.Xdot @ (phi * shape(kind, b, R.Xdot, w)))])
         if self._record is not None and len(self._record) < MAX_RECORD_TICKS:
             self._record.append(self._row(peer_for_local, peer_for_remote))
         self.last_peers = (peer_for_local, peer_for_remote)
@@ -335,7 +336,7 @@ class ConsoleLoop:
             vphi = qd - (r.zeta if side.is_remote else 0.0)
             v1 += 0.5 * float(vphi @ r.M @ vphi)
         e = self.local.robot.X - self.remote.robot.X
-        v3 = sum(p * shape_integral(code, b, float(x)) for p, x in zip(phi, e, strict=True))
+        v3 = sum(p * shape_integral(code, b, float(x), self.sc.controller.width) for p, x in zip(phi, e, strict=True))
         dmax = self.settings.delay_offset + self.settings.delay_amplitude
         ticks = round(dmax * self.rate)
         v4 = 0.0

@@ -21,7 +21,7 @@ from bilateral.shaping import ALL_SHAPING_CODES, shape_value
 __all__ = ["npd_torque", "npd_torque_numpy", "task_space_torque"]
 
 
-def npd_torque(M, C, G, J, zeta, zetad, qd, e, phi, shaping_code, b, sigma, tau_cmd, coord):
+def npd_torque(M, C, G, J, zeta, zetad, qd, e, phi, shaping_code, b, sigma, tau_cmd, coord, width=1.0):
     """Commanded torque of the nP+D law, eq. (7).
 
     Parameters
@@ -52,6 +52,8 @@ def npd_torque(M, C, G, J, zeta, zetad, qd, e, phi, shaping_code, b, sigma, tau_
         Commanded torque [N m] (before saturation).
     coord : (z,) float array, written
         Coordination force ``Phi P(e)`` [N].
+    width : float
+        The shaping's width [m] (:mod:`bilateral.shaping`).
 
     Returns
     -------
@@ -59,7 +61,7 @@ def npd_torque(M, C, G, J, zeta, zetad, qd, e, phi, shaping_code, b, sigma, tau_
         ``max_i |(M zetadot + C zeta)_i|`` [N m], the dissipation term of Remark 5.
     """
     for j in range(e.shape[0]):
-        coord[j] = phi[j] * shape_value(shaping_code, b, float(e[j]))
+        coord[j] = phi[j] * shape_value(shaping_code, b, float(e[j]), width)
     return task_space_torque(M, C, G, J, zeta, zetad, qd, coord, sigma, tau_cmd)
 
 
@@ -84,11 +86,13 @@ def task_space_torque(M, C, G, J, zeta, zetad, qd, coord, sigma, tau_cmd):
     return diss
 
 
-def npd_torque_numpy(M, C, G, J, zeta, zetad, qd, e, phi, shaping: str, b: float, sigma) -> np.ndarray:
-    """Reference NumPy evaluation of eq. (7), for tests and analysis [N m]."""
+def npd_torque_numpy(M, C, G, J, zeta, zetad, qd, e, phi, shaping: str, b: float, sigma,
+                     width: float = 1.0) -> np.ndarray:
+    """Reference NumPy evaluation of eq. (7), for tests and analysis [N m] (``width``: the shaping's
+    width [m])."""
     from bilateral.shaping import shape
 
     if shaping not in ALL_SHAPING_CODES:
         raise ValueError(f"shaping {shaping!r}: expected one of {sorted(ALL_SHAPING_CODES)}")
     theta = -M @ zetad - C @ zeta - G
-    return -theta - J.T @ (np.asarray(phi) * shape(shaping, b, e)) - np.asarray(sigma) * (qd - zeta)
+    return -theta - J.T @ (np.asarray(phi) * shape(shaping, b, e, width)) - np.asarray(sigma) * (qd - zeta)

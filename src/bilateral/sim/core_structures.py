@@ -46,7 +46,8 @@ def side_law(plan, which: str, operator_encodings, tree=None, gravity_compensati
     ``gravity_compensation``: as :func:`side_model`)."""
     sigma = plan.rsigma if which == "remote" else plan.lsigma
     return SideLaw(model=side_model(plan, which, operator_encodings, tree, gravity_compensation), phi=_array(plan.phi),
-                           sigma=_array(sigma), shaping=int(plan.shaping_code), b=float(plan.b))
+                           sigma=_array(sigma), shaping=int(plan.shaping_code), b=float(plan.b),
+                   width=float(plan.width))
 
 
 def closed_loop(plan, local_tree=None, remote_tree=None) -> ClosedLoop:
@@ -60,7 +61,7 @@ def closed_loop(plan, local_tree=None, remote_tree=None) -> ClosedLoop:
     return ClosedLoop(
         local=side_model(plan, "local", operator, local_tree), remote=side_model(plan, "remote", operator, remote_tree),
         phi=_array(plan.phi), local_sigma=_array(plan.lsigma), remote_sigma=_array(plan.rsigma),
-        shaping=int(plan.shaping_code), b=float(plan.b), controller=_array(plan.ctrl),
+        shaping=int(plan.shaping_code), b=float(plan.b), width=float(plan.width), controller=_array(plan.ctrl),
         forward_code=int(plan.fwd_code), forward_params=_array(plan.fwd_params), backward_code=int(plan.bwd_code),
         backward_params=_array(plan.bwd_params), dmax_forward=float(plan.dmax_fwd),
         dmax_backward=float(plan.dmax_bwd), rate_limit=float(plan.rate_limit),

@@ -243,6 +243,7 @@ class Plan:
     phi: np.ndarray
     shaping_code: int
     b: float
+    width: float  # the shaping's width [m] (bilateral.shaping)
     ctrl: np.ndarray  # the controller's kind and parameters (bilateral.controllers.baselines.encode_controller)
     sub_code: int
     Q: np.ndarray
@@ -301,7 +302,7 @@ def initial_coupling_energy(sc: Scenario) -> float:
     if c.kind in ("npd", "pd", "tdpa"):  # the task-space coupling phi P(e) of eq. (7)
         e0 = _initial_position(sc.local) - _initial_position(sc.remote)
         code = ALL_SHAPING_CODES[c.shaping]
-        return float(sum(p * shape_integral(code, c.b, float(e)) for p, e in zip(c.phi, e0, strict=True)))
+        return float(sum(p * shape_integral(code, c.b, float(e), c.width) for p, e in zip(c.phi, e0, strict=True)))
     controller_code(c.kind)  # raises, naming the kind: a known kind without its energy here
     raise UnknownControllerError(f"controller.kind = {c.kind!r}: no initial coupling energy for this kind")
 
@@ -396,7 +397,8 @@ def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
         rgeom=geometry(sc.remote), rgrav=scalar_gravity(sc.remote),
         rB=np.array(sc.remote.torque_limit, dtype=float), rsigma=np.array(sc.controller.sigma_remote, dtype=float),
         phi=np.asarray(sc.controller.phi, dtype=float), shaping_code=ALL_SHAPING_CODES[sc.controller.shaping],
-        b=float(sc.controller.b), ctrl=encode_controller(sc.controller), sub_code=SUBTASK_CODES[st.kind],
+        b=float(sc.controller.b), width=float(sc.controller.width), ctrl=encode_controller(sc.controller),
+        sub_code=SUBTASK_CODES[st.kind],
         Q=np.ascontiguousarray(Q, dtype=float),
         cvec=np.ascontiguousarray(c, dtype=float), sub_gain=float(st.gain),
         fwd_code=fwd_code, fwd_params=np.ascontiguousarray(fwd_params, dtype=float),

@@ -108,9 +108,9 @@ class ReferenceLoop:
         zeta, zetad = self.zeta_terms(qr, qdr, Jr, Jdr)
         ctrl = sc.controller
         tau_l = npd_torque_numpy(Ml, Cl, Gl, Jl, np.zeros(n), np.zeros(n), qdl, e_l, self.phi, ctrl.shaping, ctrl.b,
-                                 np.asarray(ctrl.sigma_local))
+                                 np.asarray(ctrl.sigma_local), ctrl.width)
         tau_r = npd_torque_numpy(Mr, Cr, Gr, Jr, zeta, zetad, qdr, e_r, self.phi, ctrl.shaping, ctrl.b,
-                                 np.asarray(ctrl.sigma_remote))
+                                 np.asarray(ctrl.sigma_remote), ctrl.width)
         tau_l = np.clip(tau_l, -p.lB, p.lB)
         tau_r = np.clip(tau_r, -p.rB, p.rB)
         F_op = np.array([force_value(self.ops[j], t) for j in range(self.z)])

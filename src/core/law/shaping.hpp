@@ -21,8 +21,8 @@ inline Shaping shaping_of(int code) {
   }
 }
 
-/// p(e) [m] of amplitude b for an error e [m].
-inline double shape_value(Shaping s, double b, double e) {
+/// p(e) [m] of amplitude b and width 1 m (the paper's b atan(e)) for an error e [m].
+inline double unit_shape_value(Shaping s, double b, double e) {
   switch (s) {
     case Shaping::atan: return b * std::atan(e);
     case Shaping::linear: return b * e;
@@ -31,8 +31,8 @@ inline double shape_value(Shaping s, double b, double e) {
   return std::nan("");
 }
 
-/// The integral of p from 0 to x [m^2] (the integrand of V3, eq. 17), non-negative.
-inline double shape_integral(Shaping s, double b, double x) {
+/// The integral from 0 to x [m^2] of unit_shape_value (the integrand of V3, eq. 17), non-negative.
+inline double unit_shape_integral(Shaping s, double b, double x) {
   const double ax = std::fabs(x);
   switch (s) {
     case Shaping::atan:
@@ -43,6 +43,19 @@ inline double shape_integral(Shaping s, double b, double x) {
     case Shaping::tanh: return b * (ax + std::log1p(std::exp(-2.0 * ax)) - std::log(2.0));  // log cosh, overflow-safe
   }
   return std::nan("");
+}
+
+/// p(e) [m] of amplitude b and width w [m] for an error e [m]: p(e) = w p1(e / w), p1 the function of
+/// width 1 m above (the linear one does not depend on w). The width is the error at which the
+/// coupling bends: every property the paper asks of p (Section 3: odd, increasing, bounded by
+/// N = w N1, concave for e > 0, |p(e)| <= |e|) holds for each w > 0 (docs/shaping-width.md).
+inline double shape_value(Shaping s, double b, double w, double e) {
+  return w == 1.0 ? unit_shape_value(s, b, e) : w * unit_shape_value(s, b, e / w);
+}
+
+/// The integral of p from 0 to x [m^2] for width w [m]: w^2 times the unit integral at x / w.
+inline double shape_integral(Shaping s, double b, double w, double x) {
+  return w == 1.0 ? unit_shape_integral(s, b, x) : w * w * unit_shape_integral(s, b, x / w);
 }
 
 }  // namespace bilateral
