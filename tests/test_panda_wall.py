@@ -154,3 +154,35 @@ def test_compare_runs_the_baselines_on_the_urdf_robots_and_plots_every_task_axis
     positions = next(p for p in paths if p.name == "compare_positions.png")
     with Image.open(positions) as im:
         assert im.size[1] > im.size[0] * 0.6  # three stacked panels (x, y, z)
+
+
+def test_no_gains_certify_panda_wall_at_1_khz_with_a_spring_above_1_n_per_m():
+    # (31) sigma_k >= 2 T beta_k J2_k phi and (ZOH) h sigma_k mu_k <= 1 cap phi <= 1 / (h mu_k 2 T
+    # beta_k J2_k) whatever the width of P: at the paper's T = 0.4 s the fastest certified
+    # gains give a spring of about 1 N/m (docs/panda-wall.md, "Certified gains")
+    for width in (1.0, 0.2, 0.05):
+        tuned, cert = tune(load_scenario("panda-wall").with_changes({"controller.width": width}), rate=1000)
+        assert cert.holds and tuned.controller.phi[0] < 1.0
+    assert cert.quantities["tune_limited_by"].startswith("(ZOH)")
+
+
+@pytest.fixture(scope="module")
+def lan_run():
+    return simulate(load_scenario("panda-wall-lan"), progress=False)
+
+
+def test_panda_wall_lan_is_certified_continuous_and_at_1_khz():
+    sc = load_scenario("panda-wall-lan")
+    continuous, sampled = certify(sc), certify(sc, rate=1000)
+    assert continuous.holds and continuous.proof
+    assert sampled.holds and not sampled.proof  # lambda of (ZOH) is sampled
+    assert {c.name for c in sampled.conditions if c.name.startswith("(ZOH)")} == {"(ZOH) local", "(ZOH) remote"}
+    # the coupling bends at 5 cm: a 10 N/m spring whose force stays below phi w pi/2 = 0.79 N
+    assert sc.controller.width == 0.05 and continuous.shaping_bound == pytest.approx(0.05 * np.pi / 2, rel=1e-15)
+
+
+def test_panda_wall_lan_keeps_every_claim_of_panda_wall(lan_run):
+    claims = check_claims("panda-wall-lan", lan_run.trajectory, summarize(lan_run))
+    assert len(claims) == 4 and all(c.holds for c in claims), [c.measured for c in claims if not c.holds]
+    err = position_error(lan_run.trajectory)
+    assert err[lan_run.trajectory["penetration"] > 0].max() < 0.15  # 110 mm: the 0.6 N press on the soft spring

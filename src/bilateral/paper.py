@@ -1,5 +1,6 @@
 """The paper's qualitative claims for Scenarios 1-3 (Section 6), and the acceptance claims of
-the spatial ``panda-wall`` scenario, checked on our runs.
+the spatial ``panda-wall`` scenario and its certified variant ``panda-wall-lan``, checked on our
+runs.
 
 Each check returns the measured number next to the claim so a disagreement shows as a
 number, not a silent pass.
@@ -27,6 +28,9 @@ class Claim:
 
 
 PANDA_PRESS_START = 20.0  # s: the operator starts pressing down in panda-wall.toml
+#: the scenarios of one timeline (push 0-4 s, press 20-37 s, end 60 s) checked by the same claims:
+#: panda-wall and its nearest certified variant
+PANDA_WALL_SCENARIOS = ("panda-wall", "panda-wall-lan")
 
 
 def _panda_wall_claims(name: str, tr: Trajectory, summary: dict) -> list[Claim]:
@@ -52,11 +56,12 @@ def _panda_wall_claims(name: str, tr: Trajectory, summary: dict) -> list[Claim]:
 
 
 def check_claims(name: str, tr: Trajectory, summary: dict) -> list[Claim]:
-    """Claims for ``paper-s1``, ``paper-s2`` or ``paper-s3`` (empty for other scenarios)."""
+    """Claims for ``paper-s1``, ``paper-s2``, ``paper-s3``, ``panda-wall`` or ``panda-wall-lan``
+    (empty for other scenarios)."""
     out: list[Claim] = []
     if summary.get("status") != "finished":
         return [Claim(name, "the run finishes", summary.get("message", ""), False)]
-    if name == "panda-wall":
+    if name in PANDA_WALL_SCENARIOS:
         return _panda_wall_claims(name, tr, summary)
     e_f = summary["final_position_error"]
     ste_f = summary["final_ste_norm"]

@@ -53,7 +53,7 @@ __all__ = [
 
 ROBOT_MODELS = schema.kinds("local")  # ("planar", "planar-rods", "urdf")
 CONTROLLER_KINDS = schema.kinds("controller")  # ("npd", "pd")
-SCENARIOS = ("paper-s1", "paper-s2", "paper-s3", "panda-wall")  # the reproduction's (bilateral reproduce)
+SCENARIOS = ("paper-s1", "paper-s2", "paper-s3", "panda-wall", "panda-wall-lan")  # the reproduction's
 #: shipped scenarios made for a live pair on a real arm (loaded by name like the others)
 LIVE_SCENARIOS = ("haptic-fr3",)
 MAX_FILE_BYTES = 16 * 2**20  # a scenario file is a few kB; beyond this it is not one
