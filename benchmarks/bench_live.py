@@ -47,7 +47,7 @@ def main() -> None:
                                  stdout=subprocess.DEVNULL)
         nodes = [subprocess.Popen([*cli, "node", side, "paper-s1", "--bind", f"127.0.0.1:{bind}", "--peer",
                                    f"127.0.0.1:{peer}", "--key", str(key), "--out", f"{tmp}/{side}", "--duration",
-                                   str(args.duration)], stdout=subprocess.DEVNULL)
+                                   str(args.duration), "--uncertified"], stdout=subprocess.DEVNULL)
                  for side, bind, peer in (("remote", rp, br), ("local", lp, bl))]
         for p in nodes:
             p.wait()

@@ -38,7 +38,7 @@ def one_pair(index: int, duration: float, tmp: Path, key: Path) -> dict:
     t0 = time.monotonic()
     nodes = [subprocess.Popen([*CLI, "node", side, "paper-s1", "--bind", f"127.0.0.1:{bind}", "--peer",
                                f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out / side), "--duration",
-                               str(duration)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                               str(duration), "--uncertified"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for side, bind, peer in (("remote", rp, br), ("local", lp, bl))]
     for p in nodes:
         p.wait()

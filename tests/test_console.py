@@ -20,6 +20,7 @@ from bilateral.console.messages import MAX_MESSAGE_BYTES, MessageError, parse_me
 from bilateral.console.realtime import RealTimeConsole
 from bilateral.live.replay import replay_node
 from bilateral.scenario import load_scenario
+from bilateral.stability import tune
 
 
 def _drive(loop: ConsoleLoop, ticks: int, push=(0.12, 0.05), start=100, stop=900):
@@ -286,7 +287,16 @@ def test_settings_update_the_verdict_and_recording_downloads(served):
     app, client = served
     with client.websocket_connect(f"/ws?token={app.token}", headers=ORIGIN) as ws:
         ws.receive_text()
-        assert _wait_frame(ws)["verdict"]["holds"]
+        first = _wait_frame(ws)["verdict"]
+        # the verdict is on the loop the console runs, sampled at its 500 Hz: paper-s1's gains fail
+        # (ZOH) there (h lambda = 2.9), though the continuous controller is certified
+        assert first["rate"] == 500.0 and first["continuous_holds"] and not first["holds"]
+        assert "(ZOH) remote" in first["failing"]
+        tuned, _ = tune(load_scenario("paper-s1"), rate=500.0)  # gains for that loop: certified
+        c = tuned.controller
+        ws.send_text(json.dumps({"type": "settings", "delay_offset": 0.1, "delay_amplitude": 0.1, "phi": c.phi[0],
+                                 "sigma_local": c.sigma_local[0], "sigma_remote": c.sigma_remote[0]}))
+        assert _wait_frame(ws, predicate=lambda m: m["settings"]["phi"] == c.phi[0])["verdict"]["holds"]
         ws.send_text(json.dumps({"type": "settings", "delay_offset": 0.2, "delay_amplitude": 0.1, "phi": 15.0,
                                  "sigma_local": 1.0, "sigma_remote": 1.0}))
         bad = _wait_frame(ws, predicate=lambda m: m["settings"]["phi"] == 15.0)

@@ -151,17 +151,28 @@ def test_dragging_the_local_end_effector_moves_it_and_the_remote_follows_after_t
 
 
 def test_a_slider_changes_the_verdict_and_names_the_failing_condition(page):
-    _set_slider(page, "delay_offset", 0.1)  # the paper's delays: its gains are certified
+    # the verdict is on the sampled loop the console runs at 1 kHz: with the paper's delays, the
+    # gains of `bilateral tune --rate 1000` are certified (paper-s1's own fail (ZOH) there)
+    from bilateral.stability import tune
+
+    c = tune(_at_rest_together(), rate=1000.0)[0].controller
+    _set_slider(page, "delay_offset", 0.1)
     _set_slider(page, "delay_amplitude", 0.1)
+    for name, value in (("phi", c.phi[0]), ("sigma_local", c.sigma_local[0]), ("sigma_remote", c.sigma_remote[0])):
+        _set_slider(page, name, value)
     page.wait_for_function("document.body.dataset.holds === 'true'", timeout=5_000)
-    assert "Theorem 1 holds" in page.locator("#verdict").inner_text()
+    assert "Theorem 1 holds (the sampled loop at 1000 Hz" in page.locator("#verdict").inner_text()
     _set_slider(page, "phi", 15.0)
     page.wait_for_function("document.body.dataset.holds === 'false'", timeout=5_000)
     text = page.locator("#verdict").inner_text()
     assert "(31)" in text and "Not certified" in text
     _shot(page, "03-verdict-fails.png")
-    _set_slider(page, "phi", 2.0)
+    _set_slider(page, "phi", c.phi[0])
     page.wait_for_function("document.body.dataset.holds === 'true'", timeout=5_000)
+    own = _at_rest_together().controller  # the scenario's own gains, for the tests below
+    for name in ("phi", "sigma_local", "sigma_remote"):
+        _set_slider(page, name, getattr(own, name)[0])
+    page.wait_for_function("document.body.dataset.holds === 'false'", timeout=5_000)
 
 
 def test_a_second_page_is_a_viewer(console, page):

@@ -51,7 +51,7 @@ def _drive(sc, local_port, remote_port, relay_l, relay_r, key, tmp_path, drag):
     code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
     remote = subprocess.Popen([sys.executable, "-c", code, "node", "remote", sc.name, "--bind",
                                f"127.0.0.1:{remote_port}", "--peer", f"127.0.0.1:{relay_r}", "--key", str(key),
-                               "--out", str(tmp_path / "remote"), "--duration", "5"],
+                               "--out", str(tmp_path / "remote"), "--duration", "5", "--uncertified"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         start = loop.connect()

@@ -18,7 +18,15 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from bilateral.cli import EXIT_INTERRUPTED, EXIT_LINK, EXIT_OK, EXIT_REPLAY_DIFFERS, EXIT_USAGE, main
+from bilateral.cli import (
+    EXIT_INTERRUPTED,
+    EXIT_LINK,
+    EXIT_NOT_CERTIFIED,
+    EXIT_OK,
+    EXIT_REPLAY_DIFFERS,
+    EXIT_USAGE,
+    main,
+)
 from bilateral.console.loop import ConsoleLoop
 from bilateral.live.netem import free_udp_ports
 from bilateral.live.packets import keygen
@@ -119,7 +127,7 @@ def test_a_replay_that_does_not_reproduce_fails_with_its_difference(recordings, 
 
 def _node(*args, **kwargs):
     code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
-    return subprocess.Popen([sys.executable, "-c", code, "node", *args], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-c", code, "node", *args, "--uncertified"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kwargs)
 
 
@@ -133,8 +141,8 @@ def _node(*args, **kwargs):
 def test_a_node_refuses_what_it_cannot_run_before_it_moves(tmp_path, capsys, monkeypatch, extra, match):
     key = keygen(tmp_path / "k")
     monkeypatch.setenv("BILATERAL_MAX_MEMORY", "2")  # 8 h at 1 kHz: ~9 GB of record
-    argv = ["node", "local", "paper-s1", "--bind", "127.0.0.1:0", "--peer", "127.0.0.1:9", "--key", str(key),
-            "--out", str(tmp_path / "out"), "--handshake-timeout", "0.2", *extra]
+    argv = ["node", "local", "paper-s1", "--uncertified", "--bind", "127.0.0.1:0", "--peer", "127.0.0.1:9", "--key",
+            str(key), "--out", str(tmp_path / "out"), "--handshake-timeout", "0.2", *extra]
     t0 = time.monotonic()
     assert main(argv) == EXIT_USAGE
     assert match in capsys.readouterr().err
@@ -149,8 +157,8 @@ def test_a_node_started_twice_on_one_port_says_so(tmp_path, capsys):
     used.bind(("127.0.0.1", 0))
     port = used.getsockname()[1]
     try:
-        assert main(["node", "local", "paper-s1", "--bind", f"127.0.0.1:{port}", "--peer", "127.0.0.1:9", "--key",
-                     str(key), "--out", str(tmp_path / "out")]) == EXIT_USAGE
+        assert main(["node", "local", "paper-s1", "--uncertified", "--bind", f"127.0.0.1:{port}", "--peer",
+                     "127.0.0.1:9", "--key", str(key), "--out", str(tmp_path / "out")]) == EXIT_USAGE
     finally:
         used.close()
     assert "cannot bind: Address already in use (another node or program uses it" in capsys.readouterr().err
@@ -159,9 +167,28 @@ def test_a_node_started_twice_on_one_port_says_so(tmp_path, capsys):
 def test_no_peer_is_a_link_failure_with_its_own_exit_code(tmp_path, capsys):
     key = keygen(tmp_path / "k")
     port, peer = free_udp_ports(2)
-    assert main(["node", "local", "paper-s1", "--bind", f"127.0.0.1:{port}", "--peer", f"127.0.0.1:{peer}", "--key",
-                 str(key), "--out", str(tmp_path / "out"), "--handshake-timeout", "0.5"]) == EXIT_LINK
+    assert main(["node", "local", "paper-s1", "--uncertified", "--bind", f"127.0.0.1:{port}", "--peer",
+                 f"127.0.0.1:{peer}", "--key", str(key), "--out", str(tmp_path / "out"), "--handshake-timeout",
+                 "0.5"]) == EXIT_LINK
     assert "no answer from the remote node" in capsys.readouterr().err
+
+
+def test_nothing_moves_unless_the_sampled_loop_is_certified_at_the_nodes_rate(tmp_path, capsys):
+    # paper-s1's gains are certified for the continuous controller, not for the loop a node runs at
+    # 1 kHz ((ZOH) remote: h lambda = 1.44): refused before the handshake, the ways out named
+    key = keygen(tmp_path / "k")
+    port, peer = free_udp_ports(2)
+    argv = ["node", "local", "paper-s1", "--bind", f"127.0.0.1:{port}", "--peer", f"127.0.0.1:{peer}", "--key",
+            str(key), "--out", str(tmp_path / "out"), "--handshake-timeout", "0.5"]
+    assert main(argv) == EXIT_NOT_CERTIFIED
+    err = capsys.readouterr().err
+    assert "paper-s1 at --rate 1000: the sampled loop is not certified" in err and "(ZOH) remote" in err
+    assert "bilateral tune paper-s1 --rate 1000" in err and "--uncertified" in err
+    assert not (tmp_path / "out").exists()
+    # with --uncertified it goes on to the handshake (here: no peer, the link's exit code)
+    assert main([*argv, "--uncertified"]) == EXIT_LINK
+    # a scenario certified at that rate needs no flag
+    assert main(["node", "local", "panda-wall-lan", *argv[3:]]) == EXIT_LINK
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -198,7 +225,8 @@ def test_a_refused_bind_leaves_the_signal_handlers_as_they_were(tmp_path):
     used.bind(("127.0.0.1", 0))
     before = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
     try:
-        cfg = NodeConfig("local", used.getsockname(), ("127.0.0.1", 9), bytes(32), tmp_path / "out", realtime=False)
+        cfg = NodeConfig("local", used.getsockname(), ("127.0.0.1", 9), bytes(32), tmp_path / "out", realtime=False,
+                         uncertified=True)
         with pytest.raises(BindError):
             run_node(load_scenario("paper-s1"), cfg)
     finally:

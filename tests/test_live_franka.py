@@ -63,6 +63,15 @@ def franky_sim(tmp_path):
     log.close()
 
 
+def _robot_connected(host: str, port: int = 1337) -> bool:
+    """Whether a TCP connection to the robot's command port ``host:port`` is established (from
+    ``/proc/net/tcp``: little-endian IPv4, state 01)."""
+    want = "".join(f"{int(b):02X}" for b in reversed(host.split("."))) + f":{port:04X}"
+    with open("/proc/net/tcp") as f:
+        rows = [line.split() for line in f.readlines()[1:]]
+    return any(r[1] == want and r[3] == "01" for r in rows)
+
+
 def _pair(link, tmp_path, host, local_s, remote_s):
     from bilateral.writers import write_scenario
 
@@ -78,7 +87,7 @@ def _pair(link, tmp_path, host, local_s, remote_s):
                                        ("local", local_port, relay_l, local_s)):
         procs[side] = subprocess.Popen([sys.executable, "-c", CLI, "node", side, str(path), "--bind",
                                         f"127.0.0.1:{bind}", "--peer", f"127.0.0.1:{peer}", "--key", str(key),
-                                        "--out", str(tmp_path / side), "--duration", str(duration)],
+                                        "--out", str(tmp_path / side), "--duration", str(duration), "--uncertified"],
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return procs
 
@@ -116,7 +125,13 @@ def test_the_remote_node_drives_franky_sim_in_torque_control_and_follows(link, t
 def test_a_killed_simulator_ends_the_remote_node_as_a_robot_error_not_a_traceback(link, tmp_path, franky_sim):
     host, sim = franky_sim
     procs = _pair(link, tmp_path, host, local_s=60.0, remote_s=30.0)
-    time.sleep(5.0)  # the handshake, then a few hundred ticks of control
+    # the node's preflight (the certificate, the driver's connection) takes seconds on a loaded
+    # machine: kill the simulator once the node controls it, not after a fixed time
+    deadline = time.monotonic() + 60
+    while not _robot_connected(host) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _robot_connected(host), "the remote node never connected to franky-sim"
+    time.sleep(2.0)  # the handshake, then a few hundred ticks of control
     os.killpg(sim.pid, signal.SIGKILL)
     _, err = procs["remote"].communicate(timeout=120)
     procs["local"].communicate(timeout=120)

@@ -71,9 +71,9 @@ def test_two_hosts_over_a_veth_link_follow_the_offline_twin(hosts, tmp_path, nam
                 "192.0.2.1:9101", "--bind-remote", "192.0.2.1:9102", "--duration", "60")
     try:
         remote = _in(b, "node", "remote", name, "--bind", "192.0.2.2:9002", "--peer", "192.0.2.1:9102",
-                     "--key", str(key), "--out", str(tmp_path / "remote"), "--duration", "3")
+                     "--key", str(key), "--out", str(tmp_path / "remote"), "--duration", "3", "--uncertified")
         local = _in(a, "node", "local", name, "--bind", "192.0.2.1:9001", "--peer", "192.0.2.1:9101",
-                    "--key", str(key), "--out", str(tmp_path / "local"), "--duration", "3")
+                    "--key", str(key), "--out", str(tmp_path / "local"), "--duration", "3", "--uncertified")
         for p in (local, remote):
             _, err = p.communicate(timeout=120)
             assert p.returncode == 0, err

@@ -27,7 +27,8 @@ def _node(side, bind, peer, key, out, duration, *extra):
     code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
     return subprocess.Popen([sys.executable, "-c", code, "node", side, "paper-s1", "--bind", f"127.0.0.1:{bind}",
                              "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out), "--duration",
-                             str(duration), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             str(duration), "--uncertified", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
 
 
 def _table(folder):
@@ -52,6 +53,10 @@ def test_two_nodes_over_the_emulated_network_follow_the_offline_run(link, tmp_pa
         # start and arriving after it are counted as the handshake's, apart
         assert set(s["packets"]["received"]) <= {"accepted", "handshake"}
         assert s["status"] == "finished" and s["run_id"] is not None
+        # the record keeps that this run went without the sampled loop's certificate, and why
+        cert = s["certificate"]
+        assert cert["rate"] == 1000.0 and not cert["holds"] and cert["run_uncertified"]
+        assert "(ZOH) remote" in cert["failing"] and any("--uncertified" in w for w in s["warnings"])
     lt, rt = _table(tmp_path / "local"), _table(tmp_path / "remote")
     # the offline twin: the same network as a packet channel (1 kHz, the newest packet held)
     net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
@@ -202,7 +207,8 @@ def test_tdpa_nodes_keep_their_observed_energy_over_a_lossy_network(link, tmp_pa
     code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
     procs = [subprocess.Popen([sys.executable, "-c", code, "node", side, str(path), "--bind", f"127.0.0.1:{bind}",
                                "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(tmp_path / side),
-                               "--duration", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               "--duration", "4", "--uncertified"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)
              for side, bind, peer in (("remote", remote_port, relay_r), ("local", local_port, relay_l))]
     for p in procs:
         _, err = p.communicate(timeout=120)

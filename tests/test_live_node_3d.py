@@ -23,7 +23,7 @@ def _node(side, bind, peer, key, out, duration):
     code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
     return subprocess.Popen([sys.executable, "-c", code, "node", side, "panda-wall", "--bind", f"127.0.0.1:{bind}",
                              "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out), "--duration",
-                             str(duration)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             str(duration), "--uncertified"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def _table(folder):
@@ -93,7 +93,8 @@ def test_the_remote_panda_on_mujoco_follows_touches_mujocos_table_and_stays_in_i
         code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
         procs = [subprocess.Popen([sys.executable, "-c", code, "node", side, path, "--bind", f"127.0.0.1:{bind}",
                                    "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out / side),
-                                   "--duration", str(duration), *(["--driver", driver] if side == "remote" else [])],
+                                   "--duration", str(duration), "--uncertified",
+                                   *(["--driver", driver] if side == "remote" else [])],
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                  for side, bind, peer in (("remote", remote_port, relay_r), ("local", local_port, relay_l))]
         for p in procs:

@@ -49,7 +49,7 @@ def _peer(sc, local_port, remote_port, after_start):
 def _run_local(sc, tmp_path, duration, **kwargs):
     lp, rp = free_udp_ports(2)
     return lp, rp, NodeConfig("local", (HOST, lp), (HOST, rp), KEY, tmp_path / "local", 1000.0, duration,
-                              realtime=False, **kwargs)
+                              realtime=False, uncertified=True, **kwargs)
 
 
 def _table(folder):

@@ -296,7 +296,7 @@ def _cmd_node(args) -> int:
     from bilateral.live.netem import parse_address
     from bilateral.live.node import NodeConfig, run_node
     from bilateral.live.packets import read_key
-    from bilateral.live.preflight import TickRateError
+    from bilateral.live.preflight import NotCertifiedError, TickRateError
 
     sc = _load(args.scenario)
     try:
@@ -312,11 +312,15 @@ def _cmd_node(args) -> int:
             print(f"bilateral node: {name} {value!r}: expected a finite number > 0", file=sys.stderr)
             return EXIT_USAGE
     cfg = NodeConfig(args.side, bind, peer, key, Path(args.out), args.rate, args.duration, args.link_timeout,
-                     args.handshake_timeout, realtime=not args.no_realtime, max_age=args.max_age, driver=args.driver)
+                     args.handshake_timeout, realtime=not args.no_realtime, max_age=args.max_age, driver=args.driver,
+                     uncertified=args.uncertified)
     from bilateral.live.drivers import DriverError
 
     try:
         summary = run_node(sc, cfg)
+    except NotCertifiedError as exc:
+        print(f"bilateral node: {exc}", file=sys.stderr)
+        return EXIT_NOT_CERTIFIED
     except (TickRateError, BindError, DriverError) as exc:
         print(f"bilateral node: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -818,6 +822,9 @@ def build_parser() -> argparse.ArgumentParser:
     nd.add_argument("--max-age", type=float, default=None, metavar="S",
                     help="the oldest peer packet acted on [s] (default: the certified one-way delay plus a tick "
                          "and --link-timeout; older, the coordination force is dropped)")
+    nd.add_argument("--uncertified", action="store_true",
+                    help="run even when Theorem 1 does not certify the sampled loop at --rate (refused otherwise, "
+                         f"exit {EXIT_NOT_CERTIFIED}; summary.json keeps the certificate and this flag)")
     nd.set_defaults(func=_cmd_node)
 
     co = sub.add_parser("console", help="a person drives the local robot from a web page, live (server + page)",

@@ -65,12 +65,15 @@ POLL = 0.002
 SWITCH_INTERVAL = 2e-4
 
 
-def _verdict(sc) -> dict:
+def _verdict(sc, rate: float) -> dict:
+    """Theorem 1's verdict on the loop the console runs: sampled at ``rate`` [Hz]
+    (``docs/sampled-loop.md``), and whether the continuous-time controller is certified too."""
     from bilateral.stability import certify
 
-    cert = certify(sc)
+    cert = certify(sc, rate=rate)
     failing = [c.name for c in cert.conditions if c.required and not c.holds]
-    return {"holds": bool(cert.holds), "text": cert.verdict, "failing": failing}
+    return {"holds": bool(cert.holds), "text": cert.verdict, "failing": failing, "rate": float(rate),
+            "continuous_holds": bool(certify(sc).holds)}
 
 
 @dataclass
@@ -113,7 +116,7 @@ class ConsoleApp:
             self.operator = self.connected[0] if self.connected else None
 
     def refresh_verdict(self) -> None:
-        self.console.extra["verdict"] = _verdict(self.console.loop.sc)
+        self.console.extra["verdict"] = _verdict(self.console.loop.sc, self.console.loop.rate)
         self.console.extra["settings"] = asdict(self.console.loop.settings)
         self.console.extra["scenario"] = self.console.loop.original.name
 

@@ -4,7 +4,9 @@ chains and URDF robots alike, in the scenario's task space (x, y or x, y, z: the
 record carry every axis).
 
 Before it moves, a node checks its tick rate against the scenario's gains and robots and the
-memory its record needs (:mod:`bilateral.live.preflight`), then binds its address. Start: the
+memory its record needs, and that Theorem 1 certifies its sampled loop at its rate
+(:mod:`bilateral.live.preflight`; ``--uncertified`` overrides the last, and the record says so),
+then binds its address. Start: the
 fresh handshake of :mod:`bilateral.live.handshake` (a challenge from the remote node, the
 scenario's digest and the rate compared, a common start shortly in the future on the monotonic
 clock: ``CLOCK_MONOTONIC`` is shared by the processes of one host and by network namespaces; two
@@ -33,7 +35,8 @@ received), this side's input and output energies, the observed energy and the da
 time-domain passivity approach, which acts with ``controller.kind = "tdpa"``), ``scenario.toml``
 and ``summary.json`` (status, tick lateness p50 / p99 / max, missed deadlines, packets sent and
 received by outcome and the handshake's, watchdog trips, ticks with a too old packet, the ages
-of the packets used, the run id and the scenario's digest).
+of the packets used, the run id, the scenario's digest, the driver, any joint-limit breach and
+the sampled loop's certificate at the node's rate, with whether ``--uncertified`` let it run).
 """
 
 from __future__ import annotations
@@ -52,8 +55,8 @@ import numpy as np
 from bilateral.live import packets as pk
 from bilateral.live.handshake import handshake, scenario_digest
 from bilateral.live.link import LinkSettings, PeerLink
-from bilateral.live.preflight import check_record_memory, check_tick_rate
-from bilateral.live.side import Side
+from bilateral.live.preflight import check_certified, check_record_memory, check_tick_rate
+from bilateral.live.side import Side, check_live_controller
 from bilateral.stability import certified_delay
 
 __all__ = ["NodeConfig", "incoming_delay", "node_columns", "release_realtime", "request_realtime",
@@ -90,6 +93,7 @@ class NodeConfig:
     realtime: bool = True  # ask for SCHED_FIFO during the loop (granted to root / CAP_SYS_NICE)
     max_age: float | None = None
     driver: str | None = None  # the robot driver's kind (None: the scenario's [local|remote.driver])
+    uncertified: bool = False  # run even when the sampled loop is not certified at ``rate`` (the record says so)
 
     def link_settings(self, sc) -> LinkSettings:
         """The link's settings, ``max_age`` resolved for scenario ``sc``."""
@@ -119,12 +123,19 @@ def node_columns(n: int, axes: tuple[str, ...] = ("x", "y")) -> list[str]:
 
 def run_node(sc, cfg: NodeConfig) -> dict:
     """Run one node to the end; returns its summary (also written to ``cfg.out``). Raises
-    :class:`bilateral.live.preflight.TickRateError` (rate, duration), :class:`LinkError`
-    (address, peer) before moving, KeyboardInterrupt when stopped during the handshake."""
+    :class:`bilateral.live.preflight.TickRateError` (rate, duration),
+    :class:`bilateral.live.preflight.NotCertifiedError` (the sampled loop at ``cfg.rate`` is not
+    certified and ``cfg.uncertified`` is not set), :class:`LinkError` (address, peer) before
+    moving, KeyboardInterrupt when stopped during the handshake."""
     from bilateral.results import check_output_dir
 
     check_output_dir(Path(cfg.out))  # refused before the run, not after it
     warnings_ = check_tick_rate(sc, cfg.rate)
+    check_live_controller(sc)  # a scheme no node runs is refused as such, before its certificate
+    certificate = check_certified(sc, cfg.rate, cfg.uncertified)
+    if certificate["run_uncertified"]:
+        warnings_.append(f"--uncertified: the sampled loop at {cfg.rate:g} Hz is not certified "
+                         f"({', '.join(certificate['failing'])} fail(s))")
     ticks = round(cfg.duration * cfg.rate)
     driver = node_driver(sc, cfg)
     side = Side(sc, cfg.which, cfg.rate, driver=driver)
@@ -164,7 +175,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
                 gc.unfreeze()
             release_realtime(scheduling)
         summary = _write(sc, cfg, columns, rows, link, 1.0 / cfg.rate, status, message, warnings_, scheduling[0],
-                         driver, limits)
+                         driver, limits, certificate)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -334,7 +345,7 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
 
 
 def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status: str, message: str,
-           warnings_: list[str], scheduling: str, driver, limits: JointLimits) -> dict:
+           warnings_: list[str], scheduling: str, driver, limits: JointLimits, certificate: dict) -> dict:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -360,7 +371,7 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
                       "max": float(ages.max())} if ages.size else None),
         "peer_said_bye": link.peer_gone, "run_id": link.run_id.hex() if link.run_id else None,
         "scenario_digest": scenario_digest(sc).hex(), "warnings": warnings_, "scheduling": scheduling,
-        "driver": driver.info(), "joint_limit_breach": limits.breach,
+        "driver": driver.info(), "joint_limit_breach": limits.breach, "certificate": certificate,
     }
     with atomic_folder(cfg.out) as folder:
         pq.write_table(pa.table({c: rows[:, i] for i, c in enumerate(columns)}), folder / "trajectory.parquet")

@@ -15,7 +15,14 @@ with the warning and the lowest rate accepted is 722 Hz). A simulated robot is a
 by RK4 over each tick with the torque held, and the wall's contact mode ``omega`` [rad/s] is
 inside that integration: ``h omega`` must stay in RK4's stability interval
 (``RK4_IMAG_LIMIT``). This is a necessary condition on the sampled loop, not a certificate of
-it: Theorem 1 covers the continuous-time controller.
+it.
+
+**The certificate.** A node then asks for Theorem 1's certificate of the loop it runs,
+:func:`bilateral.stability.certify` with ``rate`` (``docs/sampled-loop.md``: the round trip
+grows by the hold and the packet period, and each robot needs ``h lambda_k <= 1``). Nothing
+moves unless it holds, or the user says otherwise (``bilateral node --uncertified``): the
+record's ``summary.json`` keeps the certificate (``certificate``: rate, holds, the failing
+conditions, the verdict) and whether the run was allowed without it.
 
 **The record.** A node keeps every tick's row in memory (the loop never touches the disk); a
 duration and rate whose record would exceed the memory limit (half the machine's memory, or
@@ -30,7 +37,8 @@ import math
 from bilateral.sim.budget import default_memory_limit
 from bilateral.sim.plan import RK4_IMAG_LIMIT, fastest_modes
 
-__all__ = ["MAX_RATE", "MIN_RATE", "TickRateError", "check_record_memory", "check_tick_rate", "minimum_rate"]
+__all__ = ["MAX_RATE", "MIN_RATE", "NotCertifiedError", "TickRateError", "check_certified", "check_record_memory",
+           "check_tick_rate", "minimum_rate"]
 
 #: the range of tick rates a live side accepts [Hz]: above MAX_RATE a Python loop cannot hold its
 #: deadlines; below MIN_RATE nothing is a real-time loop
@@ -41,6 +49,11 @@ MAX_RATE = 10_000.0
 class TickRateError(ValueError):
     """A tick rate or duration a live side refuses; the message names the option, the value and
     what was expected."""
+
+
+class NotCertifiedError(ValueError):
+    """A live side refuses to move: Theorem 1 does not certify the scenario's sampled loop at the
+    side's tick rate (the message names the failing conditions and the ways out)."""
 
 
 def _damping_mode(sc) -> str:
@@ -92,3 +105,20 @@ def check_record_memory(ticks: int, columns: int, duration: float, rate: float,
                             f"take {need / 2**30:.3g} GiB of memory, above the limit of {limit / 2**30:.3g} GiB: "
                             "shorten --duration (or raise BILATERAL_MAX_MEMORY)")
     return need
+
+
+def check_certified(sc, rate: float, uncertified: bool = False, option: str = "--rate") -> dict:
+    """The certificate of the sampled loop at ``rate`` [Hz] (:func:`bilateral.stability.certify`
+    with ``rate``) as the record keeps it; raises :class:`NotCertifiedError` when it does not hold,
+    unless ``uncertified`` (the user's ``--uncertified``, kept in the record)."""
+    from bilateral.stability import certify
+
+    cert = certify(sc, rate=rate)
+    failing = [c.name for c in cert.conditions if c.required and not c.holds]
+    if not cert.holds and not uncertified:
+        raise NotCertifiedError(
+            f"{sc.name} at {option} {rate:g}: the sampled loop is not certified: {cert.verdict}. "
+            f"`bilateral stability {sc.name} --rate {rate:g}` shows each condition and `bilateral tune {sc.name} "
+            f"--rate {rate:g}` gives gains that hold; --uncertified runs it anyway (the record says so)")
+    return {"rate": float(rate), "holds": bool(cert.holds), "proof": bool(cert.proof), "failing": failing,
+            "verdict": cert.verdict, "run_uncertified": bool(uncertified and not cert.holds)}

@@ -119,8 +119,10 @@
       const v = document.getElementById("verdict");
       body.dataset.holds = m.verdict.holds ? "true" : "false";
       v.className = m.verdict.holds ? "holds" : "fails";
-      v.textContent = (m.verdict.holds ? "Theorem 1 holds. " : "Not certified: " + m.verdict.failing.join(", ") + ". ")
-        + m.verdict.text;
+      const at = " (the sampled loop at " + m.verdict.rate + " Hz; continuous controller "
+        + (m.verdict.continuous_holds ? "certified" : "not certified") + ") ";
+      v.textContent = (m.verdict.holds ? "Theorem 1 holds" + at : "Not certified" + at + m.verdict.failing.join(", ")
+        + ". ") + m.verdict.text;
     }
     if (m.settings && !document.activeElement.matches("input[type=range]")) {
       for (const k of ["delay_offset", "delay_amplitude", "phi", "sigma_local", "sigma_remote"]) {
