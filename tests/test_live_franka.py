@@ -1,8 +1,9 @@
 """The franka driver against franky-sim (a MuJoCo FR3 with its hand speaking the libfranka
 protocol on loopback, started here): the remote node of ``haptic-fr3`` drives it in 1 kHz torque
 control through the network emulator, follows the local haptic arm, never exceeds the
-torque-rate limit (the driver measures what it sent), and a simulator killed mid-run ends the
-node as ``robot_error`` with its record written, not with a traceback. franky-sim runs slower
+torque-rate limit (the driver measures what it sent), a reflex is recovered and held with damping
+only, and a simulator killed mid-run ends the node as ``robot_error`` with its record written, not
+with a traceback. franky-sim runs slower
 than real time on two cores: the remote node's run is counted in the robot's ticks."""
 
 from __future__ import annotations
@@ -72,19 +73,26 @@ def _robot_connected(host: str, port: int = 1337) -> bool:
     return any(r[1] == want and r[3] == "01" for r in rows)
 
 
-def _pair(link, tmp_path, host, local_s, remote_s):
+def _scenario_file(tmp_path, host) -> Path:
     from bilateral.writers import write_scenario
 
-    local_port, remote_port, relay_l, relay_r, key, _ = link
     # a stiffer coupling than the shipped one: the simulated FR3 (MuJoCo Menagerie's, with its hand,
     # joint armature and damping) is more sluggish than its URDF, and the test has 2 s of it
     sc = load_scenario("haptic-fr3").with_changes({"remote.driver": {"kind": "franka", "host": host},
                                                    "controller.phi": 150.0})
     path = tmp_path / "haptic-fr3.toml"
     write_scenario(sc, path)
+    return path
+
+
+def _pair(link, tmp_path, host, local_s, remote_s, sides=("remote", "local")):
+    local_port, remote_port, relay_l, relay_r, key, _ = link
+    path = _scenario_file(tmp_path, host)
     procs = {}
     for side, bind, peer, duration in (("remote", remote_port, relay_r, remote_s),
                                        ("local", local_port, relay_l, local_s)):
+        if side not in sides:
+            continue
         procs[side] = subprocess.Popen([sys.executable, "-c", CLI, "node", side, str(path), "--bind",
                                         f"127.0.0.1:{bind}", "--peer", f"127.0.0.1:{peer}", "--key", str(key),
                                         "--out", str(tmp_path / side), "--duration", str(duration), "--uncertified"],
@@ -140,3 +148,73 @@ def test_a_killed_simulator_ends_the_remote_node_as_a_robot_error_not_a_tracebac
     summary = json.loads((tmp_path / "remote" / "summary.json").read_text())
     assert summary["status"] == "robot_error" and "the robot stopped" in summary["message"]
     assert summary["driver"]["errors"] >= 1
+
+
+def test_a_reflex_is_recovered_held_with_damping_only_and_counted(tmp_path, franky_sim, monkeypatch):
+    """franky-sim never raises a reflex: at the robot's 600th cycle one write gets libfranka's own
+    ControlException instead (what a collision reflex raises), and the rest is real: the recovery
+    and the new torque control run against the simulator. The remote node runs in this process (to
+    inject it); the emulator and the local node in their own."""
+    import pylibfranka as pf
+
+    from bilateral.live import drivers
+    from bilateral.live.netem import free_udp_ports
+    from bilateral.live.node import NodeConfig, run_node
+    from bilateral.live.packets import keygen, read_key
+
+    host, _ = franky_sim
+    original, calls = drivers.FrankaRobot._cycle, {"n": 0}
+
+    class Reflex:
+        """The robot's answer to one write: a reflex (the motion ends: its control is released,
+        as libfranka's is when the robot aborts it)."""
+
+        def __init__(self, control):
+            self.control = control
+
+        def writeOnce(self, command):
+            self.control = None
+            raise pf.ControlException('libfranka: Move command aborted: motion aborted by reflex! ["cartesian_reflex"]')
+
+    def cycle(self, tau, finished):
+        calls["n"] += 1
+        if calls["n"] == 600:
+            self._control = Reflex(self._control)
+        return original(self, tau, finished)
+
+    monkeypatch.setattr(drivers.FrankaRobot, "_cycle", cycle)
+    path = _scenario_file(tmp_path, host)
+    key = keygen(tmp_path / "link.key")
+    lp, rp, bl, br = free_udp_ports(4)
+    relay = subprocess.Popen([sys.executable, "-c", CLI, "netem", str(path), "--local", f"127.0.0.1:{lp}", "--remote",
+                              f"127.0.0.1:{rp}", "--bind-local", f"127.0.0.1:{bl}", "--bind-remote", f"127.0.0.1:{br}",
+                              "--duration", "180"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    local = subprocess.Popen([sys.executable, "-c", CLI, "node", "local", str(path), "--bind", f"127.0.0.1:{lp}",
+                              "--peer", f"127.0.0.1:{bl}", "--key", str(key), "--out", str(tmp_path / "local"),
+                              "--duration", "60", "--uncertified"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    try:
+        cfg = NodeConfig("remote", ("127.0.0.1", rp), ("127.0.0.1", br), read_key(key), tmp_path / "remote", 1000.0,
+                         2.0, realtime=False, uncertified=True)
+        summary = run_node(load_scenario(path), cfg)
+    finally:
+        local.communicate(timeout=120)
+        relay.kill()
+        relay.wait()
+    driver = summary["driver"]
+    assert summary["status"] == "finished" and summary["ticks"] == 2001, summary["message"]  # the run went on
+    assert driver["reflexes"] == 1 and driver["recoveries"] == 1 and driver["errors"] == 1 and driver["error"] is None
+    assert driver["last_reflex"]["t"] == pytest.approx(0.599, abs=2e-3) and "reflex" in driver["last_reflex"]["message"]
+    # the link-down path for REFLEX_HOLD of robot time: damping only, counted; the link itself stayed up
+    assert summary["robot_hold_ticks"] == pytest.approx(drivers.REFLEX_HOLD * 1000, abs=2)
+    assert summary["watchdog_trips"] == 0
+    # the new torque control started from zero torque within the rate limit
+    assert driver["max_torque_rate"] <= 1000.0 * (1 + 1e-9)
+    rt = _table(tmp_path / "remote")
+    x_r = np.stack([rt[a] for a in "xyz"], axis=1)
+    peer = np.stack([rt[f"peer_{a}"] for a in "xyz"], axis=1)
+    assert np.all(np.isfinite(x_r)) and np.all(np.isfinite(peer[1200:]))
+    # during the hold the law commands damping and the sub-task only (|tau_cmd| 0.30 N m here); the
+    # coupling's torque comes back with it (0.75-0.77 N m: the arm holds a 1 cm offset to the stylus)
+    tau = np.linalg.norm(np.stack([rt[f"tau_cmd{i + 1}"] for i in range(7)], axis=1), axis=1)
+    assert tau[650:1095].max() < 0.6 * tau[1110:].min()

@@ -11,9 +11,9 @@ it once per tick (:class:`bilateral.live.side.RobotDriver`).
 ``franka``    a Franka arm (FR3 on recent firmware) over the libfranka protocol through
               pylibfranka (the ``franka`` extra; tested against ``franky-sim``): 1 kHz torque
               control paced by the robot, the robot adding gravity itself (the law leaves ``G``
-              out), each torque checked finite and its rate limited before it is sent, the
-              robot's errors counted and ending the run as ``robot_error``, a stop that ramps the
-              torque to zero
+              out), each torque checked finite and its rate limited before it is sent, a reflex
+              recovered and held (the node's link-down path: damping only) and counted, other
+              robot errors ending the run as ``robot_error``, a stop that ramps the torque to zero
 ========== ================================================================================
 
 Every driver reports :meth:`info` (its name, version and settings) for the node's record.
@@ -27,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DRIVER_KINDS", "FRANKA_TORQUE_RATE", "DriverError", "FrankaRobot", "MujocoRobot", "make_driver"]
+__all__ = ["DRIVER_KINDS", "FRANKA_TORQUE_RATE", "MAX_REFLEXES", "REFLEX_HOLD", "DriverError", "FrankaRobot",
+           "MujocoRobot", "make_driver"]
 
 #: the driver kinds a node runs, with one line each (``bilateral list``)
 DRIVER_KINDS = {
@@ -38,6 +39,11 @@ DRIVER_KINDS = {
 
 #: the libfranka torque-rate limit [N m/s] (Franka's documentation: 1 000 N m/s per joint)
 FRANKA_TORQUE_RATE = 1000.0
+#: robot time [s] a node holds (coordination force dropped, damping only) after a recovered
+#: reflex: the error the reflex left is not driven back at once
+REFLEX_HOLD = 0.5
+#: reflexes a run recovers from; one more ends it as ``robot_error``
+MAX_REFLEXES = 3
 
 #: radius of the sphere MuJoCo's contact uses at the end effector [m] (the wall plane is shifted
 #: by it, so contact starts when the end-effector point reaches the plane, as in the scenario)
@@ -171,9 +177,17 @@ class FrankaRobot:
     whose state :meth:`read` returns. The robot adds gravity itself (:attr:`adds_gravity`: the
     law leaves ``G`` out). Every torque is checked finite (a non-finite one is replaced by the
     previous torque and counted) and its change limited to ``torque_rate * period`` per tick
-    before it is sent (counted). A control or network error of the robot ends the control:
-    :attr:`error` says it, the node stops with status ``robot_error``. :meth:`stop` ramps the
-    torque to zero within the rate limit, then ends the motion.
+    before it is sent (counted).
+
+    **A reflex** (libfranka's ``ControlException``: the robot stopped the motion itself, e.g. a
+    collision or a torque discontinuity) is counted and recovered (``automatic_error_recovery``,
+    then a new torque control from zero torque, ramped in at the rate limit); for
+    :data:`REFLEX_HOLD` seconds of robot time after it :attr:`holding` is true and the node runs
+    its link-down path: the coordination force dropped, damping only. More than
+    :data:`MAX_REFLEXES` reflexes, or a recovery that fails, end the control. **Any other error**
+    (a lost connection, a rejected command) ends it at once: :attr:`error` says it, and the node
+    stops with status ``robot_error``. :meth:`stop` ramps the torque to zero within the rate
+    limit, then ends the motion.
 
     Parameters
     ----------
@@ -222,7 +236,16 @@ class FrankaRobot:
         self.robot_time = 0.0  # the robot's own clock over the control [s]
         self.max_torque_rate = 0.0  # the largest change of a sent joint torque per second [N m/s]
         self.error: str | None = None
-        self.errors = 0
+        self.errors = 0  # every error of the robot, reflexes included
+        self.reflexes = 0
+        self.recoveries = 0
+        self.last_reflex: dict | None = None  # {"t": robot time [s], "message": ...}
+        self._hold_until = -math.inf  # robot time [s] until which the node holds after a reflex
+
+    @property
+    def holding(self) -> bool:
+        """Whether the node holds (coordination force dropped, damping only) after a reflex."""
+        return self.t < self._hold_until
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles [rad] and rates [rad/s] of the robot's last cycle."""
@@ -258,10 +281,32 @@ class FrankaRobot:
                 state, duration = self._control.readOnce()
                 self.q, self.dq = np.array(state.q, dtype=float), np.array(state.dq, dtype=float)
                 self.robot_time += duration.to_sec()
-        except Exception as exc:  # noqa: BLE001 - a reflex, a lost connection: the run ends, named
+        except pf.ControlException as exc:  # a reflex: the robot stopped the motion itself
+            self._reflex(f"{type(exc).__name__}: {exc}")
+        except Exception as exc:  # noqa: BLE001 - a lost connection, a rejected command: the run ends, named
             self.errors += 1
             self.error = f"{type(exc).__name__}: {exc}"
         self.t += self.period
+
+    def _reflex(self, message: str) -> None:
+        """Count a reflex, recover from it and hold for :data:`REFLEX_HOLD` (class docstring)."""
+        self.errors += 1
+        self.reflexes += 1
+        self.last_reflex = {"t": self.t, "message": message}
+        self._control = None  # the motion is over: the next torque starts a new one ...
+        self.tau = np.zeros(7)  # ... from zero torque, ramped in at the rate limit
+        if self.reflexes > MAX_REFLEXES:
+            self.error = f"{self.reflexes} reflexes (more than {MAX_REFLEXES}), the last: {message}"
+            return
+        try:
+            self.robot.automatic_error_recovery()
+            state = self.robot.read_once()
+        except Exception as exc:  # noqa: BLE001 - whatever the robot says, the run ends with it
+            self.error = f"{message}; the recovery failed: {type(exc).__name__}: {exc}"
+            return
+        self.recoveries += 1
+        self.q, self.dq = np.array(state.q, dtype=float), np.array(state.dq, dtype=float)
+        self._hold_until = self.t + REFLEX_HOLD
 
     def stop(self) -> None:
         """Ramp the torque to zero within the rate limit, then end the motion."""
@@ -283,7 +328,9 @@ class FrankaRobot:
                 "rate": 1.0 / self.period, "torque_rate_limit": self.torque_rate, "gravity": "added by the robot",
                 "limited_ticks": self.limited_ticks, "nonfinite_ticks": self.nonfinite_ticks,
                 "max_torque_rate": self.max_torque_rate,
-                "robot_time": self.robot_time, "errors": self.errors, "error": self.error}
+                "robot_time": self.robot_time, "errors": self.errors, "error": self.error,
+                "reflexes": self.reflexes, "recoveries": self.recoveries, "last_reflex": self.last_reflex,
+                "reflex_hold": REFLEX_HOLD, "max_reflexes": MAX_REFLEXES}
 
 
 def make_driver(sc, which: str, rate: float, kind: str = "simulated", **options):

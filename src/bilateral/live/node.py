@@ -166,8 +166,8 @@ def run_node(sc, cfg: NodeConfig) -> dict:
         scheduling = request_realtime(cfg.realtime)
         try:
             limits = JointLimits.of(sc, cfg.which)
-            rows, columns, status, message = _loop(side, link, cfg, started.start, stop, peer_start, sc.task_axes,
-                                                   limits)
+            rows, columns, status, message, hold_ticks = _loop(side, link, cfg, started.start, stop, peer_start,
+                                                               sc.task_axes, limits)
         finally:
             if was_enabled:
                 gc.enable()
@@ -175,7 +175,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
                 gc.unfreeze()
             release_realtime(scheduling)
         summary = _write(sc, cfg, columns, rows, link, 1.0 / cfg.rate, status, message, warnings_, scheduling[0],
-                         driver, limits, certificate)
+                         driver, limits, certificate, hold_ticks)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -270,7 +270,7 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
     c_seq = c_peer + z
     rows = np.full((ticks + 1, len(columns)), np.nan)
     status, message = "finished", f"ran {cfg.duration:g} s"
-    k = 0
+    k = hold_ticks = 0
     # a robot that paces the loop (a Franka arm: each write waits for its next cycle) sets the
     # ticks itself; the schedule is then the robot's, and the lateness says how far it runs
     # behind the monotonic clock (franky-sim runs slower than real time)
@@ -327,6 +327,9 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
             break
         if limits.check(side.t, side.y[:n], side.y[n:]):
             peer = None  # held: a joint left its limits, the law stops (damping and gravity compensation)
+        elif getattr(side.driver, "holding", False):
+            peer = None  # the link-down path after a robot's reflex: damping only, for a while
+            hold_ticks += 1
         side.step(peer, peer_energy)
         error = getattr(side.driver, "error", None)
         if error is not None:  # the robot's control ended (a reflex, a lost connection)
@@ -341,11 +344,12 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
             side.driver.write(tau * (1.0 - k / ramp))
     for _ in range(3):
         link.send(pk.BYE, side.t)
-    return rows[:k + 1], columns, status, message
+    return rows[:k + 1], columns, status, message, hold_ticks
 
 
 def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status: str, message: str,
-           warnings_: list[str], scheduling: str, driver, limits: JointLimits, certificate: dict) -> dict:
+           warnings_: list[str], scheduling: str, driver, limits: JointLimits, certificate: dict,
+           hold_ticks: int) -> dict:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -371,7 +375,8 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
                       "max": float(ages.max())} if ages.size else None),
         "peer_said_bye": link.peer_gone, "run_id": link.run_id.hex() if link.run_id else None,
         "scenario_digest": scenario_digest(sc).hex(), "warnings": warnings_, "scheduling": scheduling,
-        "driver": driver.info(), "joint_limit_breach": limits.breach, "certificate": certificate,
+        "driver": driver.info(), "joint_limit_breach": limits.breach, "robot_hold_ticks": hold_ticks,
+        "certificate": certificate,
     }
     with atomic_folder(cfg.out) as folder:
         pq.write_table(pa.table({c: rows[:, i] for i, c in enumerate(columns)}), folder / "trajectory.parquet")
