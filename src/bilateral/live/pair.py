@@ -25,7 +25,10 @@ __all__ = ["PairRun", "simulate_pair"]
 class PairRun:
     """Per tick ``t`` [s] and the two sides' positions ``X_local``, ``X_remote`` [m], whether
     each side's link was up, the packets lost per direction and each side's observed energy
-    [J] (the time-domain passivity approach's observer, :meth:`bilateral.live.side.Side.passivity_step`)."""
+    [J] (the time-domain passivity approach's observer, :meth:`bilateral.live.side.Side.passivity_step`),
+    and each robot's joint state at the tick: ``q_local``, ``q_remote`` [rad] and ``qd_local``,
+    ``qd_remote`` [rad/s] (ticks x n, ticks x m), what the Lyapunov-Krasovskii functional along
+    the run needs (:func:`bilateral.lyapunov.sampled_functional`)."""
 
     t: np.ndarray
     X_local: np.ndarray
@@ -33,6 +36,10 @@ class PairRun:
     link_up: np.ndarray  # (ticks, 2): local, remote
     lost: tuple[int, int]
     observed_energy: np.ndarray | None = None  # (ticks, 2): local, remote
+    q_local: np.ndarray | None = None  # (ticks, n) [rad]
+    qd_local: np.ndarray | None = None  # (ticks, n) [rad/s]
+    q_remote: np.ndarray | None = None  # (ticks, m) [rad]
+    qd_remote: np.ndarray | None = None  # (ticks, m) [rad/s]
 
 
 def simulate_pair(sc, rate: float | None = None, link_timeout: float = 0.1) -> PairRun:
@@ -53,6 +60,7 @@ def simulate_pair(sc, rate: float | None = None, link_timeout: float = 0.1) -> P
     out = np.empty((ticks + 1, 4))
     up = np.zeros((ticks + 1, 2), dtype=bool)
     observed = np.empty((ticks + 1, 2))
+    joints = (np.empty((ticks + 1, sides[0].y.size)), np.empty((ticks + 1, sides[1].y.size)))  # [q, qd] per tick
     for k in range(ticks + 1):
         t = k * h
         peers = []
@@ -70,6 +78,7 @@ def simulate_pair(sc, rate: float | None = None, link_timeout: float = 0.1) -> P
             peers.append(None if not ok else (start[r] if held is None else held[1]))
         out[k] = (*sides[0].robot.X, *sides[1].robot.X)
         observed[k] = (sides[0].observed_energy, sides[1].observed_energy)
+        joints[0][k], joints[1][k] = sides[0].y, sides[1].y
         for s, side in enumerate(sides):  # send: local -> remote (receiver 1), remote -> local (receiver 0)
             for arrival in links[s].deliveries(t):
                 heapq.heappush(in_flight[1 - s], (arrival, k + 1, side.robot.X.copy(), side.energy_in))
@@ -78,5 +87,7 @@ def simulate_pair(sc, rate: float | None = None, link_timeout: float = 0.1) -> P
         for r, side in enumerate(sides):
             held = newest[r]
             side.step(peers[r], None if held is None else held[2])
+    n, m = sides[0].n, sides[1].n
     return PairRun(np.arange(ticks + 1) * h, out[:, :2], out[:, 2:], up,
-                   (links[0].counts["lost"], links[1].counts["lost"]), observed)
+                   (links[0].counts["lost"], links[1].counts["lost"]), observed,
+                   joints[0][:, :n], joints[0][:, n:], joints[1][:, :m], joints[1][:, m:])
