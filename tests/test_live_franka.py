@@ -119,6 +119,10 @@ def test_the_remote_node_drives_franky_sim_in_torque_control_and_follows(link, t
     assert driver["max_torque_rate"] <= 1000.0 * (1 + 1e-9)  # never beyond libfranka's limit
     assert summary["status"] == "finished" and summary["ticks"] == 2001
     assert driver["robot_time"] > 1.99  # counted in the robot's time, however slow the simulator runs
+    # a robot-paced tick's lateness is the loop's own time over it (its wall time less the wait for
+    # the robot's cycle), not its distance behind a wall-clock schedule the simulator cannot keep
+    assert summary["lateness_kind"].startswith("the loop's own time per tick")
+    assert summary["lateness"]["p50"] < 1e-3
     rt, lt = _table(tmp_path / "remote"), _table(tmp_path / "local")
     x_r = np.stack([rt[a] for a in "xyz"], axis=1)
     start_gap = np.linalg.norm(x_r[0] - np.stack([lt[a] for a in "xyz"], axis=1)[0])

@@ -22,6 +22,7 @@ Every driver reports :meth:`info` (its name, version and settings) for the node'
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -234,6 +235,7 @@ class FrankaRobot:
         self.limited_ticks = 0  # ticks whose torque change was limited to torque_rate * period
         self.nonfinite_ticks = 0  # ticks whose torque was not finite (the previous one sent instead)
         self.robot_time = 0.0  # the robot's own clock over the control [s]
+        self.last_wait = 0.0  # wall time [s] the last write waited for the robot's next cycle
         self.max_torque_rate = 0.0  # the largest change of a sent joint torque per second [N m/s]
         self.error: str | None = None
         self.errors = 0  # every error of the robot, reflexes included
@@ -278,7 +280,9 @@ class FrankaRobot:
             self.max_torque_rate = max(self.max_torque_rate, float(np.max(np.abs(tau - self.tau))) / self.period)
             self.tau = np.array(tau, dtype=float)
             if not finished:
+                waited = time.monotonic()
                 state, duration = self._control.readOnce()
+                self.last_wait = time.monotonic() - waited
                 self.q, self.dq = np.array(state.q, dtype=float), np.array(state.dq, dtype=float)
                 self.robot_time += duration.to_sec()
         except pf.ControlException as exc:  # a reflex: the robot stopped the motion itself

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import gc
 import json
+import math
 import os
 import signal
 import sys
@@ -140,6 +141,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
     driver = node_driver(sc, cfg)
     side = Side(sc, cfg.which, cfg.rate, driver=driver)
     check_record_memory(ticks, len(node_columns(side.n, sc.task_axes)), cfg.duration, cfg.rate)
+    record = np.full((ticks + 1, len(node_columns(side.n, sc.task_axes))), np.nan)  # every page touched now
     for w in warnings_:
         print(f"bilateral node: warning: {w}", file=sys.stderr, flush=True)
     # until the first packet arrives the peer holds its initial position, as offline (every
@@ -167,7 +169,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
         try:
             limits = JointLimits.of(sc, cfg.which)
             rows, columns, status, message, hold_ticks = _loop(side, link, cfg, started.start, stop, peer_start,
-                                                               sc.task_axes, limits)
+                                                               sc.task_axes, limits, record)
         finally:
             if was_enabled:
                 gc.enable()
@@ -257,9 +259,12 @@ class JointLimits:
 
 
 def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dict,
-          peer_start: np.ndarray, axes: tuple[str, ...], limits: JointLimits) -> tuple:
+          peer_start: np.ndarray, axes: tuple[str, ...], limits: JointLimits, rows: np.ndarray) -> tuple:
+    """The real-time loop to the end of the run, writing one row of ``rows`` (allocated, and
+    touched, before the handshake: a large record allocated here made the first ticks late by
+    up to 0.2 s) per tick."""
     h = 1.0 / cfg.rate
-    ticks = round(cfg.duration * cfg.rate)
+    ticks = rows.shape[0] - 1
     n, z = side.n, len(axes)
     columns = node_columns(n, axes)
     # where each group of a row starts (node_columns' order)
@@ -268,13 +273,13 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
     c_f = c_tau_cmd + 2 * n
     c_peer = c_f + z
     c_seq = c_peer + z
-    rows = np.full((ticks + 1, len(columns)), np.nan)
     status, message = "finished", f"ran {cfg.duration:g} s"
     k = hold_ticks = 0
     # a robot that paces the loop (a Franka arm: each write waits for its next cycle) sets the
-    # ticks itself; the schedule is then the robot's, and the lateness says how far it runs
-    # behind the monotonic clock (franky-sim runs slower than real time)
+    # ticks itself; the schedule is then the robot's (franky-sim runs slower than real time), and
+    # a tick's lateness is the loop's own time over it: its wall time less the wait for the robot
     paced = getattr(side.driver, "paced_by_robot", False)
+    previous = math.nan
     while time.monotonic() < t_start - SPIN:
         time.sleep(min(0.01, max(0.0, t_start - SPIN - time.monotonic())))
     for k in range(ticks + 1):
@@ -283,7 +288,11 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
             if target - now > SPIN:
                 time.sleep(target - now - SPIN)
         now = time.monotonic()
-        lateness = now - target
+        if paced:
+            lateness = 0.0 if k == 0 else max(0.0, now - previous - getattr(side.driver, "last_wait", 0.0))
+            previous = now
+        else:
+            lateness = now - target
         if not paced and lateness > MAX_BEHIND and k % YIELD_EVERY == 0:
             time.sleep(YIELD)  # behind: leave the core to the others now and then while catching up
         link_ok = link.poll(now)
@@ -364,6 +373,9 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
         "side": cfg.which, "scenario": sc.name, "task_axes": list(sc.task_axes), "status": status,
         "message": message, "rate": cfg.rate,
         "ticks": int(rows.shape[0]), "t_final": float(rows[-1, 0]),
+        "lateness_kind": ("the loop's own time per tick: its wall time less the wait for the robot's cycle (the robot "
+                          "paces the loop)" if getattr(driver, "paced_by_robot", False)
+                          else "behind the tick's time on the monotonic clock"),
         "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
                      "max": float(late.max())},
         "missed_deadlines": int(np.sum(late > h)),
