@@ -77,7 +77,7 @@ def _scenario_file(tmp_path, host) -> Path:
     from bilateral.writers import write_scenario
 
     # a stiffer coupling than the shipped one: the simulated FR3 (MuJoCo Menagerie's, with its hand,
-    # joint armature and damping) is more sluggish than its URDF, and the test has 2 s of it
+    # joint armature and damping) is more sluggish than its URDF, and the test has 5 s of it
     sc = load_scenario("haptic-fr3").with_changes({"remote.driver": {"kind": "franka", "host": host},
                                                    "controller.phi": 150.0})
     path = tmp_path / "haptic-fr3.toml"
@@ -107,8 +107,8 @@ def _table(folder):
 
 def test_the_remote_node_drives_franky_sim_in_torque_control_and_follows(link, tmp_path, franky_sim):
     host, _ = franky_sim
-    # the local node runs until the remote one, 2 s of the robot's ticks, says bye
-    procs = _pair(link, tmp_path, host, local_s=60.0, remote_s=2.0)
+    # the local node runs until the remote one, 5 s of the robot's ticks, says bye
+    procs = _pair(link, tmp_path, host, local_s=60.0, remote_s=5.0)
     outs = {side: p.communicate(timeout=240) for side, p in procs.items()}
     assert procs["remote"].returncode == 0, outs["remote"][1]
     assert json.loads((tmp_path / "local" / "summary.json").read_text())["status"] == "peer_stopped"
@@ -117,8 +117,8 @@ def test_the_remote_node_drives_franky_sim_in_torque_control_and_follows(link, t
     assert driver["kind"] == "franka" and driver["client"] == "pylibfranka" and driver["host"] == host
     assert driver["errors"] == 0 and driver["error"] is None and driver["nonfinite_ticks"] == 0
     assert driver["max_torque_rate"] <= 1000.0 * (1 + 1e-9)  # never beyond libfranka's limit
-    assert summary["status"] == "finished" and summary["ticks"] == 2001
-    assert driver["robot_time"] > 1.99  # counted in the robot's time, however slow the simulator runs
+    assert summary["status"] == "finished" and summary["ticks"] == 5001
+    assert driver["robot_time"] > 4.99  # counted in the robot's time, however slow the simulator runs
     # a robot-paced tick's lateness is the loop's own time over it (its wall time less the wait for
     # the robot's cycle), not its distance behind a wall-clock schedule the simulator cannot keep
     assert summary["lateness_kind"].startswith("the loop's own time per tick")
@@ -132,6 +132,14 @@ def test_the_remote_node_drives_franky_sim_in_torque_control_and_follows(link, t
     assert start_gap > 0.05  # the haptic stylus starts 8.6 cm from the flange
     assert gap[-1] < 0.5 * start_gap  # the arm was drawn toward the local side and follows it
     assert np.all(np.isfinite(x_r))
+    t = rt["t"]
+    hold, push = (t > 1.5) & (t < 3.0), t > 3.0
+    y_l = np.interp(t, lt["t"], lt["y"])
+    # drawn in, it holds (0.5 mm of motion in 1.5-3 s), then follows the operator's push on the
+    # stylus from 3 s on (6.7 mm of the stylus, 1.8 mm of the arm by 5 s: delayed, sluggish)
+    assert np.all(np.ptp(x_r[hold], axis=0) < 1e-3)
+    dy_local, dy_remote = y_l[push][-1] - y_l[push][0], x_r[push, 1][-1] - x_r[push, 1][0]
+    assert dy_local > 3e-3 and dy_remote > 0.15 * dy_local
 
 
 def test_a_killed_simulator_ends_the_remote_node_as_a_robot_error_not_a_traceback(link, tmp_path, franky_sim):
