@@ -293,7 +293,7 @@ def test_a_switched_table_parses(tmp_path):
 def test_list_prints_every_kind_with_its_parameters(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("scenarios: paper-s1, paper-s2, paper-s3, panda-wall\n")
+    assert out.startswith("scenarios: paper-s1, paper-s2, paper-s3, panda-wall, panda-wall-lan\n")
     assert "delay profiles [channel.forward, channel.backward]: kind = constant, sinusoid, piecewise-linear" in out
     assert "robot models [local, remote]: model = planar (default), planar-rods, urdf" in out
     assert "shaping functions [controller.shaping]: atan, tanh" in out
