@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from bilateral.scenario import SCENARIOS, load_scenario
+from bilateral.config.scenario import SCENARIOS, load_scenario
 from bilateral.sim.plan import default_step
 from bilateral.sim.run import simulate
 

@@ -29,8 +29,8 @@ import time
 
 import numpy as np
 
+from bilateral.config.scenario import load_scenario
 from bilateral.console.server import build_console, serve
-from bilateral.scenario import load_scenario
 
 
 def _free_port() -> int:

@@ -30,10 +30,10 @@ from collections.abc import Callable, Iterator
 import numpy as np
 from PIL import Image
 
+from bilateral.config.scenario import load_scenario
 from bilateral.plots import animation, style, timeseries, write_figures
 from bilateral.plots.context import Columns, FigureContext
 from bilateral.plots.figures import FIGURES
-from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
 
 SCENARIOS = ("paper-s3", "panda-wall")

@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from bilateral.channel import evaluate_delay
+from bilateral.config.scenario import load_scenario
 from bilateral.live.netem import free_udp_ports
 from bilateral.live.packets import keygen
-from bilateral.scenario import load_scenario
+from bilateral.model.channel import evaluate_delay
 from bilateral.sim.run import simulate
 
 

@@ -54,11 +54,11 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from bilateral.channel import evaluate_delay
+from bilateral.config.scenario import load_scenario
+from bilateral.io.writers import write_scenario
 from bilateral.live.netem import free_udp_ports
 from bilateral.live.packets import keygen
-from bilateral.scenario import load_scenario
-from bilateral.writers import write_scenario
+from bilateral.model.channel import evaluate_delay
 
 CLI = [sys.executable, "-c", "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"]
 SIDES = ("local", "remote")

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
 from bilateral.sim.reference import ReferenceLoop
 from bilateral.sim.run import simulate
 
@@ -46,7 +46,7 @@ def cold_compile_seconds() -> float:
     that process: what a first call costs beyond a warm one (the core is compiled at install
     time, so this is import and first-touch cost only; under numba it was the JIT, ~50-120 s)."""
     code = ("import time; t=time.perf_counter(); from dataclasses import replace;"
-            "from bilateral.scenario import load_scenario; from bilateral.sim.run import simulate;"
+            "from bilateral.config.scenario import load_scenario; from bilateral.sim.run import simulate;"
             "sc = replace(load_scenario('paper-s3'), duration=0.01); simulate(sc, progress=False);"
             "a=time.perf_counter()-t; t=time.perf_counter(); simulate(sc, progress=False);"
             "print(a - (time.perf_counter()-t))")

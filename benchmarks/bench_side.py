@@ -15,8 +15,8 @@ import argparse
 import json
 import time
 
+from bilateral.config.scenario import load_scenario
 from bilateral.live.side import Side
-from bilateral.scenario import load_scenario
 
 
 def us_per_tick(side: Side, ticks: int) -> float:

@@ -41,12 +41,12 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from bilateral.metrics import run_metrics
-from bilateral.scenario import load_scenario, parse_scenario
+from bilateral.analysis.metrics import run_metrics
+from bilateral.analysis.stability import certify
+from bilateral.batch.sweep import base_table, evaluate_point, make_spec, resolve_point, run_batch
+from bilateral.batch.sweep_runner import _atomic_write_table, _rows_to_table, read_results, run_sweep
+from bilateral.config.scenario import load_scenario, parse_scenario
 from bilateral.sim.run import simulate
-from bilateral.stability import certify
-from bilateral.sweep import base_table, evaluate_point, make_spec, resolve_point, run_batch
-from bilateral.sweep_runner import _atomic_write_table, _rows_to_table, read_results, run_sweep
 
 
 def per_point_costs(spec, count: int = 12) -> dict:

@@ -16,7 +16,7 @@ import json
 
 import numpy as np
 
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
 from bilateral.sim.plan import default_step
 from bilateral.sim.run import simulate
 

@@ -76,7 +76,7 @@ class _Helpers:
 
 
 def _chain_terms(H: _Helpers, tag: str, chain, q, qd):
-    """``M, C, G, X, J, Jdot`` of a planar chain (see :func:`bilateral.robots.planar.planar_terms`),
+    """``M, C, G, X, J, Jdot`` of a planar chain (see :func:`bilateral.model.robots.planar.planar_terms`),
     as helper symbols. ``q, qd`` are symbolic lists."""
     n = len(q)
     L = [float(v) for v in chain.lengths]
@@ -174,7 +174,7 @@ def _delay_expr(profile, tt):
 
 def _force_expr(profile, tt):
     """Operator force [N] of one axis (``forces.force_value``)."""
-    from bilateral import forces as fo
+    from bilateral.model import forces as fo
 
     if isinstance(profile, fo.ConstantForce):
         return se.sympify(float(profile.value))
@@ -218,7 +218,7 @@ def build(sc):
     """
     from jitcdde import t, y
 
-    from bilateral.subtask import quadratic_cost_matrices
+    from bilateral.model.subtask import quadratic_cost_matrices
 
     ctl = sc.controller
     if ctl.kind != "npd":
@@ -334,7 +334,7 @@ def run_jitcdde(name: str, t_end: float, rtol: float = 1e-10, atol: float = 1e-1
     [s], ``[X_l_x, X_l_y, X_r_x, X_r_y]`` at ``t_end`` [m]; extra keys ``symbolic_seconds``
     (the symbolic part of ``compile_seconds``) and ``steps`` (accepted steps).
     """
-    from bilateral.scenario import load_scenario
+    from bilateral.config.scenario import load_scenario
 
     return run_scenario(replace(load_scenario(name), duration=float(t_end)), rtol, atol, chunk=chunk)
 
@@ -391,7 +391,7 @@ def run_scenario(sc, rtol: float = 1e-10, atol: float = 1e-10, *, chunk: float =
 
 def our_x_final(name: str, t_end: float) -> tuple[list[float], float, dict]:
     """Our kernel's ``x_final``, its wall time [s] and a few diagnostics."""
-    from bilateral.scenario import load_scenario
+    from bilateral.config.scenario import load_scenario
     from bilateral.sim.run import simulate
 
     sc = replace(load_scenario(name), duration=t_end)

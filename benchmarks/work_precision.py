@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bilateral.channel import evaluate_delay
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
+from bilateral.model.channel import evaluate_delay
 from bilateral.sim.run import simulate
 
 TOLERANCES = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)  # rtol; atol = rtol * --atol-ratio (default / 100)

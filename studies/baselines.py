@@ -14,8 +14,8 @@ at ``drift_gain = 1`` 1/s, which removes the drift and generates energy (not pas
     python studies/baselines.py --duration 30 --amplitudes 0,0.25,0.5  # shorter
 
 Prints Markdown tables (also written to OUT/baselines.md) and writes every run's metrics to
-OUT/rows.json. Each run goes through :func:`bilateral.compare.compare` (the schemes' defaults and
-checks are those of ``bilateral compare``) and :func:`bilateral.metrics.run_metrics`.
+OUT/rows.json. Each run goes through :func:`bilateral.batch.compare.compare` (the schemes' defaults and
+checks are those of ``bilateral compare``) and :func:`bilateral.analysis.metrics.run_metrics`.
 """
 
 from __future__ import annotations
@@ -25,9 +25,9 @@ import json
 import time
 from pathlib import Path
 
-from bilateral.compare import compare, controller_variant
-from bilateral.metrics import run_metrics
-from bilateral.scenario import load_scenario
+from bilateral.analysis.metrics import run_metrics
+from bilateral.batch.compare import compare, controller_variant
+from bilateral.config.scenario import load_scenario
 from bilateral.sim.run import simulate
 
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3")

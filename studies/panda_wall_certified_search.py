@@ -1,6 +1,6 @@
 """Are there gains that certify panda-wall, continuous and sampled at 1 kHz, and keep its claims?
 
-For each shaping width, ``bilateral.stability.tune(sc, rate=1000)`` gives the stiffest gains both
+For each shaping width, ``bilateral.analysis.stability.tune(sc, rate=1000)`` gives the stiffest gains both
 certificates accept (at the paper's T = 0.4 s, (31) with (ZOH) caps phi near 1 N/m whatever the
 width); the full 60 s scenario then runs with the operator's three force profiles scaled down
 (a soft coupling cannot carry the 2 N push) and the four panda-wall claims are checked. Prints a
@@ -11,11 +11,11 @@ Markdown table (docs/panda-wall.md, "Certified gains"); about 30 s.
 
 from __future__ import annotations
 
-from bilateral.paper import check_claims
-from bilateral.scenario import load_scenario
+from bilateral.analysis.paper import check_claims
+from bilateral.analysis.stability import certify, tune
+from bilateral.analysis.summary import summarize
+from bilateral.config.scenario import load_scenario
 from bilateral.sim.run import simulate
-from bilateral.stability import certify, tune
-from bilateral.summary import summarize
 
 WIDTHS = (1.0, 0.2, 0.05)  # m
 OPERATOR_SCALES = (1.0, 0.3, 0.1)

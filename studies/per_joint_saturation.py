@@ -4,7 +4,7 @@ Draws random planar teleoperation scenarios (2-link local, 3-link redundant remo
 lengths and masses, per-joint torque limits that differ by joint, random asymmetric sinusoidal
 delays, random operator pushes and initial velocities) whose gains meet (31) and the per-joint
 (38) but **not** the paper's (38), runs each through the sweep's point evaluation
-(:func:`bilateral.sweep.evaluate_point`: simulation, metrics, certificate) on a Dask cluster, and
+(:func:`bilateral.batch.sweep.evaluate_point`: simulation, metrics, certificate) on a Dask cluster, and
 checks that the Lyapunov-Krasovskii functional V (eqs. 15-18) never rises:
 ``max_t (V(t) - min_{s<=t} V(s)) <= V_TOL`` J, in runs where actuators do saturate.
 
@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from bilateral.robots.planar import PlanarChain
-from bilateral.scenario import load_scenario, parse_scenario
-from bilateral.shaping import shaping_bound
-from bilateral.stability import certify
-from bilateral.sweep import base_table, evaluate_point
+from bilateral.analysis.stability import certify
+from bilateral.batch.sweep import base_table, evaluate_point
+from bilateral.config.scenario import load_scenario, parse_scenario
+from bilateral.model.robots.planar import PlanarChain
+from bilateral.model.shaping import shaping_bound
 
 #: V may rise by at most this much [J] (integration error of the quadratures at rtol 1e-6)
 V_TOL = 1e-6

@@ -15,9 +15,9 @@ The **V check** (docs/sampled-loop.md, "Validation: V along the sampled loop") r
 of variations in free motion (no operator force, from rest, each joint moved by up to
 ``OFFSET`` rad from paper-s1's start: an initial task-space offset) and evaluates the
 Lyapunov-Krasovskii functional V (eqs. 15-18) at every tick
-(:func:`bilateral.lyapunov.sampled_functional`, ``V4`` with the sampled delay bounds
+(:func:`bilateral.analysis.lyapunov.sampled_functional`, ``V4`` with the sampled delay bounds
 ``d + 2 h``). For each variation x rate: the change of V over the first tick, the largest rise
-of V after it and over the whole run (:func:`bilateral.lyapunov.largest_increase`) [J] and
+of V after it and over the whole run (:func:`bilateral.analysis.lyapunov.largest_increase`) [J] and
 relative to ``V(0)``, a rise after the first tick counting when above ``V_TOL_REL V(0)``,
 tabulated split by certified / not certified at that rate. Groups: ``variations`` (the drawn
 gains), ``tuned`` (the same robots and delays with ``tune(sc, rate=...)``'s gains, certified by
@@ -39,12 +39,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from bilateral.channel import SinusoidDelay
-from bilateral.forces import ConstantForce
+from bilateral.analysis.lyapunov import FunctionalTerms, delay_term, largest_increase, sampled_functional
+from bilateral.analysis.stability import certify, tune
+from bilateral.config.scenario import load_scenario
 from bilateral.live.pair import simulate_pair
-from bilateral.lyapunov import FunctionalTerms, delay_term, largest_increase, sampled_functional
-from bilateral.scenario import load_scenario
-from bilateral.stability import certify, tune
+from bilateral.model.channel import SinusoidDelay
+from bilateral.model.forces import ConstantForce
 
 RATES = (200.0, 500.0, 1000.0, 2000.0)
 SPEED_LIMIT = 20.0  # m/s: far above what the push gives (well under 1 m/s), far below a ringing blow-up

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
 
 
 def shortened(name: str, duration: float, **solver):

@@ -54,8 +54,8 @@ SIDE_KEYS = ("geometry", "gravity", "is_remote", "torque_limit", "subtask_code",
 
 def write_cases(path: Path) -> None:
     """The arguments of short offline closed loops from shipped scenarios, as plain arrays."""
-    from bilateral.compare import controller_variant
-    from bilateral.scenario import load_scenario
+    from bilateral.batch.compare import controller_variant
+    from bilateral.config.scenario import load_scenario
     from bilateral.sim.layout import kernel_index
     from bilateral.sim.plan import compile_plan, fastest_modes
 

@@ -1,4 +1,4 @@
-"""Tests of the actuator saturation ``S(tau)`` of eq. (2) (:mod:`bilateral.actuators`)."""
+"""Tests of the actuator saturation ``S(tau)`` of eq. (2) (:mod:`bilateral.model.actuators`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bilateral.actuators import saturate, saturate_into
+from bilateral.model.actuators import saturate, saturate_into
 
 HYP = settings(max_examples=100, deadline=None, derandomize=True, database=None)
 

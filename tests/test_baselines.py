@@ -11,20 +11,20 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bilateral.compare import comparison_table, controller_variant, pd_joint_stiffness
-from bilateral.controllers.baselines import (
+from bilateral.analysis.metrics import delayed_tracking_error, run_metrics
+from bilateral.analysis.stability import certify
+from bilateral.batch.compare import comparison_table, controller_variant, pd_joint_stiffness
+from bilateral.config.scenario import ScenarioError, load_scenario
+from bilateral.model.controllers.baselines import (
     passivity_gate,
     pd_joint_torques_numpy,
     wave_local,
     wave_remote,
     wave_transform,
 )
-from bilateral.metrics import delayed_tracking_error, run_metrics
-from bilateral.scenario import ScenarioError, load_scenario
 from bilateral.sim.plan import initial_coupling_energy
 from bilateral.sim.run import simulate
 from bilateral.sim.trajectory import Trajectory, position_error
-from bilateral.stability import certify
 
 DAMPING = {"sigma_local": 1.86, "sigma_remote": 6.24}  # paper-s1's
 
@@ -236,7 +236,7 @@ def test_delayed_tracking_error_by_hand():
 
 
 def test_compare_writes_the_baselines_table(tmp_path):
-    from bilateral.compare import compare, write_comparison
+    from bilateral.batch.compare import compare, write_comparison
 
     sc = _s1(3.0)
     results = compare(sc, ["npd", "wave", "tdpa"])
@@ -265,7 +265,7 @@ def test_force_tracking_in_contact():
 
 
 def test_a_sweep_point_of_a_baseline_scheme_has_its_metrics():
-    from bilateral.sweep import base_table, evaluate_point
+    from bilateral.batch.sweep import base_table, evaluate_point
 
     row = evaluate_point(base_table(_s1(3.0, controller={"kind": "wave", **DAMPING})))
     assert row["status"] == "bounded", row["message"]
@@ -278,7 +278,7 @@ def test_a_sweep_point_of_a_baseline_scheme_has_its_metrics():
 def _wave_file(tmp_path):
     import tomli_w
 
-    from bilateral.scenario import scenario_to_dict
+    from bilateral.config.scenario import scenario_to_dict
 
     sc = _s1(5.0, controller={"kind": "wave", **DAMPING})
     path = tmp_path / "wave.toml"

@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bilateral import channel as ch
 from bilateral.cli import main
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
+from bilateral.model import channel as ch
 from bilateral.sim import budget
 from bilateral.sim.plan import compile_plan
 from bilateral.sim.run import run_plan, simulate

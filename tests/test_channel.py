@@ -1,4 +1,4 @@
-"""Tests of the channel delay profiles (:mod:`bilateral.channel`) and their bounds
+"""Tests of the channel delay profiles (:mod:`bilateral.model.channel`) and their bounds
 (Assumption 1: bounded delay, bounded delay rate).
 
 Reference: the paper's Section 6 delay ``d(t) = 0.1 + 0.1 sin(t)`` s, i.e. ``d_max = 0.2`` s
@@ -17,8 +17,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bilateral import channel
-from bilateral.channel import (
+from bilateral.model import channel
+from bilateral.model.channel import (
     DELAY_PROFILES,
     ConstantDelay,
     ExpressionDelay,
@@ -31,7 +31,7 @@ from bilateral.channel import (
     evaluate_delay,
     table_value,
 )
-from bilateral.expression import OP_CONST, OP_MUL, OP_T
+from bilateral.model.expression import OP_CONST, OP_MUL, OP_T
 
 HYP = settings(max_examples=50, deadline=None, derandomize=True, database=None)
 T_GRID = np.linspace(0.0, 30.0, 3001)
@@ -127,12 +127,12 @@ def test_delay_value_clips_negative_delays_to_zero():
 
 
 def test_registry_names_every_profile():
-    from bilateral.live.netem import NetworkDelay  # registers the packet-network kind
+    from bilateral.model.network import ALL_DELAY_PROFILES, NetworkDelay
 
-    assert {
-        "constant": ConstantDelay, "sinusoid": SinusoidDelay, "piecewise-linear": PiecewiseLinearDelay,
-        "random": RandomDelay, "trace": TraceDelay, "expression": ExpressionDelay, "network": NetworkDelay,
-    } == DELAY_PROFILES
+    analytic = {"constant": ConstantDelay, "sinusoid": SinusoidDelay, "piecewise-linear": PiecewiseLinearDelay,
+                "random": RandomDelay, "trace": TraceDelay, "expression": ExpressionDelay}
+    assert analytic == DELAY_PROFILES  # no module adds to it at import
+    assert {**analytic, "network": NetworkDelay} == ALL_DELAY_PROFILES
 
 
 # ---------------------------------------------------------------- random delay
@@ -361,7 +361,7 @@ def test_table_value_is_the_cores_interpolation_to_the_last_bit():
         values = [table_value(params, float(x)) for x in t]
         assert all(isinstance(v, float) for v in values)
         np.testing.assert_array_equal(values, _kernel(profile, t))  # every value here is >= 0
-    # a force profile's table is a slice of a longer encoding (bilateral.forces)
+    # a force profile's table is a slice of a longer encoding (bilateral.model.forces)
     enc = np.array([9.0, 2.0, 0.0, 1.0, 5.0, -5.0, 9.0])
     assert table_value(enc[1:6], 0.25) == -5.0 * 0.25 + 5.0 * 0.75
     assert table_value(enc[1:6], -1.0) == 5.0 and table_value(enc[1:6], 2.0) == -5.0

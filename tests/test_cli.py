@@ -13,9 +13,9 @@ import pytest
 import tomli_w
 
 from bilateral.cli import main
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
+from bilateral.io.writers import read_trajectory
 from bilateral.sim.trajectory import trajectory_columns
-from bilateral.writers import read_trajectory
 
 
 @pytest.fixture

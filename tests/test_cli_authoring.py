@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from bilateral.cli import EXIT_USAGE, main
-from bilateral.scenario import load_scenario, scenario_to_dict
+from bilateral.config.scenario import load_scenario, scenario_to_dict
 
 
 def test_init_writes_a_commented_valid_scenario_that_runs(tmp_path, monkeypatch, capsys):
@@ -60,7 +60,7 @@ def test_a_retuned_shipped_urdf_scenario_written_elsewhere_keeps_its_paths_resol
     from dataclasses import replace
     from importlib import resources
 
-    from bilateral.writers import retuned_toml
+    from bilateral.io.writers import retuned_toml
 
     folder = resources.files("bilateral.scenarios")
     sc = load_scenario("panda-wall")

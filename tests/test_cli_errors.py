@@ -71,7 +71,7 @@ def test_a_save_killed_midway_keeps_the_earlier_run_whole(tmp_path, capsys, monk
     def killed(*args, **kwargs):
         raise KeyboardInterrupt  # stands for the process dying while writing
 
-    monkeypatch.setattr("bilateral.writers.write_json", killed)
+    monkeypatch.setattr("bilateral.io.writers.write_json", killed)
     code, _, _ = _run(["run", "paper-s1", "--out", str(out), "--duration", "0.3", "--no-figures", "--quiet"], capsys)
     assert code == 130
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before

@@ -8,7 +8,7 @@ import pytest
 import tomli_w
 
 from bilateral.cli import EXIT_INVALID, EXIT_OK, EXIT_USAGE, main
-from bilateral.scenario import load_scenario, scenario_to_dict
+from bilateral.config.scenario import load_scenario, scenario_to_dict
 
 
 def test_init_into_a_missing_folder_names_it(tmp_path, capsys):

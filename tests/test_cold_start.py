@@ -18,7 +18,7 @@ def test_nothing_compiles_at_run_time_the_first_run_is_as_fast_as_the_second(nam
     """The closed loop runs on the core built at install time: a fresh process reports no
     compile time and its first run takes about what its second does (before: tens of seconds of
     JIT on a cold cache)."""
-    code = ("from bilateral.scenario import load_scenario; from bilateral.sim.run import simulate\n"
+    code = ("from bilateral.config.scenario import load_scenario; from bilateral.sim.run import simulate\n"
             f"sc = load_scenario('{name}').with_duration(0.5).with_changes({{'solver.method': '{method}'}})\n"
             "a = simulate(sc, progress=False); b = simulate(sc, progress=False)\n"
             "print(a.compile_seconds, a.wall_seconds, b.compile_seconds, b.wall_seconds)")

@@ -1,4 +1,4 @@
-"""Tests of :mod:`bilateral.compare`: controller variants, runs side by side, written files."""
+"""Tests of :mod:`bilateral.batch.compare`: controller variants, runs side by side, written files."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import pytest
 from matplotlib.colors import to_rgb
 from PIL import Image
 
-from bilateral.compare import CONTROLLER_VARIANTS as ALL_VARIANTS
-from bilateral.compare import compare, controller_variant, write_comparison
+from bilateral.batch.compare import CONTROLLER_VARIANTS as ALL_VARIANTS
+from bilateral.batch.compare import compare, controller_variant, write_comparison
+from bilateral.config.scenario import SubtaskSpec, load_scenario
 from bilateral.plots import COMPARISON_FIGURES, FigureContext, style, write_comparison_figures
-from bilateral.scenario import SubtaskSpec, load_scenario
 from bilateral.sim.run import simulate
 
 FIGURES = ("compare_positions.png", "compare_error.png", "compare_torques.png", "compare_lyapunov.png",

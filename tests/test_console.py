@@ -15,12 +15,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bilateral.analysis.stability import tune
+from bilateral.config.scenario import load_scenario
 from bilateral.console.loop import ConsoleLoop, ConsoleSettings, VirtualCoupling, console_scenario
 from bilateral.console.messages import MAX_MESSAGE_BYTES, MessageError, parse_message
 from bilateral.console.realtime import RealTimeConsole
 from bilateral.live.replay import replay_node
-from bilateral.scenario import load_scenario
-from bilateral.stability import tune
 
 
 def _drive(loop: ConsoleLoop, ticks: int, push=(0.12, 0.05), start=100, stop=900):

@@ -22,8 +22,8 @@ pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM),
 sync_api = pytest.importorskip("playwright.sync_api")
 pytest.importorskip("uvicorn")
 
+from bilateral.config.scenario import load_scenario  # noqa: E402
 from bilateral.console.server import build_console, serve  # noqa: E402
-from bilateral.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = Path(os.environ.get("BILATERAL_TEST_ARTIFACTS", ROOT / "test-artifacts")) / "console"
@@ -153,7 +153,7 @@ def test_dragging_the_local_end_effector_moves_it_and_the_remote_follows_after_t
 def test_a_slider_changes_the_verdict_and_names_the_failing_condition(page):
     # the verdict is on the sampled loop the console runs at 1 kHz: with the paper's delays, the
     # gains of `bilateral tune --rate 1000` are certified (paper-s1's own fail (ZOH) there)
-    from bilateral.stability import tune
+    from bilateral.analysis.stability import tune
 
     c = tune(_at_rest_together(), rate=1000.0)[0].controller
     _set_slider(page, "delay_offset", 0.1)

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bilateral.config.scenario import load_scenario
 from bilateral.console.loop import ConsoleLoop, ConsoleSettings, scaled_gains, settings_of
 from bilateral.console.messages import MessageError, TargetDimensionError, parse_message
 from bilateral.console.realtime import RealTimeConsole
 from bilateral.live.replay import replay_node
-from bilateral.scenario import load_scenario
 
 
 def _replay_error(folder: Path) -> tuple[float, np.ndarray]:

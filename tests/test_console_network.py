@@ -13,12 +13,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from bilateral.config.scenario import load_scenario
 from bilateral.console.network import NetworkedConsoleLoop
 from bilateral.console.realtime import MAX_BEHIND, RealTimeConsole
 from bilateral.live.netem import free_udp_ports
 from bilateral.live.node import NodeConfig
 from bilateral.live.packets import keygen, read_key
-from bilateral.scenario import load_scenario
 from udp_ports import wait_until_bound
 
 

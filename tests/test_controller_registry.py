@@ -9,10 +9,10 @@ import warnings
 
 import pytest
 
-from bilateral import schema
-from bilateral.controllers import CONTROLLERS, UnknownControllerError, controller
-from bilateral.controllers.baselines import CONTROLLER_CODES, controller_code, encode_controller
-from bilateral.scenario import CONTROLLER_KINDS, ScenarioError, load_scenario, scenario_to_dict
+from bilateral.config import schema
+from bilateral.config.scenario import CONTROLLER_KINDS, ScenarioError, load_scenario, scenario_to_dict
+from bilateral.model.controllers import CONTROLLERS, UnknownControllerError, controller
+from bilateral.model.controllers.baselines import CONTROLLER_CODES, controller_code, encode_controller
 
 UNKNOWN = "tdpa2"  # a slip for a known kind: it must not become any kind
 NAMED = r"controller.kind = 'tdpa2': expected one of \"npd\", \"pd\", \"wave\", \"tdpa\", \"pd-joint\""
@@ -57,7 +57,7 @@ def test_a_plan_never_encodes_an_unknown_kind():
                                        "subtask": {"kind": "none"}}])
 def test_certify_refuses_an_unknown_kind(base):
     """Before: an unknown kind was certified by Theorem 1 as the nP+D law."""
-    from bilateral.stability import certify
+    from bilateral.analysis.stability import certify
 
     sc = _s1(5.0, **base)
     assert certify(sc).verdict  # the known kind is certified
@@ -91,7 +91,7 @@ def test_an_unknown_method_is_refused_not_run_as_rk4():
 
 
 def test_writing_back_and_compare_refuse_an_unknown_kind():
-    from bilateral.compare import controller_variant
+    from bilateral.batch.compare import controller_variant
 
     sc = _forced(_s1())
     with pytest.raises(ScenarioError, match=r"controller.kind = 'tdpa2': expected one of"):

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from bilateral import _core
-from bilateral.compare import controller_variant
-from bilateral.scenario import load_scenario
+from bilateral.batch.compare import controller_variant
+from bilateral.config.scenario import load_scenario
 from bilateral.sim import status as K
 from bilateral.sim.core_structures import closed_loop
 from bilateral.sim.layout import AUX, HISTORY, ROW, STATE

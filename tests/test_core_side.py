@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from bilateral import _core
+from bilateral.config.scenario import load_scenario
 from bilateral.live.side import models_plan, operator_encodings
-from bilateral.scenario import load_scenario
 from bilateral.sim.core_structures import side_law, side_model
 
 PLANAR = ("paper-s1", "paper-s2", "paper-s3")
@@ -18,7 +18,7 @@ PLANAR = ("paper-s1", "paper-s2", "paper-s3")
 
 def _numpy_plant_step(chain, t, h, y, tau, F_of):
     """Classical RK4 of eq. (1), M qdd = tau + J^T F - C qd - G, with the robot's own terms
-    (the Python chain: bilateral.robots.planar / Pinocchio) and F_of(t, X, Xdot) the force [N]."""
+    (the Python chain: bilateral.model.robots.planar / Pinocchio) and F_of(t, X, Xdot) the force [N]."""
     n = len(tau)
 
     def f(s, x):
@@ -37,7 +37,7 @@ def _numpy_plant_step(chain, t, h, y, tau, F_of):
 @pytest.mark.parametrize("name", PLANAR)
 @pytest.mark.parametrize("which", ["local", "remote"])
 def test_the_core_plant_is_an_independent_numpy_rk4_over_two_thousand_ticks(name, which):
-    from bilateral import forces as fo
+    from bilateral.model import forces as fo
 
     sc = load_scenario(name)
     plan = models_plan(sc)
@@ -140,7 +140,7 @@ def test_the_cores_type_stub_is_the_one_the_core_gives(tmp_path):
 def test_the_core_law_agrees_with_an_independent_numpy_derivation(name):
     # the offline reference loop's own law (sim/reference.py: zeta through numpy.linalg.pinv and
     # the product rule on J^+, eq. (7) by npd_torque_numpy), against the core's at common states
-    from bilateral.controllers.npd import npd_torque_numpy
+    from bilateral.model.controllers.npd import npd_torque_numpy
 
     sc = load_scenario(name)
     plan = models_plan(sc)

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bilateral.config.scenario import ScenarioError, load_scenario
 from bilateral.live.drivers import DRIVER_KINDS, DriverError, MujocoRobot, make_driver
-from bilateral.scenario import ScenarioError, load_scenario
 
 
 def test_the_cli_offers_exactly_the_driver_kinds():
@@ -115,8 +115,8 @@ def test_the_fr3_scenario_loads_runs_offline_and_its_rate_is_safe_at_1_khz():
     """haptic-fr3 (the live scenario for a Franka arm): loaded by name, its damping safe for a 1 kHz
     hold (h lambda <= 1, no warning), and offline the FR3 reaches the haptic stylus it starts
     8.6 cm from."""
+    from bilateral.config.scenario import LIVE_SCENARIOS
     from bilateral.live.preflight import check_tick_rate
-    from bilateral.scenario import LIVE_SCENARIOS
     from bilateral.sim.run import simulate
 
     assert "haptic-fr3" in LIVE_SCENARIOS

@@ -1,5 +1,5 @@
 """Tests of the safe delay-profile expression language (front end
-``bilateral.expression_parser``, vectorised NumPy evaluator ``bilateral.expression``)."""
+``bilateral.model.expression_parser``, vectorised NumPy evaluator ``bilateral.model.expression``)."""
 
 from __future__ import annotations
 
@@ -17,9 +17,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bilateral import expression as ex
-from bilateral import expression_parser
-from bilateral.expression import (
+from bilateral.model import expression as ex
+from bilateral.model import expression_parser
+from bilateral.model.expression import (
     BLOCK,
     MAX_LENGTH,
     MAX_NESTING,
@@ -732,7 +732,7 @@ def test_front_end_names_stay_importable_from_the_evaluator_module():
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         ex.nope
     # Either module may be imported first (they import each other's names).
-    code = ("import bilateral.expression_parser as p; from bilateral.expression import Expression, "
+    code = ("import bilateral.model.expression_parser as p; from bilateral.model.expression import Expression, "
             "parse_expression; assert parse_expression('2*t')(1.5) == 3.0 and Expression is p.Expression")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
                          check=False)
@@ -1252,7 +1252,8 @@ def test_a_long_expression_is_evaluated_in_one_program_pass_not_once_per_time(mo
 
 
 def test_the_language_modules_and_the_channel_import_without_numba():
-    code = ("import sys; import bilateral.expression, bilateral.expression_parser, bilateral.channel; "
+    code = ("import sys; import bilateral.model.expression, bilateral.model.expression_parser, "
+            "bilateral.model.channel; "
             "assert 'numba' not in sys.modules, 'numba was imported'")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, check=False)
     assert out.returncode == 0, out.stderr

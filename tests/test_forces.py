@@ -1,4 +1,4 @@
-"""Tests of operator force profiles and the wall environment (:mod:`bilateral.forces`)."""
+"""Tests of operator force profiles and the wall environment (:mod:`bilateral.model.forces`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bilateral.forces import (
+from bilateral.model.forces import (
     FORCE_PROFILES,
     ConstantForce,
     HannPulse,

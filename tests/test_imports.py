@@ -34,11 +34,11 @@ def test_help_imports_no_numerical_library():
                            "with contextlib.redirect_stdout(io.StringIO()):\n"
                            "    assert main(['--help']) == 0\n"
                            "    assert main(['run', '--help']) == 0")
-    assert _loaded(mods, (*HEAVY, "numba", "numpy", "scipy", "pyarrow", "bilateral.scenario")) == []
+    assert _loaded(mods, (*HEAVY, "numba", "numpy", "scipy", "pyarrow", "bilateral.config.scenario")) == []
 
 
 def test_scenario_parser_imports_no_plotting_cluster_or_parquet():
-    mods = _imported_after("from bilateral.scenario import load_scenario\nload_scenario('paper-s3')")
+    mods = _imported_after("from bilateral.config.scenario import load_scenario\nload_scenario('paper-s3')")
     assert _loaded(mods, (*HEAVY, "pyarrow", "numba", "bilateral.plots")) == []
 
 

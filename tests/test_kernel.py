@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from bilateral import channel as ch
-from bilateral.controllers.npd import npd_torque_numpy
-from bilateral.forces import force_value
+from bilateral.model import channel as ch
+from bilateral.model.controllers.npd import npd_torque_numpy
+from bilateral.model.forces import force_value
 from bilateral.sim.plan import StepWarning, compile_plan, fastest_modes, time_grid
 from bilateral.sim.reference import ReferenceLoop
 from bilateral.sim.run import simulate
@@ -191,7 +191,7 @@ def _general_scenario(subtask):
 
 
 def test_any_number_of_links_and_rods_match_the_reference_loop():
-    from bilateral.scenario import SubtaskSpec
+    from bilateral.config.scenario import SubtaskSpec
 
     Q = tuple(tuple(0.02 if i == j else 0.0 for j in range(4)) for i in range(4))
     sc = _general_scenario(SubtaskSpec("quadratic", Q=Q, c=(0.0, -0.01, 0.0, 0.01)))
@@ -204,7 +204,7 @@ def test_any_number_of_links_and_rods_match_the_reference_loop():
 
 
 def test_manipulability_subtask_raises_manipulability_and_its_ste_decays():
-    from bilateral.scenario import SubtaskSpec
+    from bilateral.config.scenario import SubtaskSpec
 
     res = simulate(replace(_general_scenario(SubtaskSpec("manipulability", gain=0.5)), duration=12.0), progress=False)
     none = simulate(replace(_general_scenario(SubtaskSpec("none")), duration=12.0), progress=False)
@@ -221,7 +221,7 @@ def test_progress_bar_is_shown_when_asked(capsys):
 
 
 def test_pd_controller_matches_the_reference_loop_and_round_trips():
-    from bilateral.scenario import ControllerSpec, parse_scenario, scenario_to_dict
+    from bilateral.config.scenario import ControllerSpec, parse_scenario, scenario_to_dict
 
     sc = shortened("paper-s3", 6.0)
     sc = replace(sc, controller=ControllerSpec("pd", (2.5, 2.5), "linear", 1.0, (1.86,) * 2, (6.24,) * 3))

@@ -11,11 +11,11 @@ from math import prod
 import numpy as np
 import pytest
 
-from bilateral import channel as ch
-from bilateral import forces as fo
-from bilateral.channel import delay_value
-from bilateral.forces import force_value, wall_force
-from bilateral.shaping import shape_integral
+from bilateral.model import channel as ch
+from bilateral.model import forces as fo
+from bilateral.model.channel import delay_value
+from bilateral.model.forces import force_value, wall_force
+from bilateral.model.shaping import shape_integral
 from bilateral.sim import layout as L
 from bilateral.sim.plan import compile_plan, initial_coupling_energy
 from bilateral.sim.reference import ReferenceLoop
@@ -96,7 +96,7 @@ def test_state_vector_is_the_one_the_core_documents_and_the_plan_builds():
 
 @pytest.mark.parametrize("name", ["paper-s1", "panda-wall"])
 def test_record_row_puts_each_known_value_in_the_column_named_for_it(name):
-    from bilateral.scenario import load_scenario
+    from bilateral.config.scenario import load_scenario
     from bilateral.sim.core_structures import closed_loop
 
     sc = load_scenario(name)

@@ -27,10 +27,10 @@ from bilateral.cli import (
     EXIT_USAGE,
     main,
 )
+from bilateral.config.scenario import load_scenario
 from bilateral.console.loop import ConsoleLoop
 from bilateral.live.netem import free_udp_ports
 from bilateral.live.packets import keygen
-from bilateral.scenario import load_scenario
 from udp_ports import wait_until_bound
 
 

@@ -24,7 +24,7 @@ import pytest
 pytest.importorskip("pylibfranka")
 pytest.importorskip("franky_sim")
 
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
 
 CLI = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
 
@@ -74,7 +74,7 @@ def _robot_connected(host: str, port: int = 1337) -> bool:
 
 
 def _scenario_file(tmp_path, host) -> Path:
-    from bilateral.writers import write_scenario
+    from bilateral.io.writers import write_scenario
 
     # a stiffer coupling than the shipped one: the simulated FR3 (MuJoCo Menagerie's, with its hand,
     # joint armature and damping) is more sluggish than its URDF, and the test has 5 s of it

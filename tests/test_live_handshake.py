@@ -11,11 +11,11 @@ import time
 import numpy as np
 import pytest
 
+from bilateral.config.scenario import load_scenario
 from bilateral.live import packets as pk
 from bilateral.live.handshake import handshake, scenario_digest
 from bilateral.live.link import LinkError, LinkSettings, PeerLink
 from bilateral.live.netem import free_udp_ports
-from bilateral.scenario import load_scenario
 
 KEY = bytes(range(32))
 HOST = "127.0.0.1"
@@ -214,8 +214,8 @@ def test_binding_a_used_port_or_an_unknown_host_is_a_link_error():
 def test_one_emulator_serves_consecutive_runs_alike(sc):
     """The README's emulator runs until Ctrl-C: pairs started one after the other through it get
     the same delays; the second run's packets are neither held behind the first's nor early."""
-    from bilateral.channel import ConstantDelay
     from bilateral.live.netem import LinkModel, UdpRelay
+    from bilateral.model.channel import ConstantDelay
 
     lp, rp = free_udp_ports(2)
     relay = UdpRelay((HOST, lp), (HOST, rp), (HOST, 0), (HOST, 0), LinkModel(delay=ConstantDelay(0.03)),

@@ -15,8 +15,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from bilateral.config.scenario import load_scenario
 from bilateral.live.packets import keygen
-from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
 
 CLI = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"

@@ -16,9 +16,9 @@ from collections import Counter
 import numpy as np
 import pyarrow.parquet as pq
 
+from bilateral.config.scenario import load_scenario
 from bilateral.live.netem import LinkEmulator, LinkModel, UdpRelay, free_udp_ports
 from bilateral.live.packets import keygen
-from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
 from udp_ports import wait_until_bound
 
@@ -192,9 +192,9 @@ def test_tdpa_nodes_keep_their_observed_energy_over_a_lossy_network(link, tmp_pa
     own output) stays >= 0 at every tick, the damper acts, and the record replays."""
     import tomli_w
 
+    from bilateral.config.scenario import scenario_to_dict
     from bilateral.live.netem import Bernoulli
     from bilateral.live.replay import replay_node
-    from bilateral.scenario import scenario_to_dict
 
     local_port, remote_port, relay_l, relay_r, key, relay = link
     sc = load_scenario("paper-s1").with_changes({

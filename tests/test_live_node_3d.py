@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
 from bilateral.sim.run import simulate
 
 pytest.importorskip("pinocchio")
@@ -69,7 +69,7 @@ def test_panda_wall_nodes_follow_their_offline_network_twin_in_3d_and_replay(lin
 
 
 def _write_scenario(sc, path):
-    from bilateral.writers import write_scenario
+    from bilateral.io.writers import write_scenario
 
     write_scenario(sc, path)
     return str(path)

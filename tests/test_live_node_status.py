@@ -13,13 +13,13 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from bilateral.config.scenario import load_scenario
 from bilateral.live import packets as pk
 from bilateral.live.handshake import handshake
 from bilateral.live.link import LinkSettings, PeerLink
 from bilateral.live.netem import free_udp_ports
 from bilateral.live.node import NodeConfig, incoming_delay, run_node
 from bilateral.live.side import Side
-from bilateral.scenario import load_scenario
 
 KEY = bytes(range(32))
 HOST = "127.0.0.1"

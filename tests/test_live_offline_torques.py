@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
+from bilateral.config.scenario import load_scenario
 from bilateral.live.side import Side, SimulatedRobot
-from bilateral.scenario import load_scenario
 from bilateral.sim.core_structures import closed_loop
 from bilateral.sim.layout import AUX, HISTORY, STATE
 from bilateral.sim.plan import compile_plan

@@ -10,8 +10,8 @@ from collections import deque
 import numpy as np
 import pytest
 
+from bilateral.config.scenario import load_scenario
 from bilateral.live.side import Side
-from bilateral.scenario import load_scenario
 from bilateral.sim.run import simulate
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bilateral.lyapunov import largest_increase, reference_v1_v3
+from bilateral.analysis.lyapunov import largest_increase, reference_v1_v3
 from bilateral.sim.run import simulate
 from conftest import shortened
 
@@ -41,8 +41,8 @@ def test_v_rises_when_theorem_1_is_violated():
     # the monotonicity check can fail: low damping, high gain and long delays break (31), (38)
     from dataclasses import replace
 
-    from bilateral import channel as ch
-    from bilateral.stability import certify
+    from bilateral.analysis.stability import certify
+    from bilateral.model import channel as ch
 
     sc = shortened("paper-s1", 20.0)
     bad = replace(sc, controller=replace(sc.controller, sigma_local=(0.3,) * 2, sigma_remote=(0.3,) * 3,

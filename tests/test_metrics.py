@@ -1,4 +1,4 @@
-"""One run's metrics (``bilateral.metrics``): the convergence time against closed forms, the
+"""One run's metrics (``bilateral.analysis.metrics``): the convergence time against closed forms, the
 saturation fractions, the certificate with the run's dissipation, and ``summary.json`` and a
 sweep row agreeing on every number and on Theorem 1 for the same scenario.
 
@@ -12,13 +12,13 @@ import math
 import numpy as np
 import pytest
 
-from bilateral.metrics import run_metrics, time_to_converge
-from bilateral.scenario import parse_scenario
+from bilateral.analysis.metrics import run_metrics, time_to_converge
+from bilateral.analysis.stability import certify
+from bilateral.analysis.summary import summarize
+from bilateral.batch.sweep import apply_overrides, base_table, evaluate_point
+from bilateral.config.scenario import parse_scenario
 from bilateral.sim.plan import StepWarning
 from bilateral.sim.run import simulate
-from bilateral.stability import certify
-from bilateral.summary import summarize
-from bilateral.sweep import apply_overrides, base_table, evaluate_point
 from conftest import shortened
 
 DURATION = 4.0

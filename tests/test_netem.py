@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from bilateral.channel import SinusoidDelay
 from bilateral.live.netem import Bernoulli, GilbertElliott, LinkEmulator, LinkModel, UdpRelay, parse_address
+from bilateral.model.channel import SinusoidDelay
 
 N = 20000
 
@@ -183,7 +183,7 @@ NET = {"kind": "network", "delay": {"kind": "constant", "value": 0.05}}
 
 
 def _network_scenario(**network):
-    from bilateral.scenario import load_scenario
+    from bilateral.config.scenario import load_scenario
 
     changes = {"duration": 6.0, "channel.forward": NET, "channel.backward": NET}
     changes |= {f"network.{k}": v for k, v in network.items()}
@@ -194,7 +194,7 @@ def test_the_network_channel_is_the_delay_plus_the_held_packets_age():
     sc = _network_scenario(rate=100.0)
     d = sc.forward
     t = np.linspace(0.0, 6.0, 60001)
-    from bilateral.channel import evaluate_delay
+    from bilateral.model.channel import evaluate_delay
 
     v = evaluate_delay(d, t)
     sent = t - v
@@ -222,7 +222,7 @@ def test_losses_lengthen_the_held_age_and_the_model_bound_covers_them():
 
 
 def test_the_offline_network_channel_round_trips_and_runs():
-    from bilateral.scenario import parse_scenario, scenario_to_dict
+    from bilateral.config.scenario import parse_scenario, scenario_to_dict
     from bilateral.sim.run import simulate
 
     sc = _network_scenario(loss={"kind": "bernoulli", "p": 0.05})
@@ -238,7 +238,7 @@ def test_the_offline_network_channel_round_trips_and_runs():
 
 
 def test_the_certificate_uses_the_model_bound_of_a_lossy_network():
-    from bilateral.stability import certify
+    from bilateral.analysis.stability import certify
 
     sc = _network_scenario(loss={"kind": "bernoulli", "p": 0.05})
     cert = certify(sc)

@@ -1,5 +1,5 @@
 """Tests of the task-space nP+D law, eq. (7) and its local form (46)
-(:mod:`bilateral.controllers.npd`)."""
+(:mod:`bilateral.model.controllers.npd`)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bilateral.controllers.npd import npd_torque, npd_torque_numpy
-from bilateral.robots.planar import PlanarChain
-from bilateral.shaping import SHAPING_CODES
+from bilateral.model.controllers.npd import npd_torque, npd_torque_numpy
+from bilateral.model.robots.planar import PlanarChain
+from bilateral.model.shaping import SHAPING_CODES
 
 HYP = settings(max_examples=100, deadline=None, derandomize=True, database=None)
 
@@ -145,8 +145,8 @@ def test_pd_law_is_eq_7_with_a_linear_proportional_term():
     # tau = G - J^T K_p e - Sigma qd for the local robot (zeta = 0), K_p = diag(3, 5)
     import numpy as np
 
-    from bilateral.controllers.npd import npd_torque, npd_torque_numpy
-    from bilateral.shaping import ALL_SHAPING_CODES
+    from bilateral.model.controllers.npd import npd_torque, npd_torque_numpy
+    from bilateral.model.shaping import ALL_SHAPING_CODES
 
     M = np.array([[2.0, 0.5], [0.5, 1.0]])
     C = np.zeros((2, 2))

@@ -11,7 +11,7 @@ import pytest
 import tomli_w
 
 from bilateral.cli import main
-from bilateral.scenario import ScenarioError, load_scenario
+from bilateral.config.scenario import ScenarioError, load_scenario
 from bilateral.sim.run import simulate
 
 

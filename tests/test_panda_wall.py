@@ -10,13 +10,13 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from bilateral import forces as fo
-from bilateral.paper import check_claims
-from bilateral.scenario import load_scenario
+from bilateral.analysis.paper import check_claims
+from bilateral.analysis.stability import certify, tune
+from bilateral.analysis.summary import summarize
+from bilateral.config.scenario import load_scenario
+from bilateral.model import forces as fo
 from bilateral.sim.run import simulate
 from bilateral.sim.trajectory import position_error
-from bilateral.stability import certify, tune
-from bilateral.summary import summarize
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +107,7 @@ def test_panda_wall_claims_report_a_run_too_short_to_judge(free_run):
 
 
 def test_manipulability_subtask_on_seven_joints_raises_the_pandas_manipulability():
-    from bilateral.scenario import SubtaskSpec
+    from bilateral.config.scenario import SubtaskSpec
 
     sc = replace(load_scenario("panda-wall"), duration=10.0)
     det = {}
@@ -123,7 +123,7 @@ def test_manipulability_subtask_on_seven_joints_raises_the_pandas_manipulability
 
 
 def test_sweep_points_of_panda_wall_vary_a_per_axis_gain_and_the_panda_torque_limits():
-    from bilateral.sweep import base_table, make_spec, run_batch
+    from bilateral.batch.sweep import base_table, make_spec, run_batch
 
     sc = replace(load_scenario("panda-wall"), duration=2.0)
     spec = make_spec(base_table(sc), ["controller.phi=10,20"], ["remote.torque_limit=100"], None)
@@ -141,7 +141,7 @@ def test_sweep_points_of_panda_wall_vary_a_per_axis_gain_and_the_panda_torque_li
 def test_compare_runs_the_baselines_on_the_urdf_robots_and_plots_every_task_axis(tmp_path):
     from PIL import Image
 
-    from bilateral.compare import CONTROLLER_VARIANTS, compare, write_comparison
+    from bilateral.batch.compare import CONTROLLER_VARIANTS, compare, write_comparison
 
     sc = replace(load_scenario("panda-wall"), duration=1.0)
     variants = [v for v in CONTROLLER_VARIANTS if v != "pd-joint"]  # the haptic arm and the Panda differ

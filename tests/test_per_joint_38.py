@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bilateral.scenario import load_scenario
-from bilateral.stability import certify, tune
-from bilateral.sweep import evaluate_point
+from bilateral.analysis.stability import certify, tune
+from bilateral.batch.sweep import evaluate_point
+from bilateral.config.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
 
 
 def test_the_default_step_says_which_robot_and_mode_set_it():
@@ -34,10 +34,10 @@ def test_workspace_modes_are_computed_once_across_sweep_points():
 
 def test_workspace_sampling_fills_the_mass_matrices_and_jacobians_of_every_sample():
     """``_mass_and_jacobians`` (the core's batch, at rest and without gravity) writes ``M(q)``
-    and ``J(q)`` of every row, the very bits of :func:`bilateral.robots.planar.planar_terms`."""
+    and ``J(q)`` of every row, the very bits of :func:`bilateral.model.robots.planar.planar_terms`."""
     import numpy as np
 
-    from bilateral.robots.planar import PlanarChain, planar_terms
+    from bilateral.model.robots.planar import PlanarChain, planar_terms
     from bilateral.sim.plan import _mass_and_jacobians
 
     chain = PlanarChain((0.5, 0.3, 0.2), (1.0, 0.5, 0.7), 9.81, "planar-rods")

@@ -1,4 +1,4 @@
-"""Tests of the n-link planar chains (:mod:`bilateral.robots.planar`).
+"""Tests of the n-link planar chains (:mod:`bilateral.model.robots.planar`).
 
 References: the paper's Properties 1, 2 and 4 (Section 3), the closed-form Jacobians of
 the Appendix (A.19)-(A.26), and the parameters of Section 6 (0.3 kg, 0.38 m, g = 9.81).
@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bilateral import _core
-from bilateral.robots.planar import PlanarChain, planar_forward_kinematics, planar_terms
+from bilateral.model.robots.planar import PlanarChain, planar_forward_kinematics, planar_terms
 
 KINDS = ("planar", "planar-rods")
 G0 = 9.81

@@ -16,12 +16,13 @@ from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 from PIL import Image
 
-from bilateral import forces, plots
+from bilateral import plots
+from bilateral.config.scenario import load_scenario
+from bilateral.model import forces
 from bilateral.plots import animation, style
 from bilateral.plots.context import Columns
 from bilateral.plots.decimate import envelope, run_ends
 from bilateral.plots.workspace import forward_kinematics
-from bilateral.scenario import load_scenario
 from bilateral.sim.run import RunResult, simulate
 from bilateral.sim.trajectory import Trajectory
 from conftest import capture_figures as _capture_figures
@@ -562,8 +563,8 @@ def _plotting_modules_imported_by(*modules: str) -> list[str]:
 
 
 def test_core_library_does_not_import_matplotlib():
-    assert _plotting_modules_imported_by("bilateral.scenario", "bilateral.sim.run", "bilateral.stability",
-                                         "bilateral.compare") == []
+    assert _plotting_modules_imported_by("bilateral.config.scenario", "bilateral.sim.run",
+                                         "bilateral.analysis.stability", "bilateral.batch.compare") == []
 
 
 def test_the_import_probe_sees_matplotlib_and_the_plots_never_import_pyplot():

@@ -17,9 +17,9 @@ from matplotlib.colors import to_rgb
 from PIL import Image
 
 from bilateral import plots
+from bilateral.config.scenario import load_scenario
 from bilateral.plots import FigureContext, WallPlane, animation, style, workspace
 from bilateral.plots.context import Columns
-from bilateral.scenario import load_scenario
 from bilateral.sim.run import RunResult
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
 

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bilateral.robots.interval import Interval, mean_value_bounds, sin_cos
-from bilateral.robots.kinematic_tree import KinematicTree, enclose_terms
-from bilateral.robots.planar import PlanarChain
-from bilateral.robots.proven_bounds import proven_bounds
+from bilateral.model.robots.interval import Interval, mean_value_bounds, sin_cos
+from bilateral.model.robots.kinematic_tree import KinematicTree, enclose_terms
+from bilateral.model.robots.planar import PlanarChain
+from bilateral.model.robots.proven_bounds import proven_bounds
 
 finite = st.floats(-5.0, 5.0, allow_nan=False)
 
@@ -86,7 +86,7 @@ def test_gradient_enclosures_contain_the_derivatives_and_the_mean_value_form_tig
 
 # ----------------------------------------------------------------------------- the kinematic tree
 pin = pytest.importorskip("pinocchio")
-from bilateral.robots.urdf import UrdfChain  # noqa: E402
+from bilateral.model.robots.urdf import UrdfChain  # noqa: E402
 from urdf_chains import ODD_JOINTS, chain_urdf  # noqa: E402
 
 ROBOTS = "src/bilateral/scenarios/robots"
@@ -187,7 +187,7 @@ def peaked_chain(tmp_path_factory):
 
 @pytest.mark.parametrize("which", ["peaked", "odd"])
 def test_proven_bounds_bracket_a_dense_grid_and_beat_a_coarse_sample(which, peaked_chain, odd_chain):
-    from bilateral.robots.suprema import robot_suprema
+    from bilateral.model.robots.suprema import robot_suprema
 
     chain = peaked_chain if which == "peaked" else odd_chain
     pb = proven_bounds(chain.kinematic_tree(), rtol=0.01)
@@ -230,7 +230,7 @@ def test_invalid_tolerance_is_refused():
 
 
 def test_the_disk_cache_returns_the_same_bounds_and_ignores_a_malformed_file(tmp_path, monkeypatch, peaked_chain):
-    from bilateral.robots import bounds_cache
+    from bilateral.model.robots import bounds_cache
 
     monkeypatch.setattr(bounds_cache, "_folder", lambda: tmp_path)
     tree = peaked_chain.kinematic_tree()

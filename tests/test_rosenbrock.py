@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bilateral.scenario import ScenarioError, load_scenario
+from bilateral.config.scenario import ScenarioError, load_scenario
 from bilateral.sim import rosenbrock as R
 from bilateral.sim.plan import compile_plan
 from bilateral.sim.run import run_adaptive_plan, simulate

@@ -9,10 +9,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from bilateral.analysis.stability import certify, tune
 from bilateral.cli import main
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
 from bilateral.sim.plan import WORKSPACE_SAMPLES, damping_rates, fastest_modes
-from bilateral.stability import certify, tune
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +73,7 @@ def test_round_trip_grows_by_four_h(s1, rate):
 
 
 def _const(value):
-    from bilateral.channel import ConstantDelay
+    from bilateral.model.channel import ConstantDelay
 
     return ConstantDelay(value)
 

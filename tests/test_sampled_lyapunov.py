@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bilateral.analysis.lyapunov import delay_term, sampled_functional
+from bilateral.analysis.stability import certify, tune
 from bilateral.live.pair import simulate_pair
-from bilateral.lyapunov import delay_term, sampled_functional
-from bilateral.stability import certify, tune
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -101,7 +101,7 @@ def test_sampled_v_matches_the_offline_kernels_v(study):
 
 
 def test_sampled_functional_refuses_an_operator_force():
-    from bilateral.scenario import load_scenario
+    from bilateral.config.scenario import load_scenario
 
     sc = replace(load_scenario("paper-s1"), duration=0.1)  # the operator's push
     run = simulate_pair(sc, 1000.0)

@@ -8,7 +8,7 @@ from importlib import resources
 
 import pytest
 
-from bilateral.scenario import ScenarioError, load_scenario, parse_scenario, scenario_to_dict
+from bilateral.config.scenario import ScenarioError, load_scenario, parse_scenario, scenario_to_dict
 
 
 @pytest.fixture
@@ -147,7 +147,7 @@ def test_unknown_kind_suggests_the_close_one(raw):
 
 
 def test_a_delay_longer_than_the_run_warns_milliseconds(raw):
-    from bilateral.scenario import ScenarioWarning
+    from bilateral.config.scenario import ScenarioWarning
 
     raw["channel"]["forward"] = {"kind": "constant", "value": 200.0}
     with pytest.warns(ScenarioWarning, match=r"channel\.forward: the delay reaches 200 s.*milliseconds\?"):
@@ -155,7 +155,7 @@ def test_a_delay_longer_than_the_run_warns_milliseconds(raw):
 
 
 def test_an_initial_angle_beyond_two_pi_warns_degrees(raw):
-    from bilateral.scenario import ScenarioWarning
+    from bilateral.config.scenario import ScenarioWarning
 
     raw["local"]["q0"] = [120.0, 1.0]
     with pytest.warns(ScenarioWarning, match=r"local\.q0\[0\] = 120 rad .*degrees\?"):

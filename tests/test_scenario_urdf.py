@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from bilateral.scenario import ScenarioError, load_scenario, parse_scenario, scenario_to_dict
+from bilateral.config.scenario import ScenarioError, load_scenario, parse_scenario, scenario_to_dict
 
 DATA = Path(__file__).parent / "data"
 BASE = tomllib.loads((DATA / "paper-s1-urdf.toml").read_text())

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bilateral.lyapunov import largest_increase
-from bilateral.paper import check_claims
-from bilateral.scenario import SCENARIOS, load_scenario
+from bilateral.analysis.lyapunov import largest_increase
+from bilateral.analysis.paper import check_claims
+from bilateral.analysis.summary import summarize
+from bilateral.config.scenario import SCENARIOS, load_scenario
 from bilateral.sim.run import simulate
-from bilateral.summary import summarize
 from conftest import shortened
 
 

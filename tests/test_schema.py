@@ -10,14 +10,14 @@ from importlib import resources
 
 import pytest
 
-from bilateral import schema
-from bilateral.channel import DELAY_PROFILES
 from bilateral.cli import main
-from bilateral.controllers import CONTROLLERS
-from bilateral.forces import FORCE_PROFILES
-from bilateral.scenario import ScenarioError, parse_scenario, scenario_to_dict
-from bilateral.shaping import SHAPING_CODES
-from bilateral.subtask import SUBTASK_CODES
+from bilateral.config import schema
+from bilateral.config.scenario import ScenarioError, parse_scenario, scenario_to_dict
+from bilateral.model.controllers import CONTROLLERS
+from bilateral.model.forces import FORCE_PROFILES
+from bilateral.model.network import ALL_DELAY_PROFILES
+from bilateral.model.shaping import SHAPING_CODES
+from bilateral.model.subtask import SUBTASK_CODES
 
 PROBE = "zz_probe"
 ROWS = schema.describe()
@@ -85,7 +85,7 @@ def test_the_listing_has_every_kind_of_every_registry_in_its_order():
     def kinds_of(section):
         return list(dict.fromkeys(r["kind"] for r in ROWS if r["section"] == section))
 
-    assert kinds_of("delay profiles") == list(DELAY_PROFILES)
+    assert kinds_of("delay profiles") == list(ALL_DELAY_PROFILES)
     assert kinds_of("force profiles") == list(FORCE_PROFILES)
     assert kinds_of("sub-task costs") == list(SUBTASK_CODES)
     assert kinds_of("controllers") == list(CONTROLLERS)
@@ -319,7 +319,7 @@ def test_list_json_is_the_schema_description(capsys):
 def test_an_integer_field_shows_a_string_with_its_control_characters_escaped():
     # found by tests/test_fuzz_scenarios.py: seed = "\x1e" (a record separator, a line break for
     # str.splitlines) split the message, whose last line no longer named the field
-    from bilateral.schema import integer
+    from bilateral.config.schema import integer
 
     with pytest.raises(ScenarioError) as err:
         integer("\x1e", "seed")

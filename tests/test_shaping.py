@@ -1,4 +1,4 @@
-"""Tests of the shaping functions ``P(e)`` of eq. (7) (:mod:`bilateral.shaping`).
+"""Tests of the shaping functions ``P(e)`` of eq. (7) (:mod:`bilateral.model.shaping`).
 
 Section 3 of the paper requires each ``p_j`` to be strictly increasing, bounded (by
 ``N_j = sup p_j``), odd, through the origin, with ``|p_j(e)| <= |e|``; for ``b atan`` it
@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
-from bilateral.shaping import SHAPING_CODES, shape, shape_integral, shape_value, shaping_bound
+from bilateral.model.shaping import SHAPING_CODES, shape, shape_integral, shape_value, shaping_bound
 
 HYP = settings(max_examples=100, deadline=None, derandomize=True, database=None)
 KINDS = sorted(SHAPING_CODES)  # ["atan", "tanh"]

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from bilateral.scenario import load_scenario
+from bilateral.config.scenario import load_scenario
 from bilateral.sim.run import simulate
 
 DATA = Path(__file__).parent / "data"
@@ -51,7 +51,7 @@ def test_urdf_path_stops_on_a_non_finite_state():
 def test_urdf_path_matches_the_independent_numpy_loop_in_3d_with_contact():
     # the NumPy reference loop (its own delay line, pinv null space, NumPy control law,
     # UrdfChain.terms) against the compiled core, 3-D task space, the table touched
-    from bilateral import forces as fo
+    from bilateral.model import forces as fo
     from bilateral.sim.reference import ReferenceLoop
 
     sc = load_scenario("panda-wall").with_changes({"solver.method": "rk4"})  # the reference loop is RK4's
@@ -71,7 +71,7 @@ def test_urdf_path_matches_the_independent_numpy_loop_in_3d_with_contact():
 
 
 def test_lyapunov_v1_v3_of_a_3d_urdf_run_match_an_independent_numpy_evaluation():
-    from bilateral.lyapunov import reference_v1_v3
+    from bilateral.analysis.lyapunov import reference_v1_v3
 
     sc = replace(load_scenario("panda-wall"), duration=2.0)
     res = simulate(sc, progress=False)
@@ -124,7 +124,7 @@ def test_a_same_file_pair_runs_exactly_as_a_pair_of_byte_identical_copies(tmp_pa
 def test_the_compiled_rk4_loop_runs_alike_in_one_call_and_in_many_chunks():
     # the progress bar's chunks (calls of the core's RK4 that carry y, the delay line and the
     # counters) change nothing, through a located table contact
-    from bilateral import forces as fo
+    from bilateral.model import forces as fo
     from bilateral.sim.plan import compile_plan
     from bilateral.sim.run import run_plan
 

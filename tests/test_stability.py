@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bilateral.scenario import load_scenario
+from bilateral.analysis.stability import certify, tune
+from bilateral.config.scenario import load_scenario
 from bilateral.sim.run import simulate
-from bilateral.stability import certify, tune
 
 
 def truncate2(x: float) -> float:
@@ -110,7 +110,7 @@ def test_dissipation_from_a_run_tightens_condition_38():
 
 
 def test_pd_certificate_has_only_the_delay_condition():
-    from bilateral.scenario import ControllerSpec
+    from bilateral.config.scenario import ControllerSpec
 
     sc = load_scenario("paper-s1")
     pd = replace(sc, controller=ControllerSpec("pd", (2.0, 2.0), "linear", 1.0, (1.86,) * 2, (6.24,) * 3))
@@ -125,7 +125,7 @@ def test_pd_certificate_has_only_the_delay_condition():
 def test_cached_robot_bounds_equal_a_fresh_computation():
     """The bounds are cached on (robot, gains): a second scenario with the same robot gets the
     very numbers a computation from scratch gives, for each shipped planar scenario."""
-    from bilateral.stability import _robot_bounds, robot_bounds
+    from bilateral.analysis.stability import _robot_bounds, robot_bounds
 
     for name in ("paper-s1", "paper-s2", "paper-s3"):
         sc = load_scenario(name)
@@ -139,7 +139,7 @@ def test_cached_robot_bounds_equal_a_fresh_computation():
 
 def test_certificate_of_a_reparsed_scenario_is_unchanged():
     """A sweep's points parse the scenario again: the cached bounds give the same certificate."""
-    from bilateral.stability import _robot_bounds
+    from bilateral.analysis.stability import _robot_bounds
 
     first = certify(load_scenario("paper-s3")).to_dict()
     _robot_bounds.cache_clear()

@@ -1,4 +1,4 @@
-"""Tests of the null-space sub-task (:mod:`bilateral.subtask`): eqs. (5) and (45) and the
+"""Tests of the null-space sub-task (:mod:`bilateral.model.subtask`): eqs. (5) and (45) and the
 sub-task cost of the paper's Section 6 (``f = 0.005 (q1 - 2 q2 + q3)^2``).
 
 Gradients, Hessians and time derivatives are checked against central finite differences of
@@ -14,8 +14,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from bilateral.robots.planar import PlanarChain
-from bilateral.subtask import (
+from bilateral.model.robots.planar import PlanarChain
+from bilateral.model.subtask import (
     SUBTASK_CODES,
     cost_gradient_hessian,
     null_space_terms,

@@ -1,5 +1,5 @@
 """Tests of the manipulability cost of a spatial serial revolute chain
-(:func:`bilateral.subtask.spatial_manipulability_into`).
+(:func:`bilateral.model.subtask.spatial_manipulability_into`).
 
 The frame Jacobian comes from Pinocchio directly (URDFs written here); the gradient and
 Hessian are checked against central finite differences of ``f`` and of the gradient, and the
@@ -16,8 +16,8 @@ import pytest
 
 pinocchio = pytest.importorskip("pinocchio")
 
-from bilateral.robots.planar import PlanarChain  # noqa: E402
-from bilateral.subtask import (  # noqa: E402
+from bilateral.model.robots.planar import PlanarChain  # noqa: E402
+from bilateral.model.subtask import (  # noqa: E402
     SINGULAR_DET,
     SUBTASK_CODES,
     cost_gradient_hessian,

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bilateral.robots.planar import PlanarChain
-from bilateral.robots.suprema import Suprema, numeric_suprema, robot_suprema
+from bilateral.model.robots.planar import PlanarChain
+from bilateral.model.robots.suprema import Suprema, numeric_suprema, robot_suprema
 
 DATA = Path(__file__).parent / "data"
 PI = np.pi
@@ -179,7 +179,7 @@ def test_callables_with_bad_outputs_are_reported(gravity, jacobian, match):
 
 def test_urdf_arm_through_pinocchio_gives_the_planar_closed_form():
     pytest.importorskip("pinocchio")
-    from bilateral.robots.urdf import UrdfChain
+    from bilateral.model.robots.urdf import UrdfChain
 
     urdf = UrdfChain(str(DATA / "planar3r.urdf"), "end_effector", ("x", "y"), (0.0, -9.81, 0.0))
     lower, upper = urdf.position_limits  # +-3.14159265 rad

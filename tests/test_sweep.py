@@ -27,12 +27,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from bilateral.channel import RandomDelay, evaluate_delay
-from bilateral.cli import main
-from bilateral.scenario import load_scenario, parse_scenario
-from bilateral.sim.plan import StepWarning
-from bilateral.sim.run import simulate
-from bilateral.sweep import (
+from bilateral.batch.sweep import (
     BACKWARD_SEED_OFFSET,
     METRIC_COLUMNS,
     Axis,
@@ -45,7 +40,12 @@ from bilateral.sweep import (
     parse_vary,
     run_batch,
 )
-from bilateral.sweep_runner import SweepWarning, read_results, run_sweep
+from bilateral.batch.sweep_runner import SweepWarning, read_results, run_sweep
+from bilateral.cli import main
+from bilateral.config.scenario import load_scenario, parse_scenario
+from bilateral.model.channel import RandomDelay, evaluate_delay
+from bilateral.sim.plan import StepWarning
+from bilateral.sim.run import simulate
 from conftest import shortened
 
 DURATION = 3.0
@@ -263,9 +263,9 @@ def nothing_runs(monkeypatch):
     def boom(*args, **kwargs):
         raise AssertionError("something ran before the sweep was validated")
 
-    monkeypatch.setattr("bilateral.sweep.simulate", boom)
-    monkeypatch.setattr("bilateral.sweep.evaluate_point", boom)
-    monkeypatch.setattr("bilateral.sweep_runner.run_sweep", boom)
+    monkeypatch.setattr("bilateral.batch.sweep.simulate", boom)
+    monkeypatch.setattr("bilateral.batch.sweep.evaluate_point", boom)
+    monkeypatch.setattr("bilateral.batch.sweep_runner.run_sweep", boom)
 
 
 @pytest.mark.parametrize(("vary", "sets", "seeds", "message"), BAD_SPECS)
@@ -621,7 +621,7 @@ def test_an_unreadable_part_is_ignored_with_a_warning_and_its_points_recomputed(
 
 def test_parts_are_read_once_per_run_and_results_rewritten_at_most_every_few_seconds(base, remote_scheduler,
                                                                                      tmp_path, monkeypatch):
-    import bilateral.sweep_runner as runner
+    import bilateral.batch.sweep_runner as runner
 
     spec = make_spec(base, ["controller.phi=0.5:4:8"], [], None)
     out = tmp_path / "sweep"
@@ -666,7 +666,7 @@ def test_a_million_point_grid_is_validated_per_axis_value_without_parsing_every_
         assert len(calls) <= 5000, "make_spec parses every point of a 10^6-point grid"
         return parse(raw)
 
-    monkeypatch.setattr("bilateral.sweep.parse_scenario", counting_parse)
+    monkeypatch.setattr("bilateral.batch.sweep.parse_scenario", counting_parse)
     t0 = time.perf_counter()
     spec = make_spec(base, ["controller.phi=0.5:4:1000", "controller.sigma_remote=6:9:1000"], [], None)
     assert time.perf_counter() - t0 < 10.0
@@ -685,7 +685,8 @@ def test_a_million_point_grid_is_validated_per_axis_value_without_parsing_every_
 
 def test_in_a_large_grid_a_combination_invalid_only_together_fails_its_point_and_the_rest_run(base, kernels,
                                                                                                monkeypatch):
-    monkeypatch.setattr("bilateral.sweep.FULL_CHECK_POINTS", 3, raising=False)  # these 4 points count as a large grid
+    # these 4 points count as a large grid
+    monkeypatch.setattr("bilateral.batch.sweep.FULL_CHECK_POINTS", 3, raising=False)
     spec = make_spec(base, ["channel.forward.offset=0.3,0.05", "channel.forward.amplitude=0.05,0.2"], [], None)
     rows = run_batch(spec.base, spec.axes, spec.points())
     assert [r["status"] for r in rows] == ["bounded", "bounded", "bounded", "failed"]

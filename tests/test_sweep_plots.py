@@ -335,7 +335,7 @@ def test_cli_sweep_rejects_an_unknown_color(tmp_path, capsys):
 def test_cli_sweep_draws_the_heatmap_in_the_chosen_color_with_the_scenario_name(tmp_path, monkeypatch, captured):
     """``bilateral sweep ... --color margin_38``: the heatmap of the sweep's results table is
     coloured by ``margin_38`` and titled with the scenario (the sweep itself is stubbed)."""
-    from bilateral import sweep_runner
+    from bilateral.batch import sweep_runner
 
     table = grid_table()
     monkeypatch.setattr(sweep_runner, "run_sweep", lambda spec, out, **kw: {

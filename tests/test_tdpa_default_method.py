@@ -10,8 +10,8 @@ import warnings
 import pytest
 import tomli_w
 
-from bilateral.controllers import CONTROLLERS
-from bilateral.scenario import ScenarioError, load_scenario, parse_scenario, scenario_to_dict
+from bilateral.config.scenario import ScenarioError, load_scenario, parse_scenario, scenario_to_dict
+from bilateral.model.controllers import CONTROLLERS
 
 TDPA = {"kind": "tdpa", "phi": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24}  # paper-s1's damping
 NPD = {"kind": "npd", "phi": 2.0, "sigma_local": 1.86, "sigma_remote": 6.24}
@@ -41,9 +41,9 @@ def test_the_registry_says_tdpa_needs_rk4():
 
 
 def test_tdpa_without_a_method_runs_on_rk4_and_records_it():
+    from bilateral.analysis.summary import summarize
     from bilateral.sim.plan import default_step
     from bilateral.sim.run import simulate
-    from bilateral.summary import summarize
 
     sc = _s1(controller=TDPA)
     assert sc.solver.method == "rk4" and sc.solver.step is None
@@ -107,7 +107,7 @@ def test_the_written_back_scenario_leaves_the_method_to_the_kind():
 
 
 def test_compare_runs_its_tdpa_variant_on_rk4_from_an_adaptive_scenario():
-    from bilateral.compare import controller_variant
+    from bilateral.batch.compare import controller_variant
 
     sc = _s1()
     assert sc.solver.method == "auto"
@@ -118,7 +118,7 @@ def test_compare_runs_its_tdpa_variant_on_rk4_from_an_adaptive_scenario():
 
 
 def test_the_listing_tells_the_default():
-    from bilateral.schema import listing_text
+    from bilateral.config.schema import listing_text
 
     line = next(ln for ln in listing_text().splitlines() if "integration method" in ln)
     assert 'controller.kind = "tdpa"' in line

@@ -1,4 +1,4 @@
-"""The rigid-body terms of a revolute/prismatic tree (bilateral.robots.tree_dynamics) against
+"""The rigid-body terms of a revolute/prismatic tree (bilateral.model.robots.tree_dynamics) against
 Pinocchio, the planar closed forms and finite differences, and the compiled core's against
 them bit for bit."""
 
@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bilateral.robots.kinematic_tree import KinematicTree
-from bilateral.robots.planar import PlanarChain
-from bilateral.robots.tree_dynamics import pack_tree, tree_terms_into, tree_work_size
+from bilateral.model.robots.kinematic_tree import KinematicTree
+from bilateral.model.robots.planar import PlanarChain
+from bilateral.model.robots.tree_dynamics import pack_tree, tree_terms_into, tree_work_size
 
 ROBOTS = "src/bilateral/scenarios/robots"
 
@@ -45,7 +45,7 @@ def test_the_tree_of_a_planar_chain_has_its_closed_form_terms(kind):
 
 # ------------------------------------------------------------------------------ against Pinocchio
 pin = pytest.importorskip("pinocchio")
-from bilateral.robots.urdf import UrdfChain  # noqa: E402
+from bilateral.model.robots.urdf import UrdfChain  # noqa: E402
 from urdf_chains import ODD_JOINTS, chain_urdf  # noqa: E402
 
 # the odd chain with full inertia tensors (products of inertia, unequal moments)
@@ -144,7 +144,7 @@ def test_tree_terms_evaluator_and_core_are_bit_identical_to_tree_terms_into(whic
     # TreeTerms.evaluate (the core on one sample), the core's batch and the plain-Python
     # tree_terms_into give the same bits; evaluate returns its own buffers, overwritten
     from bilateral import _core
-    from bilateral.robots.tree_dynamics import TreeTerms
+    from bilateral.model.robots.tree_dynamics import TreeTerms
 
     tree = chains[which].kinematic_tree()
     tf, ti = pack_tree(tree)

@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from bilateral.robots.planar import PlanarChain
-from bilateral.robots.urdf import UrdfChain, UrdfError
+from bilateral.model.robots.planar import PlanarChain
+from bilateral.model.robots.urdf import UrdfChain, UrdfError
 
 DATA = Path(__file__).parent / "data"
 
@@ -62,7 +62,7 @@ def test_paper_s1_through_the_urdf_arms_matches_the_planar_kernel():
     # the closed loop driven by Pinocchio's terms of the URDF arms against the compiled kernel
     # with the closed-form planar model: the same trajectory to 1e-8 m
 
-    from bilateral.scenario import load_scenario
+    from bilateral.config.scenario import load_scenario
     from bilateral.sim.reference import ReferenceLoop
     from bilateral.sim.run import simulate
 

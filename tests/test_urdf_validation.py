@@ -15,8 +15,8 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from bilateral.robots.urdf import MAX_JOINTS, MAX_LINKS, UrdfChain, UrdfError, validate_urdf
-from bilateral.scenario import ScenarioError, parse_scenario
+from bilateral.config.scenario import ScenarioError, parse_scenario
+from bilateral.model.robots.urdf import MAX_JOINTS, MAX_LINKS, UrdfChain, UrdfError, validate_urdf
 
 DATA = Path(__file__).parent / "data"
 ROBOTS = Path(__file__).parents[1] / "src" / "bilateral" / "scenarios" / "robots"

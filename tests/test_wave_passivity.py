@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bilateral.scenario import load_scenario
+from bilateral.analysis.stability import certify
+from bilateral.config.scenario import load_scenario
 from bilateral.sim.run import simulate
 from bilateral.sim.trajectory import position_error
-from bilateral.stability import certify
 
 DAMPING = {"sigma_local": 1.86, "sigma_remote": 6.24}  # paper-s1's
 HALF_SECOND = {"forward": {"kind": "constant", "value": 0.5}, "backward": {"kind": "constant", "value": 0.5}}

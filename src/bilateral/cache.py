@@ -1,5 +1,5 @@
 """Where the package keeps what it computes once and reuses: the disk cache folder (today the
-proven model bounds of :mod:`bilateral.robots.bounds_cache`; the per-step code is the core
+proven model bounds of :mod:`bilateral.model.robots.bounds_cache`; the per-step code is the core
 built at install time and caches nothing).
 
 The folder is the first writable one of

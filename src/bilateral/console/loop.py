@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bilateral.config.scenario import Scenario
 from bilateral.live.side import Side
-from bilateral.scenario import Scenario
-from bilateral.shaping import ALL_SHAPING_CODES, shape, shape_integral
+from bilateral.model.shaping import ALL_SHAPING_CODES, shape, shape_integral
 
 __all__ = ["HISTORY", "ConsoleLoop", "ConsoleSettings", "VirtualCoupling", "chain_points", "console_scenario",
            "scaled_gains", "starting_from"]
@@ -103,7 +103,7 @@ def starting_from(sc: Scenario, states: dict[str, np.ndarray]) -> Scenario:
 
 
 def _sinusoid_of(profile, horizon: float) -> tuple[float, float, float]:
-    from bilateral import channel as ch
+    from bilateral.model import channel as ch
 
     if isinstance(profile, ch.SinusoidDelay):
         return profile.offset, abs(profile.amplitude), profile.frequency
@@ -413,8 +413,8 @@ class ConsoleLoop:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        from bilateral.results import atomic_folder
-        from bilateral.writers import write_scenario
+        from bilateral.io.results import atomic_folder
+        from bilateral.io.writers import write_scenario
 
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

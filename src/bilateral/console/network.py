@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from bilateral.config.scenario import Scenario
 from bilateral.console.loop import (
     ConsoleLoop,
     ConsoleSettings,
@@ -34,7 +35,6 @@ from bilateral.live.link import PeerLink
 from bilateral.live.node import NodeConfig, incoming_delay
 from bilateral.live.preflight import check_tick_rate
 from bilateral.live.side import Side
-from bilateral.scenario import Scenario
 
 __all__ = ["NetworkedConsoleLoop"]
 
@@ -193,8 +193,8 @@ class NetworkedConsoleLoop(ConsoleLoop):
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        from bilateral.results import atomic_folder
-        from bilateral.writers import write_scenario
+        from bilateral.io.results import atomic_folder
+        from bilateral.io.writers import write_scenario
 
         n, axes = self.local.n, self.sc.task_axes
         names = (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + list(axes)

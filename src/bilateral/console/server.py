@@ -52,7 +52,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 from bilateral.console.loop import ConsoleLoop, ConsoleSettings
 from bilateral.console.messages import MessageError, TargetDimensionError, parse_message
 from bilateral.console.realtime import RealTimeConsole
-from bilateral.writers import _clean
+from bilateral.io.writers import _clean
 
 __all__ = ["ConsoleApp", "make_app"]
 
@@ -68,7 +68,7 @@ SWITCH_INTERVAL = 2e-4
 def _verdict(sc, rate: float) -> dict:
     """Theorem 1's verdict on the loop the console runs: sampled at ``rate`` [Hz]
     (``docs/sampled-loop.md``), and whether the continuous-time controller is certified too."""
-    from bilateral.stability import certify
+    from bilateral.analysis.stability import certify
 
     cert = certify(sc, rate=rate)
     failing = [c.name for c in cert.conditions if c.required and not c.holds]
@@ -344,7 +344,7 @@ def build_console(sc, rate: float = 1000.0, record_dir: Path | str = "console-ru
     ``network`` (a :class:`bilateral.live.node.NodeConfig` of the local side) the console is the
     local node of a live pair: it performs the handshake with the remote node here (blocking until
     it answers) and the loop starts at the pair's common start."""
-    from bilateral.scenario import load_scenario
+    from bilateral.config.scenario import load_scenario
 
     scenarios = {sc.name: sc}
     if network is not None:

@@ -1,1 +1,2 @@
-"""Live operation: the packets two nodes exchange and the network emulator between them."""
+"""Live operation: sides, drivers, packets, the peer link, the handshake, nodes, the network
+emulator, the in-process pair and replay."""

@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from bilateral.errors import DriverError
+
 __all__ = ["DRIVER_KINDS", "FRANKA_TORQUE_RATE", "MAX_REFLEXES", "REFLEX_HOLD", "DriverError", "FrankaRobot",
            "MujocoRobot", "make_driver"]
 
@@ -49,10 +51,6 @@ MAX_REFLEXES = 3
 #: radius of the sphere MuJoCo's contact uses at the end effector [m] (the wall plane is shifted
 #: by it, so contact starts when the end-effector point reaches the plane, as in the scenario)
 TIP_RADIUS = 0.005
-
-
-class DriverError(ValueError):
-    """A driver that cannot run this scenario or these settings; the message says why."""
 
 
 @dataclass

@@ -39,10 +39,10 @@ from dataclasses import dataclass
 
 import tomli_w
 
+from bilateral.analysis.stability import certified_delay
+from bilateral.config.scenario import scenario_to_dict
 from bilateral.live import packets as pk
 from bilateral.live.link import LinkError, PeerLink
-from bilateral.scenario import scenario_to_dict
-from bilateral.stability import certified_delay
 
 __all__ = ["HANDSHAKE_PERIOD", "START_LEAD", "START_SLACK", "Started", "handshake", "run_id_of", "scenario_digest",
            "start_lead"]

@@ -27,19 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bilateral.errors import BindError, LinkError
 from bilateral.live import packets as pk
 
 __all__ = ["BindError", "LinkError", "LinkSettings", "PeerLink"]
-
-
-class LinkError(Exception):
-    """A live link that cannot be set up or used: an address that cannot be bound or resolved, a
-    peer that does not answer, answers under another key, runs another scenario or rate. The
-    message says which and what to do."""
-
-
-class BindError(LinkError):
-    """This side's own address cannot be bound: in use, not of this machine, not resolvable."""
 
 
 @dataclass(frozen=True)

@@ -53,12 +53,12 @@ from pathlib import Path
 
 import numpy as np
 
+from bilateral.analysis.stability import certified_delay
 from bilateral.live import packets as pk
 from bilateral.live.handshake import handshake, scenario_digest
 from bilateral.live.link import LinkSettings, PeerLink
 from bilateral.live.preflight import check_certified, check_record_memory, check_tick_rate
 from bilateral.live.side import Side, check_live_controller
-from bilateral.stability import certified_delay
 
 __all__ = ["NodeConfig", "incoming_delay", "node_columns", "release_realtime", "request_realtime",
            "run_node"]
@@ -128,7 +128,7 @@ def run_node(sc, cfg: NodeConfig) -> dict:
     :class:`bilateral.live.preflight.NotCertifiedError` (the sampled loop at ``cfg.rate`` is not
     certified and ``cfg.uncertified`` is not set), :class:`LinkError` (address, peer) before
     moving, KeyboardInterrupt when stopped during the handshake."""
-    from bilateral.results import check_output_dir
+    from bilateral.io.results import check_output_dir
 
     check_output_dir(Path(cfg.out))  # refused before the run, not after it
     warnings_ = check_tick_rate(sc, cfg.rate)
@@ -362,8 +362,8 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from bilateral.results import atomic_folder
-    from bilateral.writers import write_scenario
+    from bilateral.io.results import atomic_folder
+    from bilateral.io.writers import write_scenario
 
     late = rows[:, columns.index("lateness")]
     ages = rows[:, columns.index("peer_age")]

@@ -20,7 +20,7 @@ Layout (network byte order, 128 bytes)::
     64     24    Xdot [m/s] (3 float64)
     88     8     energy_in [J] (float64): the sender's input energy into the coupling, which the
                  time-domain passivity approach's observer on the other side reads
-                 (:mod:`bilateral.controllers.baselines`); every side sends it
+                 (:mod:`bilateral.model.controllers.baselines`); every side sends it
     hello, ready and start (:mod:`bilateral.live.handshake`):
     40     16    challenge (ready and start: the remote node's challenge for this hello id)
     56     32    digest of the sender's resolved scenario (SHA-256)

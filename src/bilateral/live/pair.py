@@ -1,7 +1,7 @@
 """The live pair offline: the two :class:`bilateral.live.side.Side` objects the nodes run,
 coupled through the packet network model in one process, tick by tick. Each side sends its
 position every tick; each packet meets the fate the relay would give it
-(:class:`bilateral.live.netem.LinkEmulator`, seeded as the relay: the scenario's seed forward,
+(:class:`bilateral.model.network.LinkEmulator`, seeded as the relay: the scenario's seed forward,
 ``+ 1_000_003`` backward); at each tick a side uses the newest packet arrived by then (the
 peer's initial position before the first), and drops the coordination force when none has
 arrived for ``link_timeout``, as a node does. The same compiled sides and the same schedule
@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bilateral.live.netem import LinkEmulator
 from bilateral.live.side import Side
+from bilateral.model.network import LinkEmulator
 
 __all__ = ["PairRun", "simulate_pair"]
 
@@ -28,7 +28,7 @@ class PairRun:
     [J] (the time-domain passivity approach's observer, :meth:`bilateral.live.side.Side.passivity_step`),
     and each robot's joint state at the tick: ``q_local``, ``q_remote`` [rad] and ``qd_local``,
     ``qd_remote`` [rad/s] (ticks x n, ticks x m), what the Lyapunov-Krasovskii functional along
-    the run needs (:func:`bilateral.lyapunov.sampled_functional`)."""
+    the run needs (:func:`bilateral.analysis.lyapunov.sampled_functional`)."""
 
     t: np.ndarray
     X_local: np.ndarray

@@ -18,7 +18,7 @@ inside that integration: ``h omega`` must stay in RK4's stability interval
 it.
 
 **The certificate.** A node then asks for Theorem 1's certificate of the loop it runs,
-:func:`bilateral.stability.certify` with ``rate`` (``docs/sampled-loop.md``: the round trip
+:func:`bilateral.analysis.stability.certify` with ``rate`` (``docs/sampled-loop.md``: the round trip
 grows by the hold and the packet period, and each robot needs ``h lambda_k <= 1``). Nothing
 moves unless it holds, or the user says otherwise (``bilateral node --uncertified``): the
 record's ``summary.json`` keeps the certificate (``certificate``: rate, holds, the failing
@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 
+from bilateral.errors import NotCertifiedError, TickRateError
 from bilateral.sim.budget import default_memory_limit
 from bilateral.sim.plan import RK4_IMAG_LIMIT, fastest_modes
 
@@ -44,16 +45,6 @@ __all__ = ["MAX_RATE", "MIN_RATE", "NotCertifiedError", "TickRateError", "check_
 #: deadlines; below MIN_RATE nothing is a real-time loop
 MIN_RATE = 1.0
 MAX_RATE = 10_000.0
-
-
-class TickRateError(ValueError):
-    """A tick rate or duration a live side refuses; the message names the option, the value and
-    what was expected."""
-
-
-class NotCertifiedError(ValueError):
-    """A live side refuses to move: Theorem 1 does not certify the scenario's sampled loop at the
-    side's tick rate (the message names the failing conditions and the ways out)."""
 
 
 def _damping_mode(sc) -> str:
@@ -108,10 +99,10 @@ def check_record_memory(ticks: int, columns: int, duration: float, rate: float,
 
 
 def check_certified(sc, rate: float, uncertified: bool = False, option: str = "--rate") -> dict:
-    """The certificate of the sampled loop at ``rate`` [Hz] (:func:`bilateral.stability.certify`
+    """The certificate of the sampled loop at ``rate`` [Hz] (:func:`bilateral.analysis.stability.certify`
     with ``rate``) as the record keeps it; raises :class:`NotCertifiedError` when it does not hold,
     unless ``uncertified`` (the user's ``--uncertified``, kept in the record)."""
-    from bilateral.stability import certify
+    from bilateral.analysis.stability import certify
 
     cert = certify(sc, rate=rate)
     failing = [c.name for c in cert.conditions if c.required and not c.holds]

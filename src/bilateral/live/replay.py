@@ -11,17 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from bilateral.errors import RecordError
 from bilateral.live.side import Side
 
 __all__ = ["RecordError", "check_pair", "check_separate_output", "read_node", "replay_node"]
 
 #: what every node record's summary says (a console recording's too)
 SUMMARY_KEYS = ("side", "rate", "ticks", "run_id")
-
-
-class RecordError(ValueError):
-    """A folder that is not a usable node record, or two records that are not one pair; the
-    message names the folder and what is wrong."""
 
 
 def read_node(folder: Path) -> tuple[dict, dict[str, np.ndarray]]:
@@ -84,7 +80,7 @@ def check_separate_output(out: Path, inputs: tuple[Path, ...], option: str = "--
 def replay_node(folder: Path) -> tuple[dict, dict[str, np.ndarray], np.ndarray]:
     """Replay the node recorded in ``folder``: returns its summary, its recorded columns and
     the replayed joint states ``[q, qd]`` per tick (the record's ``q*``, ``qd*`` to compare)."""
-    from bilateral.scenario import load_scenario
+    from bilateral.config.scenario import load_scenario
 
     folder = Path(folder)
     summary, cols = read_node(folder)

@@ -50,7 +50,7 @@ def check_live_controller(sc, allowed: tuple[str, ...] = LIVE_CONTROLLERS, reaso
     """Refuse a scenario whose controller a live side does not run (``allowed``: a node's, by
     default), with the ``reason``."""
     if sc.controller.kind not in allowed:
-        from bilateral.schema import ScenarioError
+        from bilateral.errors import ScenarioError
 
         names = ", ".join(f'"{k}"' for k in allowed)
         raise ScenarioError(f"controller.kind = {sc.controller.kind!r}: expected one of {names} on a live side "
@@ -60,7 +60,7 @@ def check_live_controller(sc, allowed: tuple[str, ...] = LIVE_CONTROLLERS, reaso
 def operator_encodings(sc) -> tuple:
     """The operator force profile of each task axis, encoded for the compiled code, as the
     triple the kernel reads (a planar scenario's third is its second)."""
-    from bilateral import forces as fo
+    from bilateral.model import forces as fo
 
     ops = [fo.encode_axis(sc.operator_force(a)) for a in sc.task_axes]
     return (ops[0], ops[1], ops[2] if len(ops) > 2 else ops[1])

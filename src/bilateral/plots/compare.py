@@ -8,7 +8,7 @@ controller (:data:`~bilateral.plots.style.CONTROLLER_COLORS`).
     compare_torques.png     applied torque of every joint, with the +-B_i limits
     compare_lyapunov.png    V(t)
     compare_energy.png      the two-port's energy E_ch(t) and the smaller observed energy
-                            (bilateral.controllers.baselines): below 0, the channel generated energy
+                            (bilateral.model.controllers.baselines): below 0, the channel generated energy
 
 A diverged run is plotted as far as it got; its end is marked with a cross.
 """
@@ -181,7 +181,7 @@ def _plot_torques(ctx: FigureContext, runs: list[_Run], path: Path) -> Path:
 
 
 def _plot_lyapunov(ctx: FigureContext, runs: list[_Run], path: Path) -> Path:
-    from bilateral.lyapunov import largest_increase
+    from bilateral.analysis.lyapunov import largest_increase
 
     fig, ax = st.figure()
     finite_all = []
@@ -235,7 +235,7 @@ def write_comparison_figures(results: Mapping[str, RunResult], out_dir: str | Pa
     Parameters
     ----------
     results : mapping of str to RunResult
-        Controller name to run (:func:`bilateral.compare.compare`), in drawing order. A run
+        Controller name to run (:func:`bilateral.batch.compare.compare`), in drawing order. A run
         may have diverged (drawn as far as it got) or have no samples (legend only).
     out_dir : str or path-like
         Directory to write into (created if missing).

@@ -1,5 +1,5 @@
 """What the figures of a run need besides its trajectory: :class:`FigureContext`, built from
-a :class:`~bilateral.scenario.Scenario` (or by hand, for a synthetic trajectory), and the
+a :class:`~bilateral.config.scenario.Scenario` (or by hand, for a synthetic trajectory), and the
 column reader the figure families share.
 
 This module imports neither matplotlib nor the simulator.
@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from bilateral.scenario import Scenario
+    from bilateral.config.scenario import Scenario
     from bilateral.sim.run import RunResult
 
 __all__ = ["FigureContext", "WallPlane"]
@@ -46,7 +46,7 @@ class WallPlane:
     normal : tuple of float
         Outward normal in task-axes coordinates, one component per task axis; normalised on
         construction (the simulation's wall is ``n_hat . X = position`` with ``n_hat`` of
-        unit length, :class:`bilateral.forces.Wall`).
+        unit length, :class:`bilateral.model.forces.Wall`).
     """
 
     position: float
@@ -133,7 +133,7 @@ class FigureContext:
     def from_scenario(cls, sc: Scenario) -> FigureContext:
         """The context of a scenario: its name, task axes, wall, torque limits and geometry
         (link lengths of planar chains, ``chain().link_points`` of URDF robots)."""
-        from bilateral.scenario import UrdfRobotSpec
+        from bilateral.config.scenario import UrdfRobotSpec
 
         w = sc.environment
         wall = None if w is None else WallPlane(w.position, tuple(w.normal))

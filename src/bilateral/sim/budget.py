@@ -22,7 +22,8 @@ import math
 import os
 from dataclasses import dataclass
 
-from bilateral.scenario import Scenario, ScenarioError
+from bilateral.config.scenario import Scenario, ScenarioError
+from bilateral.errors import ResourceError
 from bilateral.sim.trajectory import trajectory_columns
 
 __all__ = ["Budget", "LongRunWarning", "ResourceError", "check", "default_memory_limit", "estimate"]
@@ -37,10 +38,6 @@ LONG_RUN_SECONDS = 600.0
 
 class LongRunWarning(UserWarning):
     """The run will take long (more than ``LONG_RUN_SECONDS`` by the estimate)."""
-
-
-class ResourceError(ScenarioError):
-    """The run would need more memory than allowed; the message says how much and why."""
 
 
 def default_memory_limit() -> int:

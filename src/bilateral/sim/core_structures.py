@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from bilateral._core import ClosedLoop, SideLaw, SideModel
-from bilateral.robots.tree_dynamics import pack_tree
+from bilateral.model.robots.tree_dynamics import pack_tree
 from bilateral.sim.layout import kernel_index
 
 __all__ = ["closed_loop", "side_law", "side_model"]
@@ -22,8 +22,8 @@ def _array(a) -> np.ndarray:
 def side_model(plan, which: str, operator_encodings, tree=None, gravity_compensation: bool = True) -> SideModel:
     """The core's model of side ``which`` (``"local"`` or ``"remote"``) of a compiled ``plan``
     (:func:`bilateral.sim.plan.compile_plan`), with the operator's force profile per task axis
-    in ``operator_encodings`` (:func:`bilateral.forces.encode_axis`): the plan's planar chain,
-    or the :class:`bilateral.robots.kinematic_tree.KinematicTree` ``tree`` in the plan's task
+    in ``operator_encodings`` (:func:`bilateral.model.forces.encode_axis`): the plan's planar chain,
+    or the :class:`bilateral.model.robots.kinematic_tree.KinematicTree` ``tree`` in the plan's task
     rows; ``gravity_compensation = False`` for a live robot that adds gravity itself (the law then
     leaves ``G`` out of eq. 7's ``-Theta``)."""
     remote = which == "remote"
@@ -53,7 +53,7 @@ def side_law(plan, which: str, operator_encodings, tree=None, gravity_compensati
 def closed_loop(plan, local_tree=None, remote_tree=None) -> ClosedLoop:
     """The core's offline closed loop of a ``plan``: both sides (the plan's planar chains, or the
     kinematic trees ``local_tree``, ``remote_tree`` of URDF robots:
-    :meth:`bilateral.robots.urdf.UrdfChain.kinematic_tree`), the law's gains, the controller (its
+    :meth:`bilateral.model.robots.urdf.UrdfChain.kinematic_tree`), the law's gains, the controller (its
     encoding ``plan.ctrl``), the two delay profiles, the run's limits and the layouts of
     :mod:`bilateral.sim.layout` evaluated for the plan's ``(n, m, z)``."""
     operator = tuple(plan.ops[:plan.z])

@@ -193,7 +193,7 @@ STATE = Layout("state", (
     Slot("E_env", (ONE,)),      # int -Xd_r . F_env dt [J], V2 (eq. 16)
     Slot("local_W", (2 * ONE,)),   # [W_l, W1_l] = [int w_l dt, int t w_l dt], w_l = Xd_l^T Phi P(Xd_l), V4 (eq. 18)
     Slot("remote_W", (2 * ONE,)),  # [W_r, W1_r], the same for the remote side
-    # the baseline controllers (bilateral.controllers.baselines); constant for the nP+D law
+    # the baseline controllers (bilateral.model.controllers.baselines); constant for the nP+D law
     Slot("wave_target", (Z,)),     # X_rd = int Xd_rd dt [m], the wave scheme's remote position command
     Slot("wave_sent", (2 * Z,)),   # [U_l, V_r] = [int u_l dt, int v_r dt], the sent wave variables' integrals
     Slot("port_energy", (5 * ONE,)),  # [E_ch, E_in_l, E_out_l, E_in_r, E_out_r] [J]: the two-port's energy

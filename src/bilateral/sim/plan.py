@@ -19,14 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from bilateral import _core
-from bilateral import forces as fo
-from bilateral.controllers import UnknownControllerError
-from bilateral.controllers.baselines import controller_code, encode_controller
-from bilateral.scenario import Scenario, ScenarioError, check_solver_for_controller
-from bilateral.schema import SOLVER_METHODS
-from bilateral.shaping import ALL_SHAPING_CODES, shape_integral
+from bilateral.config.scenario import Scenario, ScenarioError, check_solver_for_controller
+from bilateral.config.schema import SOLVER_METHODS
+from bilateral.model import forces as fo
+from bilateral.model.controllers import UnknownControllerError
+from bilateral.model.controllers.baselines import controller_code, encode_controller
+from bilateral.model.shaping import ALL_SHAPING_CODES, shape_integral
+from bilateral.model.subtask import SUBTASK_CODES, quadratic_cost_matrices
 from bilateral.sim.layout import STATE
-from bilateral.subtask import SUBTASK_CODES, quadratic_cost_matrices
 
 __all__ = ["Plan", "StepWarning", "compile_plan", "damping_rates", "default_step", "fastest_modes", "step_reason"]
 
@@ -59,7 +59,7 @@ class Modes:
 
 def _mass_and_jacobians(geometry, qs, Ms, Js):
     """``M(q)`` [kg m^2] and ``J(q)`` [m/rad] of a planar chain (``geometry`` as
-    :func:`bilateral.robots.planar.planar_terms`) for every row of ``qs`` (samples x n) [rad],
+    :func:`bilateral.model.robots.planar.planar_terms`) for every row of ``qs`` (samples x n) [rad],
     written into ``Ms`` (samples x n x n) and ``Js`` (samples x 2 x n): one batched call of the
     compiled core (``bilateral._core.planar_terms``, at rest and without gravity)."""
     qs = np.ascontiguousarray(qs, dtype=np.float64)
@@ -243,8 +243,8 @@ class Plan:
     phi: np.ndarray
     shaping_code: int
     b: float
-    width: float  # the shaping's width [m] (bilateral.shaping)
-    ctrl: np.ndarray  # the controller's kind and parameters (bilateral.controllers.baselines.encode_controller)
+    width: float  # the shaping's width [m] (bilateral.model.shaping)
+    ctrl: np.ndarray  # the controller's kind and parameters (bilateral.model.controllers.baselines.encode_controller)
     sub_code: int
     Q: np.ndarray
     cvec: np.ndarray
@@ -286,11 +286,11 @@ def initial_coupling_energy(sc: Scenario) -> float:
     for the task-space laws (eq. 17's V3 at ``t = 0``), ``K |q_l(0) - q_r(0)|^2 / 2`` for joint-space
     P+d, 0 for the wave scheme (its channel and its remote PD start at rest). The two-port's
     energy ``E_ch`` starts there and each passivity observer gets half of it as its initial input
-    energy (:mod:`bilateral.controllers.baselines`).
+    energy (:mod:`bilateral.model.controllers.baselines`).
 
     Raises
     ------
-    bilateral.controllers.UnknownControllerError
+    bilateral.model.controllers.UnknownControllerError
         If the controller's kind is not a known one.
     """
     c = sc.controller
@@ -310,13 +310,13 @@ def initial_coupling_energy(sc: Scenario) -> float:
 def check_controller_and_method(sc: Scenario) -> None:
     """The controller's kind and the integration method of a scenario, also of one built with
     ``dataclasses.replace`` around the parser: each known, and the method one the kind runs with
-    (:func:`bilateral.scenario.check_solver_for_controller`). Nothing unknown is run as another
+    (:func:`bilateral.config.scenario.check_solver_for_controller`). Nothing unknown is run as another
     kind or method.
 
     Raises
     ------
-    bilateral.scenario.ScenarioError
-        Naming the field and its value (:class:`bilateral.controllers.UnknownControllerError`
+    bilateral.config.scenario.ScenarioError
+        Naming the field and its value (:class:`bilateral.model.controllers.UnknownControllerError`
         for the kind).
     """
     controller_code(sc.controller.kind)
@@ -332,7 +332,7 @@ def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:
 
     Raises
     ------
-    bilateral.scenario.ScenarioError
+    bilateral.config.scenario.ScenarioError
         If the controller's kind or the method is not a known one, or the kind cannot run with
         the method (a scenario built with ``dataclasses.replace``;
         :func:`check_controller_and_method`): a plan never carries a controller code the kernel

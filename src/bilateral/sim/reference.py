@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from bilateral import forces as fo
-from bilateral.channel import delay_value
-from bilateral.controllers.npd import npd_torque_numpy
-from bilateral.forces import force_value, wall_force
-from bilateral.robots.urdf import robot_terms
-from bilateral.scenario import Scenario
+from bilateral.config.scenario import Scenario
+from bilateral.model import forces as fo
+from bilateral.model.channel import delay_value
+from bilateral.model.controllers.npd import npd_torque_numpy
+from bilateral.model.forces import force_value, wall_force
+from bilateral.model.robots.urdf import robot_terms
 from bilateral.sim.plan import Plan, compile_plan
 
 __all__ = ["ReferenceLoop", "hermite_root"]
@@ -51,9 +51,9 @@ class ReferenceLoop:
 
     def __init__(self, sc: Scenario, plan: Plan | None = None, *, local=None, remote=None):
         """``local``/``remote`` replace the scenario's robot models by any object with the
-        robot interface (``dof``, ``terms``), e.g. a :class:`bilateral.robots.urdf.UrdfChain`
+        robot interface (``dof``, ``terms``), e.g. a :class:`bilateral.model.robots.urdf.UrdfChain`
         of the same arm. Each run gives each robot its own Pinocchio Data
-        (:func:`bilateral.robots.urdf.robot_terms`), also when both are one model."""
+        (:func:`bilateral.model.robots.urdf.robot_terms`), also when both are one model."""
         self.sc = sc
         self.plan = plan or compile_plan(sc)
         self.local = local if local is not None else sc.local.chain()

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bilateral.scenario import Scenario, ScenarioError, UrdfRobotSpec
+from bilateral.config.scenario import Scenario, ScenarioError, UrdfRobotSpec
 from bilateral.sim import budget
 from bilateral.sim import status as K
 from bilateral.sim.core_structures import closed_loop
@@ -89,9 +89,9 @@ class RunResult:
 
     def save(self, out, *, figures: bool = True) -> dict:
         """Write the run into the folder ``out`` atomically: ``trajectory.parquet``,
-        ``summary.json``, ``scenario.toml`` and the figures (:func:`bilateral.results.save_run`).
+        ``summary.json``, ``scenario.toml`` and the figures (:func:`bilateral.io.results.save_run`).
         Returns the summary."""
-        from bilateral.results import save_run
+        from bilateral.io.results import save_run
 
         return save_run(self, out, figures=figures)
 
@@ -255,7 +255,7 @@ def run_adaptive_plan(plan: Plan, *, progress: bool | None = None, chunks: int |
 def run_urdf_adaptive_plan(sc: Scenario, plan: Plan, *, progress: bool | None = None,
                            max_memory: int | None = None) -> AdaptiveOutcome:
     """Integrate a plan of URDF robots with the adaptive method: :func:`run_adaptive_plan` over
-    both robots' kinematic trees (:meth:`bilateral.robots.urdf.UrdfChain.kinematic_tree`)."""
+    both robots' kinematic trees (:meth:`bilateral.model.robots.urdf.UrdfChain.kinematic_tree`)."""
     return run_adaptive_plan(plan, progress=progress, max_memory=max_memory, trees=_trees(sc))
 
 

@@ -1,0 +1,1 @@
+"""Many runs: parameter sweeps, their Dask runner, and the comparison of controllers."""

@@ -1,0 +1,5 @@
+"""``python -m bilateral.cli``: the ``bilateral`` command."""
+
+from bilateral.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Files: atomic run folders and the writers of records and summaries."""
