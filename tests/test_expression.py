@@ -21,20 +21,16 @@ from bilateral.model import expression as ex
 from bilateral.model import expression_parser
 from bilateral.model.expression import (
     BLOCK,
-    MAX_LENGTH,
-    MAX_NESTING,
     MAX_STACK,
     OP_CONST,
     OP_MUL,
     OP_T,
-    Expression,
-    ExpressionError,
     evaluate_program,
     evaluate_program_array,
     evaluate_program_with_derivative,
     evaluate_program_with_derivative_array,
-    parse_expression,
 )
+from bilateral.model.expression_parser import MAX_LENGTH, MAX_NESTING, Expression, ExpressionError, parse_expression
 
 T_GRID = np.linspace(-4.0, 4.0, 161)
 T_POSITIVE = np.linspace(0.01, 6.0, 120)
@@ -723,20 +719,6 @@ def test_no_module_of_the_language_calls_eval_exec_compile_or_import():
         nodes = list(ast.walk(ast.parse(inspect.getsource(module))))
         called = {n.func.id for n in nodes if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
         assert not called & ({"eval", "exec", "compile", "__import__"} | forbidden), module.__name__
-
-
-def test_front_end_names_stay_importable_from_the_evaluator_module():
-    for name in ("Expression", "ExpressionError", "parse_expression", "MAX_LENGTH", "MAX_NESTING"):
-        assert getattr(ex, name) is getattr(expression_parser, name)
-    assert expression_parser.MAX_STACK == ex.MAX_STACK
-    with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        ex.nope
-    # Either module may be imported first (they import each other's names).
-    code = ("import bilateral.model.expression_parser as p; from bilateral.model.expression import Expression, "
-            "parse_expression; assert parse_expression('2*t')(1.5) == 3.0 and Expression is p.Expression")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
-                         check=False)
-    assert out.returncode == 0, out.stderr
 
 
 # ------------------------------------------------------------ program encoding and folding

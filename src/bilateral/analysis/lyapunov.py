@@ -52,7 +52,7 @@ def _kinetic_term(sc: Scenario, ql, qdl, qr, qdr):
     rad/s], with the end-effector positions ``X_l``, ``X_r`` [m] and velocities ``Xdot_l``,
     ``Xdot_r`` [m/s] (samples x z) there: ``(v1, X_l, Xdot_l, X_r, Xdot_r)``. ``phi_r = qd_r -
     zeta_r`` (eq. 5) with a quadratic-family sub-task."""
-    from bilateral.model.robots.urdf import robot_terms
+    from bilateral.model.robots import robot_terms
 
     local, remote = sc.local.chain(), sc.remote.chain()
     local_terms, remote_terms = robot_terms(local), robot_terms(remote)  # one Data per robot

@@ -32,7 +32,7 @@ import numpy as np
 
 from bilateral.analysis.lyapunov import largest_increase
 from bilateral.analysis.stability import Certificate, certify
-from bilateral.sim.run import RunResult
+from bilateral.sim.result import RunResult
 from bilateral.sim.trajectory import position_error
 
 __all__ = ["CONVERGENCE_RADIUS", "STEADY_FRACTION", "RunMetrics", "TrackingMetrics", "delayed_tracking_error",

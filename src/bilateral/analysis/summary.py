@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from bilateral.analysis.metrics import CONVERGENCE_RADIUS, run_metrics, time_to_converge
-from bilateral.sim.run import RunResult
+from bilateral.sim.result import RunResult
 
 __all__ = ["CONVERGENCE_RADIUS", "summarize", "time_to_converge"]
 

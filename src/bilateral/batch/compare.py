@@ -35,7 +35,7 @@ from bilateral.config.scenario import Scenario, SubtaskSpec
 from bilateral.model.controllers import controller
 from bilateral.model.network import NetworkDelay
 from bilateral.model.shaping import LINEAR
-from bilateral.sim.run import RunResult
+from bilateral.sim.result import RunResult
 
 __all__ = [
     "CONTROLLER_VARIANTS",

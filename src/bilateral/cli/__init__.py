@@ -23,8 +23,10 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from bilateral.errors import BilateralError, LinkError, NotCertifiedError, OutputError, ScenarioError, UsageError
+
 if TYPE_CHECKING:
-    from bilateral.sim.run import RunResult
+    from bilateral.sim.result import RunResult
 
 __all__ = ["main"]
 
@@ -292,11 +294,9 @@ DRIVER_CHOICES = ("simulated", "mujoco", "franka")
 
 
 def _cmd_node(args) -> int:
-    from bilateral.live.link import BindError, LinkError
     from bilateral.live.netem import parse_address
     from bilateral.live.node import NodeConfig, run_node
     from bilateral.live.packets import read_key
-    from bilateral.live.preflight import NotCertifiedError, TickRateError
 
     sc = _load(args.scenario)
     try:
@@ -314,19 +314,7 @@ def _cmd_node(args) -> int:
     cfg = NodeConfig(args.side, bind, peer, key, Path(args.out), args.rate, args.duration, args.link_timeout,
                      args.handshake_timeout, realtime=not args.no_realtime, max_age=args.max_age, driver=args.driver,
                      uncertified=args.uncertified)
-    from bilateral.live.drivers import DriverError
-
-    try:
-        summary = run_node(sc, cfg)
-    except NotCertifiedError as exc:
-        print(f"bilateral node: {exc}", file=sys.stderr)
-        return EXIT_NOT_CERTIFIED
-    except (TickRateError, BindError, DriverError) as exc:
-        print(f"bilateral node: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except LinkError as exc:
-        print(f"bilateral node: {exc}", file=sys.stderr)
-        return EXIT_LINK
+    summary = run_node(sc, cfg)  # its errors (not certified, rate, address, driver, link): their exit codes
     late = summary["lateness"]
     print(f"{args.side} node: {summary['message']}: {summary['ticks']} ticks to t = {summary['t_final']:.3f} s, "
           f"lateness p50 {late['p50'] * 1e6:.0f} us, p99 {late['p99'] * 1e6:.0f} us, max {late['max'] * 1e6:.0f} us, "
@@ -616,14 +604,15 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+# the exit codes: those of an error are its class's (bilateral.errors), the others are outcomes
 EXIT_OK = 0
-EXIT_INVALID = 2  # an invalid scenario or sweep specification (the message names the field)
+EXIT_INVALID = ScenarioError.exit_code  # an invalid scenario or sweep specification (the message names the field)
 EXIT_DIVERGED = 3
-EXIT_NOT_CERTIFIED = 4
+EXIT_NOT_CERTIFIED = NotCertifiedError.exit_code
 EXIT_CLAIM_DIFFERS = 5
 EXIT_REPLAY_DIFFERS = 6
-EXIT_LINK = 7
-EXIT_USAGE = 64  # a wrong command line: unknown option, bad option value, unusable --out
+EXIT_LINK = LinkError.exit_code
+EXIT_USAGE = UsageError.exit_code  # a wrong command line: unknown option, bad option value, unusable --out
 EXIT_INTERNAL = 70  # a bug: the message says where the details were written
 EXIT_INTERRUPTED = 130  # SIGINT or SIGTERM
 EXIT_CODES = f"""exit codes:
@@ -925,17 +914,6 @@ def _internal_error(exc: BaseException) -> int:
     return EXIT_INTERNAL
 
 
-def _error_class(module: str, name: str) -> type[BaseException]:
-    """An error class of the library if its module is loaded (only then can it be raised)."""
-    mod = sys.modules.get(module)
-    cls = getattr(mod, name, None) if mod is not None else None
-    return cls if isinstance(cls, type) and issubclass(cls, BaseException) else _NeverRaised
-
-
-class _NeverRaised(Exception):
-    """Stands for an error class whose module was never loaded."""
-
-
 def main(argv: list[str] | None = None) -> int:
     """The ``bilateral`` command; ``argv`` defaults to ``sys.argv[1:]`` (then, as the process
     itself, the garbage collector is tuned: see the module docstring). Returns the exit code."""
@@ -973,16 +951,15 @@ def _main(argv: list[str] | None) -> int:
     except MemoryError:
         print("bilateral: out of memory; shorten the run or raise solver.record_every", file=sys.stderr)
         return EXIT_INVALID
-    except Exception as exc:  # noqa: BLE001 - the last line of defence: no traceback reaches the user
-        if isinstance(exc, _error_class("bilateral.config.schema", "ScenarioError")):
+    except BilateralError as exc:  # every error raised on purpose: its message and its class's exit code
+        if isinstance(exc, ScenarioError):
             print(f"bilateral: invalid scenario: {exc}", file=sys.stderr)
-            return EXIT_INVALID
-        if isinstance(exc, _error_class("bilateral.batch.sweep", "SweepError")):
-            print(f"bilateral {args.command}: {exc}", file=sys.stderr)
-            return EXIT_INVALID
-        if isinstance(exc, _error_class("bilateral.io.results", "OutputError")):
+        elif isinstance(exc, OutputError):
             print(f"bilateral {args.command}: --out {exc}", file=sys.stderr)
-            return EXIT_USAGE
+        else:
+            print(f"bilateral {args.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: no traceback reaches the user
         return _internal_error(exc)
 
 

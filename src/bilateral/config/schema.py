@@ -49,11 +49,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
 
+from bilateral.config import specs
 from bilateral.errors import ScenarioError
 from bilateral.model import channel as ch
 from bilateral.model import forces as fo
 from bilateral.model import network as netem
-from bilateral.model.expression import ExpressionError, parse_expression
+from bilateral.model.expression_parser import ExpressionError, parse_expression
 from bilateral.model.shaping import LINEAR
 
 __all__ = [
@@ -851,12 +852,11 @@ def listing_text(rows: list[dict[str, Any]] | None = None, width: int = 100) -> 
 
 # ----------------------------------------------------------------------------- the declarations
 def _scenario_class(name: str):
-    """A builder calling the resolved class ``name`` of :mod:`bilateral.config.scenario` (imported
-    when first used: that module imports this one)."""
-    def build(values: dict, scope: Scope):
-        from bilateral.config import scenario
+    """A builder calling the resolved class ``name`` of :mod:`bilateral.config.specs`."""
+    cls = getattr(specs, name)
 
-        return getattr(scenario, name)(**values)
+    def build(values: dict, scope: Scope):
+        return cls(**values)
 
     return build
 
@@ -893,15 +893,13 @@ def _build_solver(values: dict, scope: Scope):
     fixed step is RK4's); "auto" with a step is refused rather than ignoring the step. Whether
     the file sets the method goes to ``scope.ctx.method_given``: the controller, read later, may
     need RK4 (:func:`bilateral.config.scenario.parse_scenario` then chooses it)."""
-    from bilateral.config import scenario
-
     scope.ctx.method_given = values.get("method") is not None
     if values.get("method") is None:
         values = {**values, "method": default_method(values.get("step"), None)}
     elif values["method"] != "rk4" and values.get("step") is not None:
         fail(scope.at("step"), values["step"], f'no fixed step with method = "{values["method"]}" (only "rk4" has '
              'one; bound the adaptive step with solver.max_step, or set method = "rk4")')
-    return scenario.SolverSpec(**values)
+    return specs.SolverSpec(**values)
 
 
 def _not_a_network_delay(value: Any, scope: Scope) -> None:
@@ -961,12 +959,11 @@ def _planar_mass_matrix(spec: Any, scope: Scope) -> None:
 def _load_urdf(gravity: tuple[float, ...], scope: Scope) -> None:
     """Load the URDF once its file, frame, task axes and gravity are read; its joints give the
     robot's joint count and limits (which must be finite: they bound the workspace)."""
-    from bilateral.config.scenario import _urdf_chain
     from bilateral.model.robots.urdf import UrdfError
 
     v, path = scope.values, scope.path
     try:
-        chain = _urdf_chain(v["urdf"], v["end_effector"], v["task_axes"], (gravity[0], gravity[1], gravity[2]))
+        chain = specs._urdf_chain(v["urdf"], v["end_effector"], v["task_axes"], (gravity[0], gravity[1], gravity[2]))
     except UrdfError as exc:
         raise ScenarioError(f"{join(path, exc.argument)}: {exc}") from None
     n = chain.dof
@@ -1007,15 +1004,11 @@ _SIGMA_REMOTE = Field("sigma_remote", PerItem(PER_REMOTE_JOINT, lo=0.0, lo_open=
 
 def _build_wave_controller(values: dict, scope: Scope):
     """The wave scheme (no task-space proportional gain: ``phi`` = 0)."""
-    from bilateral.config.scenario import ControllerSpec
-
-    return ControllerSpec(**values, phi=(0.0,) * len(scope.ctx.axes), shaping=LINEAR, b=1.0)
+    return specs.ControllerSpec(**values, phi=(0.0,) * len(scope.ctx.axes), shaping=LINEAR, b=1.0)
 
 
 def _build_pd_joint_controller(values: dict, scope: Scope):
-    from bilateral.config.scenario import ControllerSpec
-
-    return ControllerSpec(**values, phi=(0.0,) * len(scope.ctx.axes), shaping=LINEAR, b=1.0)
+    return specs.ControllerSpec(**values, phi=(0.0,) * len(scope.ctx.axes), shaping=LINEAR, b=1.0)
 
 
 def _same_joints(c: Any, scope: Scope) -> None:
@@ -1035,9 +1028,8 @@ def _driver_fits_robot(driver, scope: Scope) -> None:
 
 
 def _build_urdf_robot(values: dict, scope: Scope):
-    from bilateral.config.scenario import UrdfRobotSpec
 
-    return UrdfRobotSpec(**values, torque_limit_from_urdf=scope.facts["from_urdf"])
+    return specs.UrdfRobotSpec(**values, torque_limit_from_urdf=scope.facts["from_urdf"])
 
 
 def _zeros(scope: Scope) -> list[float]:

@@ -26,9 +26,12 @@ import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from bilateral.errors import OutputError
-from bilateral.sim.run import RunResult
+
+if TYPE_CHECKING:  # an annotation only: RunResult.save imports this module
+    from bilateral.sim.result import RunResult
 
 __all__ = ["OutputError", "atomic_folder", "check_output_dir", "save_run", "write_run_files"]
 

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from bilateral import _core
-from bilateral.model.expression import Expression, parse_expression
+from bilateral.model.expression_parser import Expression, parse_expression
 
 __all__ = [
     "DELAY_PROFILES",

@@ -4,7 +4,7 @@ machine that runs a postfix program over a whole array of times at once.
 The front end that turns text such as ``"0.05 + 0.05*abs(sin(0.7*t))"`` into a program
 (whitelist, parser, :class:`~bilateral.model.expression_parser.Expression`,
 :func:`~bilateral.model.expression_parser.parse_expression`, :class:`ExpressionError`) lives in
-:mod:`bilateral.model.expression_parser`; its names stay importable from here.
+:mod:`bilateral.model.expression_parser`, which imports the opcodes and the evaluator from here.
 
 The evaluator here is plain NumPy: each stack slot holds an array with one entry per time, so
 a program is interpreted once per call (once per block of :data:`BLOCK` times), whatever the
@@ -33,24 +33,12 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-if TYPE_CHECKING:
-    from bilateral.model.expression_parser import (
-        MAX_LENGTH,
-        MAX_NESTING,
-        Expression,
-        ExpressionError,
-        parse_expression,
-    )
-
 __all__ = [
     "BLOCK",
-    "MAX_LENGTH",
-    "MAX_NESTING",
     "MAX_STACK",
     "OP_ABS",
     "OP_ACOS",
@@ -76,13 +64,10 @@ __all__ = [
     "OP_T",
     "OP_TAN",
     "OP_TANH",
-    "Expression",
-    "ExpressionError",
     "evaluate_program",
     "evaluate_program_array",
     "evaluate_program_with_derivative",
     "evaluate_program_with_derivative_array",
-    "parse_expression",
 ]
 
 # --------------------------------------------------------------------------- opcodes
@@ -445,17 +430,3 @@ def evaluate_program_with_derivative(program: ArrayLike, t: float) -> tuple[floa
     """
     value, slope = evaluate_program_with_derivative_array(program, np.array([float(t)]))
     return float(value[0]), float(slope[0])
-
-
-# ------------------------------------------------------- front-end names, kept importable
-_FRONT_END = frozenset({"MAX_LENGTH", "MAX_NESTING", "Expression", "ExpressionError", "parse_expression"})
-
-
-def __getattr__(name: str):
-    """The front end's names, from :mod:`bilateral.model.expression_parser` (imported on first use:
-    that module imports the opcodes and the evaluator from this one)."""
-    if name in _FRONT_END:
-        from bilateral.model import expression_parser
-
-        return getattr(expression_parser, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

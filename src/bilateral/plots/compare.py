@@ -29,7 +29,7 @@ from . import style as st
 from .context import FigureContext, count_columns
 
 if TYPE_CHECKING:
-    from bilateral.sim.run import RunResult
+    from bilateral.sim.result import RunResult
 
 __all__ = ["COMPARISON_FIGURES", "write_comparison_figures"]
 

@@ -17,7 +17,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from bilateral.config.scenario import Scenario
-    from bilateral.sim.run import RunResult
+    from bilateral.sim.result import RunResult
 
 __all__ = ["FigureContext", "WallPlane"]
 

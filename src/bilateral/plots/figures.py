@@ -18,7 +18,7 @@ from . import animation, timeseries, workspace
 from .context import Columns, FigureContext, joint_counts
 
 if TYPE_CHECKING:
-    from bilateral.sim.run import RunResult
+    from bilateral.sim.result import RunResult
 
 __all__ = [
     "plot_animation",

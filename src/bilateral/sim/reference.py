@@ -17,7 +17,7 @@ from bilateral.model import forces as fo
 from bilateral.model.channel import delay_value
 from bilateral.model.controllers.npd import npd_torque_numpy
 from bilateral.model.forces import force_value, wall_force
-from bilateral.model.robots.urdf import robot_terms
+from bilateral.model.robots import robot_terms
 from bilateral.sim.plan import Plan, compile_plan
 
 __all__ = ["ReferenceLoop", "hermite_root"]

@@ -17,6 +17,7 @@ from bilateral.sim import status as K
 from bilateral.sim.core_structures import closed_loop
 from bilateral.sim.layout import HISTORY
 from bilateral.sim.plan import Plan, check_controller_and_method, compile_plan, default_step, fastest_modes
+from bilateral.sim.result import RunResult
 from bilateral.sim.trajectory import Trajectory, trajectory_columns
 
 __all__ = ["RunResult", "run_plan", "simulate"]
@@ -35,65 +36,6 @@ def _divergence_cause(status: int, plan: Plan, step: float | None = None) -> str
     return (f"the adaptive step fell to {step:.3g} s: more than {MAX_TINY_STEPS} attempts at or below "
             f"{MIN_STEP_FRACTION:g} max(1, t) s without recovering above {RECOVERED_FRACTION:g} max(1, t) s (or a "
             f"step at round-off): the error control collapsed (rtol = {plan.rtol:g}, atol = {plan.atol:g})")
-
-
-@dataclass(frozen=True)
-class RunResult:
-    """Outcome of a simulation.
-
-    Attributes
-    ----------
-    status : str
-        ``"finished"`` or ``"diverged"``.
-    message : str
-        Human-readable outcome (``"diverged at t = 12.3 s: non-finite state"``).
-    trajectory : Trajectory
-        Recorded rows up to the end (or up to the divergence).
-    step : float
-        The RK4 step [s], or the mean accepted step of the adaptive method.
-    steps : int
-        Steps taken (accepted steps of the adaptive method).
-    nfev : int
-        Right-hand-side evaluations (RK4: 4 per step, plus one per recorded row at the end;
-        adaptive: 4 per attempted step, plus one per output row inside a step).
-    wall_seconds : float
-        Wall-clock time of the compiled core's integration [s].
-    contact_events : int
-        Steps split at a wall contact onset or release.
-    compile_seconds : float
-        Time spent compiling at run time [s]: always 0 (the core is built when the package is
-        installed); kept so that summaries and scripts written for the former JIT still read it.
-    method : str
-        ``"rk4"`` or ``"auto"`` (:mod:`bilateral.sim.rosenbrock`).
-    rejected_steps : int
-        Steps the adaptive method rejected and retook shorter (0 for RK4).
-    """
-
-    status: str
-    message: str
-    trajectory: Trajectory
-    step: float
-    steps: int
-    nfev: int
-    wall_seconds: float
-    contact_events: int = 0
-    scenario: Scenario | None = None
-    plan: Plan | None = None
-    compile_seconds: float = 0.0
-    method: str = "rk4"
-    rejected_steps: int = 0
-
-    @property
-    def success(self) -> bool:
-        return self.status == "finished"
-
-    def save(self, out, *, figures: bool = True) -> dict:
-        """Write the run into the folder ``out`` atomically: ``trajectory.parquet``,
-        ``summary.json``, ``scenario.toml`` and the figures (:func:`bilateral.io.results.save_run`).
-        Returns the summary."""
-        from bilateral.io.results import save_run
-
-        return save_run(self, out, figures=figures)
 
 
 def _axes(plan: Plan) -> tuple[str, ...]:

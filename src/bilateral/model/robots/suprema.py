@@ -388,7 +388,7 @@ def robot_suprema(robot, lower=None, upper=None, **kwargs) -> Suprema:
         plo, phi = robot.position_limits
         lower = plo if lower is None else lower
         upper = phi if upper is None else upper
-    from bilateral.model.robots.urdf import robot_terms
+    from bilateral.model.robots import robot_terms
 
     zero = np.zeros(robot.dof)
     robot_terms_at = robot_terms(robot)

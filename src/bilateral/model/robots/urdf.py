@@ -40,7 +40,7 @@ from xml.parsers import expat
 
 import numpy as np
 
-__all__ = ["MAX_JOINTS", "MAX_LINKS", "UrdfChain", "UrdfError", "robot_terms", "validate_urdf"]
+__all__ = ["MAX_JOINTS", "MAX_LINKS", "UrdfChain", "UrdfError", "validate_urdf"]
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -535,17 +535,3 @@ def _chain_suprema(chain: UrdfChain):
     return numeric_suprema(lambda q: chain.gravity_torque(q, data=data), lambda q: chain.jacobian(q, data=data),
                            lower, upper)
 
-
-def robot_terms(robot):
-    """``robot.terms`` for one computation: a :class:`UrdfChain`'s bound to a Data of its own
-    (:meth:`UrdfChain.create_data`), any other robot's (e.g. a planar chain, pure) as it is.
-
-    Returns
-    -------
-    callable
-        ``(q, qd) -> M, C, G, X, J, Jdot``.
-    """
-    create = getattr(robot, "create_data", None)
-    if create is None:
-        return robot.terms
-    return functools.partial(robot.terms, data=create())
