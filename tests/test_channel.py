@@ -19,7 +19,6 @@ from hypothesis import strategies as st
 
 from bilateral.model import channel
 from bilateral.model.channel import (
-    DELAY_PROFILES,
     ConstantDelay,
     ExpressionDelay,
     PiecewiseLinearDelay,
@@ -126,13 +125,29 @@ def test_delay_value_clips_negative_delays_to_zero():
     assert _kernel(ExpressionDelay("t - 1"), 1.5)[0] == pytest.approx(0.5, rel=1e-15)
 
 
-def test_registry_names_every_profile():
-    from bilateral.model.network import ALL_DELAY_PROFILES, NetworkDelay
+def test_each_delay_kind_of_the_schema_builds_its_profile_class():
+    """The scenario's ``kind`` names (the schema's tables, what ``bilateral list`` shows) each
+    build the profile class of that name."""
+    import tomllib
+    from importlib import resources
 
-    analytic = {"constant": ConstantDelay, "sinusoid": SinusoidDelay, "piecewise-linear": PiecewiseLinearDelay,
-                "random": RandomDelay, "trace": TraceDelay, "expression": ExpressionDelay}
-    assert analytic == DELAY_PROFILES  # no module adds to it at import
-    assert {**analytic, "network": NetworkDelay} == ALL_DELAY_PROFILES
+    from bilateral.config import schema
+    from bilateral.config.scenario import parse_scenario
+    from bilateral.model.network import NetworkDelay
+
+    tables = {"constant": {"value": 0.1}, "sinusoid": {"offset": 0.1, "amplitude": 0.05, "frequency": 1.0},
+              "piecewise-linear": {"points": [[0.0, 0.1], [1.0, 0.2]]},
+              "random": {"offset": 0.1, "amplitude": 0.05, "bandwidth": 1.0, "seed": 1},
+              "expression": {"expr": "0.1 + 0.05*sin(t)"},
+              "network": {"delay": {"kind": "constant", "value": 0.1}}}
+    classes = {"constant": ConstantDelay, "sinusoid": SinusoidDelay, "piecewise-linear": PiecewiseLinearDelay,
+               "random": RandomDelay, "expression": ExpressionDelay, "network": NetworkDelay}
+    assert set(schema.kinds("channel.forward")) == set(classes) | {"trace"}  # trace: a file (tests below)
+    for kind, values in tables.items():
+        base = tomllib.loads(resources.files("bilateral.scenarios").joinpath("paper-s1.toml").read_text())
+        raw = {**base, "channel": {"forward": {"kind": kind, **values},
+                                               "backward": {"kind": "constant", "value": 0.1}}}
+        assert type(parse_scenario(raw).forward) is classes[kind], kind
 
 
 # ---------------------------------------------------------------- random delay

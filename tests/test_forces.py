@@ -10,7 +10,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bilateral.model.forces import (
-    FORCE_PROFILES,
     ConstantForce,
     HannPulse,
     PiecewiseLinearForce,
@@ -89,14 +88,12 @@ def test_sum_force_is_the_sum_of_its_terms(c, amplitude, start, width, f0, f1):
     assert enc[0] == 3 and enc.size == 1 + (2 + 1) + (2 + 3) + (2 + 5)
 
 
-def test_nested_sum_flattens_and_profile_registry_is_complete():
+def test_nested_sum_flattens():
     inner = SumForce(terms_=(ConstantForce(1.0), ConstantForce(2.0)))
     outer = SumForce(terms_=(inner, HannPulse(4.0, 0.0, 2.0)))
     assert encode_axis(outer)[0] == 3
     assert _values(outer, 1.0)[0] == pytest.approx(7.0, rel=1e-15)
     assert _values(outer, 3.0)[0] == 3.0
-    assert {"constant": ConstantForce, "piecewise-linear": PiecewiseLinearForce,
-                              "hann": HannPulse, "sum": SumForce} == FORCE_PROFILES
 
 
 # ------------------------------------------------------------------ wall

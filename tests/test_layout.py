@@ -119,7 +119,7 @@ def test_record_row_puts_each_known_value_in_the_column_named_for_it(name):
     row = np.asarray(loop.record_row(t, 1, y, aux, lX, rX, t_grid, hist_val, hist_der))
     got = dict(zip(cols, row.tolist(), strict=True))
     # the state and the delay line in the order src/core/closed_loop.hpp documents
-    qb, hb = 2 * n + 2 * m, 2 * z
+    qb = 2 * n + 2 * m
     expected = {"t": t}
     for i in range(n):
         expected[f"local_q{i + 1}"], expected[f"local_qd{i + 1}"] = y[i], y[n + i]
@@ -139,11 +139,11 @@ def test_record_row_puts_each_known_value_in_the_column_named_for_it(name):
         expected.update(zip(names, values, strict=True))
     v1, v3 = aux[L.AUX.offset("lyapunov_v1", n, m, z)], aux[L.AUX.offset("lyapunov_v3", n, m, z)]
     v2 = y[qb] + y[qb + 1]
-    v4 = (2.0 * (y[qb + 3] - hist_val[0, hb + 1] - (t - dmax_fwd) * (y[qb + 2] - hist_val[0, hb]))
-          + 2.0 * (y[qb + 5] - hist_val[0, hb + 3] - (t - dmax_bwd) * (y[qb + 4] - hist_val[0, hb + 2])))
-    expected.update(lyapunov=v1 + v2 + v3 + v4, lyapunov_v1=v1, lyapunov_v2=v2, lyapunov_v3=v3, lyapunov_v4=v4)
-    assert set(expected) == set(cols)
-    assert got == pytest.approx(expected, rel=1e-15, abs=0)
+    expected.update(lyapunov_v1=v1, lyapunov_v2=v2, lyapunov_v3=v3)
+    # V4 and the total are the kernel's quadratures: checked against independent ones of the recorded
+    # states, not re-derived here (tests/test_sampled_lyapunov.py::test_sampled_v_matches_the_offline_kernels_v)
+    assert set(expected) | {"lyapunov", "lyapunov_v4"} == set(cols)
+    assert {k: got[k] for k in expected} == pytest.approx(expected, rel=1e-15, abs=0)
 
 
 def test_recorded_outputs_of_a_run_are_the_quantities_their_columns_name():

@@ -217,7 +217,19 @@ def test_tdpa_nodes_keep_their_observed_energy_over_a_lossy_network(link, tmp_pa
     for side in ("local", "remote"):
         t = _table(tmp_path / side)
         assert np.min(t["observed_energy"]) > -1e-12, side
-        assert np.all(np.diff(t["energy_in"]) >= 0) and np.all(np.diff(t["energy_out"]) >= 0)
+        # the energy bookkeeping recomputed from the record: each tick's port power is Xdot . (phi P(e)
+        # + damper Xdot) with e = X - the peer position the tick used (TDPA's coupling, linear P),
+        # and E_in, E_out grow by its positive and negative parts times h (the row holds the
+        # energies and the damper after the previous tick)
+        x = np.stack([t["x"], t["y"]], axis=1)
+        xd = np.stack([t["xd"], t["yd"]], axis=1)
+        e = x - np.stack([t["peer_x"], t["peer_y"]], axis=1)
+        damper = t["damper"][1:]
+        power = np.sum(xd[:-1] * (2.0 * e[:-1]), axis=1) + damper * np.sum(xd[:-1] ** 2, axis=1)
+        used = np.isfinite(power)  # a tick with no peer position: no coupling, nothing recorded for it
+        h = 1e-3
+        assert np.allclose(np.diff(t["energy_in"])[used], np.maximum(power, 0.0)[used] * h, rtol=1e-9, atol=1e-15)
+        assert np.allclose(np.diff(t["energy_out"])[used], np.maximum(-power, 0.0)[used] * h, rtol=1e-9, atol=1e-15)
         damped += int(np.sum(t["damper"] > 0))
         _, cols, states = replay_node(tmp_path / side)
         n = (len([c for c in cols if c.startswith("q") and not c.startswith("qd")]))

@@ -16,8 +16,8 @@ def test_kernel_v1_v3_match_numpy_evaluation():
     assert np.allclose(tr["lyapunov_v1"], v1, rtol=1e-9, atol=1e-13)
     assert np.allclose(tr["lyapunov_v3"], v3, rtol=1e-9, atol=1e-13)
     assert np.all(tr["lyapunov_v3"] >= 0) and np.all(tr["lyapunov_v4"] >= -1e-15)
-    parts = tr["lyapunov_v1"] + tr["lyapunov_v2"] + tr["lyapunov_v3"] + tr["lyapunov_v4"]
-    assert np.allclose(tr["lyapunov"], parts, rtol=0, atol=1e-14)
+    # V4 and the total V against independent quadratures of the recorded states:
+    # tests/test_sampled_lyapunov.py::test_sampled_v_matches_the_offline_kernels_v
 
 
 def test_v2_accumulates_operator_power():

@@ -14,8 +14,6 @@ from bilateral.cli import main
 from bilateral.config import schema
 from bilateral.config.scenario import ScenarioError, parse_scenario, scenario_to_dict
 from bilateral.model.controllers import CONTROLLERS
-from bilateral.model.forces import FORCE_PROFILES
-from bilateral.model.network import ALL_DELAY_PROFILES
 from bilateral.model.shaping import SHAPING_CODES
 from bilateral.model.subtask import SUBTASK_CODES
 
@@ -85,8 +83,8 @@ def test_the_listing_has_every_kind_of_every_registry_in_its_order():
     def kinds_of(section):
         return list(dict.fromkeys(r["kind"] for r in ROWS if r["section"] == section))
 
-    assert kinds_of("delay profiles") == list(ALL_DELAY_PROFILES)
-    assert kinds_of("force profiles") == list(FORCE_PROFILES)
+    assert kinds_of("delay profiles") == list(schema.kinds("channel.forward"))
+    assert kinds_of("force profiles") == list(schema.kinds("operator.x"))
     assert kinds_of("sub-task costs") == list(SUBTASK_CODES)
     assert kinds_of("controllers") == list(CONTROLLERS)
     assert kinds_of("shaping functions") == list(SHAPING_CODES)

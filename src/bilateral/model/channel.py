@@ -38,7 +38,6 @@ from bilateral import _core
 from bilateral.model.expression_parser import Expression, parse_expression
 
 __all__ = [
-    "DELAY_PROFILES",
     "ConstantDelay",
     "DelayBounds",
     "ExpressionDelay",
@@ -318,23 +317,14 @@ class ExpressionDelay:
         return _sampled_bounds(ex, ex.derivative, horizon)
 
 
-DELAY_PROFILES = {
-    "constant": ConstantDelay,
-    "sinusoid": SinusoidDelay,
-    "piecewise-linear": PiecewiseLinearDelay,
-    "random": RandomDelay,
-    "trace": TraceDelay,
-    "expression": ExpressionDelay,
-}
-
-
 def evaluate_delay(profile, t) -> np.ndarray:
     """Vectorised ``d(t)`` [s] of any profile, by the compiled core's own evaluator.
 
     Parameters
     ----------
     profile : delay profile
-        Anything with ``encode() -> (code, params)`` (the classes of :data:`DELAY_PROFILES`).
+        Anything with ``encode() -> (code, params)``: the delay profile classes here and
+        :class:`bilateral.model.network.NetworkDelay`.
     t : float or array_like
         Time(s) [s].
 

@@ -30,7 +30,6 @@ import numpy as np
 from bilateral.model.channel import table_value
 
 __all__ = [
-    "FORCE_PROFILES",
     "ConstantForce",
     "HannPulse",
     "PiecewiseLinearForce",
@@ -103,14 +102,6 @@ class SumForce:
 
     def breakpoints(self) -> list[float]:
         return sorted({b for term in self.terms_ for b in term.breakpoints()})
-
-
-FORCE_PROFILES = {
-    "constant": ConstantForce,
-    "piecewise-linear": PiecewiseLinearForce,
-    "hann": HannPulse,
-    "sum": SumForce,
-}
 
 
 def encode_axis(profile) -> np.ndarray:

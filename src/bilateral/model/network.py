@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from bilateral.model.channel import DELAY_PROFILES, ConstantDelay, evaluate_delay
+from bilateral.model.channel import ConstantDelay, evaluate_delay
 
-__all__ = ["ALL_DELAY_PROFILES", "Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "NetworkDelay"]
+__all__ = ["Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "NetworkDelay"]
 
 
 @dataclass(frozen=True)
@@ -244,7 +244,3 @@ class NetworkDelay:
 # it needs the link model, which needs the channel's profiles (imported whenever the scenario
 # schema is)
 
-
-#: every delay profile kind by name: the analytic ones of :mod:`bilateral.model.channel` and the
-#: packet network
-ALL_DELAY_PROFILES = {**DELAY_PROFILES, "network": NetworkDelay}
