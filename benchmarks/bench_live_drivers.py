@@ -65,7 +65,7 @@ SIDES = ("local", "remote")
 #: the local node's duration against franky-sim, in units of the remote's (robot) duration, + 10 s:
 #: enough for a simulator at 1/3 of real time or faster (0.3-0.8x measured here)
 FRANKA_LOCAL_FACTOR = 3.0
-FR3_PHI = 150.0  # N/m: tests/test_live_franka.py's coupling (franky-sim's FR3 is more sluggish than its URDF)
+FR3_PHI = 150.0  # N/m: tests/live/test_live_franka.py's coupling (franky-sim's FR3 is more sluggish than its URDF)
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,7 @@ def _node_options() -> list[str]:
 
 
 def _free_loopback_host() -> str:
-    """A 127.0.0.x whose libfranka port (1337) nobody listens on (as tests/test_live_franka.py)."""
+    """A 127.0.0.x whose libfranka port (1337) nobody listens on (as tests/live/test_live_franka.py)."""
     for last in range(40, 250):
         host = f"127.0.0.{last}"
         with socket.socket() as s:

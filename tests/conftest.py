@@ -80,18 +80,26 @@ class PassThroughDriver:
         self.robot.write(tau)
 
 
-#: modules whose tests run real-time processes (nodes, the emulator, the console's network loop,
-#: franky-sim, a browser) and bound their timing: marked ``realtime``, so that ``make test`` runs
-#: them one after another on an otherwise idle machine, after the rest ran in two workers
-#: (``pytest -n 2 -m "not realtime"``): beside another worker's tests their timing bounds failed
-REALTIME_MODULES = frozenset({
-    "test_console_browser.py", "test_console_network.py", "test_live_errors.py", "test_live_franka.py",
-    "test_live_handshake.py", "test_live_netns.py", "test_live_node.py", "test_live_node_3d.py",
-    "test_live_node_status.py",
-})
+#: the test folders by layer of the suite: ``unit`` (one module or a few, fast), ``system`` (whole
+#: runs, the command line, figures, sweeps, studies), ``live`` (real-time processes over loopback:
+#: nodes, the emulator, the console's network loop, franky-sim), ``browser`` (the console's page
+#: in Chromium), ``netns`` (two network namespaces, when root)
+FOLDERS = ("unit", "system", "live", "browser", "netns")
+#: folders whose tests run real-time processes and bound their timing: marked ``realtime``, so that
+#: ``make test`` runs them one after another on an otherwise idle machine, after the rest ran in
+#: two workers (``pytest -n 2 -m "not realtime"``): beside another worker's tests their timing
+#: bounds failed
+REALTIME_FOLDERS = frozenset({"live", "browser", "netns"})
 
 
 def pytest_collection_modifyitems(config, items):
+    """``realtime`` and ``slow`` by folder: every test of a real-time folder is both; a unit or
+    system test is slow when it says so (``@pytest.mark.slow``: above 0.3 s here), so that
+    ``pytest -m "not slow"`` runs every module's fast tests."""
     for item in items:
-        if item.path.name in REALTIME_MODULES:
+        folder = item.path.parent.name
+        if folder not in FOLDERS:
+            raise pytest.UsageError(f"{item.path}: a test belongs in one of tests/{{{','.join(FOLDERS)}}}/")
+        if folder in REALTIME_FOLDERS:
             item.add_marker(pytest.mark.realtime)
+            item.add_marker(pytest.mark.slow)

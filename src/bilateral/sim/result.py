@@ -67,7 +67,7 @@ class RunResult:
         ``summary.json``, ``scenario.toml`` and the figures (:func:`bilateral.io.results.save_run`).
         Returns the summary.
 
-        The one import up the layers (``tests/test_architecture.py`` allows it by name): a result
+        The one import up the layers (``tests/unit/test_architecture.py`` allows it by name): a result
         knows how to save itself, as the README shows, and the saving is the io layer's."""
         from bilateral.io.results import save_run
 
