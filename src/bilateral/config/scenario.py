@@ -36,7 +36,7 @@ from bilateral.config.specs import (
 )
 from bilateral.model import forces as fo
 from bilateral.model.controllers import controller as controller_entry
-from bilateral.model.network import NetworkDelay
+from bilateral.model.network import BACKWARD_SEED_OFFSET, NetworkDelay
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -147,11 +147,11 @@ def parse_scenario(raw: dict, *, source: str = "", base_dir: Path | None = None)
     channel, operator = top["channel"], top["operator"]
     forward, backward = channel["forward"], channel["backward"]
     # a packet-network channel is drawn from [network], the seed and the duration (the
-    # relay's seeds: the scenario's forward, + 1_000_003 backward)
+    # relay's seeds: the scenario's forward, + BACKWARD_SEED_OFFSET backward)
     if isinstance(forward, NetworkDelay):
         forward = dataclasses.replace(forward, network=top["network"], seed=top["seed"], horizon=top["duration"])
     if isinstance(backward, NetworkDelay):
-        backward = dataclasses.replace(backward, network=top["network"], seed=top["seed"] + 1_000_003,
+        backward = dataclasses.replace(backward, network=top["network"], seed=top["seed"] + BACKWARD_SEED_OFFSET,
                                        horizon=top["duration"])
     sc = Scenario(top["name"], top["duration"], top["seed"], top["solver"], top["local"], top["remote"],
                   forward, backward, top["controller"], top["subtask"],

@@ -15,7 +15,14 @@ import threading
 import time
 
 from bilateral.live.packets import BYE, DATA, MAGIC, PACKET_BYTES, SEND_TIME_OFFSET, START
-from bilateral.model.network import Bernoulli, GilbertElliott, LinkEmulator, LinkModel, NetworkDelay
+from bilateral.model.network import (
+    BACKWARD_SEED_OFFSET,
+    Bernoulli,
+    GilbertElliott,
+    LinkEmulator,
+    LinkModel,
+    NetworkDelay,
+)
 
 __all__ = ["Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "NetworkDelay", "UdpRelay", "free_udp_ports",
            "parse_address"]
@@ -70,7 +77,7 @@ class UdpRelay:
         for s in (self.sock_local, self.sock_remote):
             s.setblocking(False)
         self.forward = LinkEmulator(forward, seed)
-        self.backward = LinkEmulator(backward, seed + 1_000_003)
+        self.backward = LinkEmulator(backward, seed + BACKWARD_SEED_OFFSET)
         self._queue: list[tuple[float, int, socket.socket, tuple[str, int], bytes]] = []
         self._order = 0
         self._common_start: float | None = None  # the run's start on the relay's clock, from a start packet

@@ -2,7 +2,7 @@
 coupled through the packet network model in one process, tick by tick. Each side sends its
 position every tick; each packet meets the fate the relay would give it
 (:class:`bilateral.model.network.LinkEmulator`, seeded as the relay: the scenario's seed forward,
-``+ 1_000_003`` backward); at each tick a side uses the newest packet arrived by then (the
+``+ BACKWARD_SEED_OFFSET`` backward); at each tick a side uses the newest packet arrived by then (the
 peer's initial position before the first), and drops the coordination force when none has
 arrived for ``link_timeout``, as a node does. The same compiled sides and the same schedule
 as a live run, without its sockets and clocks: what a live run on an ideal host would record.
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bilateral.live.side import Side
-from bilateral.model.network import LinkEmulator
+from bilateral.model.network import BACKWARD_SEED_OFFSET, LinkEmulator
 
 __all__ = ["PairRun", "simulate_pair"]
 
@@ -51,7 +51,7 @@ def simulate_pair(sc, rate: float | None = None, link_timeout: float = 0.1) -> P
     sides = (Side(sc, "local", rate), Side(sc, "remote", rate))
     # direction 0 carries the local position to the remote side, direction 1 the way back
     links = (LinkEmulator(sc.network.link_model(sc.forward), sc.seed),
-             LinkEmulator(sc.network.link_model(sc.backward), sc.seed + 1_000_003))
+             LinkEmulator(sc.network.link_model(sc.backward), sc.seed + BACKWARD_SEED_OFFSET))
     start = (sides[1].robot.X.copy(), sides[0].robot.X.copy())  # what each side holds first
     grace = (sc.backward.bounds(sc.duration).maximum, sc.forward.bounds(sc.duration).maximum)
     in_flight: tuple[list, list] = ([], [])  # per receiving side: (arrival, seq, X, energy_in)

@@ -34,7 +34,11 @@ import numpy as np
 
 from bilateral.model.channel import ConstantDelay, evaluate_delay
 
-__all__ = ["Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "NetworkDelay"]
+__all__ = ["BACKWARD_SEED_OFFSET", "Bernoulli", "GilbertElliott", "LinkEmulator", "LinkModel", "NetworkDelay"]
+
+#: the backward direction's seed is the forward's plus this: the two directions of one link draw
+#: independent streams, the same in the relay, the in-process pair and the offline channel
+BACKWARD_SEED_OFFSET = 1_000_003
 
 
 @dataclass(frozen=True)
@@ -152,7 +156,7 @@ class NetworkDelay:
 
     The sender sends its position every ``1 / rate`` s from t = 0; each packet meets the fate
     :class:`LinkEmulator` gives it (seeded as the relay's: ``seed`` forward, ``seed +
-    1_000_003`` backward); the receiver holds the newest packet (highest sequence number)
+    BACKWARD_SEED_OFFSET`` backward); the receiver holds the newest packet (highest sequence number)
     arrived, the peer's initial position before the first. The controller's delayed position is
     then ``X(t - d(t))`` with ``d(t) = t - (send time of that packet)``: a sawtooth of slope 1
     that drops at each arrival of a newer packet, the network delay plus the packet's age. It is
