@@ -88,12 +88,14 @@ def test_the_remote_panda_on_mujoco_follows_touches_mujocos_table_and_stays_in_i
         "operator.z": {"kind": "piecewise-linear", "points": [[1.0, 0.0], [1.5, -3.0], [4.0, -3.0]]}})
     path = _write_scenario(sc, tmp_path / "pressed.toml")
     runs = {}
+    # the local node runs until the remote's bye: a remote behind schedule on a loaded machine
+    # still ends its own run (status finished), not at the local's bye
     for driver in ("simulated", "mujoco"):
         out = tmp_path / driver
         code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
         procs = [subprocess.Popen([sys.executable, "-c", code, "node", side, path, "--bind", f"127.0.0.1:{bind}",
                                    "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out / side),
-                                   "--duration", str(duration), "--uncertified",
+                                   "--duration", str(duration if side == "remote" else duration + 5.0), "--uncertified",
                                    *(["--driver", driver] if side == "remote" else [])],
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                  for side, bind, peer in (("remote", remote_port, relay_r), ("local", local_port, relay_l))]
