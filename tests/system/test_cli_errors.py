@@ -138,7 +138,7 @@ def test_an_unexpected_error_is_one_line_and_a_report_file(capsys, monkeypatch):
     def bug(args):
         raise RuntimeError("something the code did not expect")
 
-    monkeypatch.setattr(cli, "_cmd_list", bug)
+    monkeypatch.setattr(cli.listing, "run", bug)
     code, _, err = _run(["list"], capsys)
     assert code == EXIT_INTERNAL
     assert "internal error: RuntimeError: something the code did not expect" in err
@@ -155,7 +155,7 @@ def test_warnings_are_shown_as_messages_without_source_lines(capsys, monkeypatch
         warnings.warn("a likely slip", UserWarning, stacklevel=1)
         return 0
 
-    monkeypatch.setattr(cli, "_cmd_list", warns)
+    monkeypatch.setattr(cli.listing, "run", warns)
     code, _, err = _run(["list"], capsys)
     assert code == 0
     assert err.strip() == "bilateral: warning: a likely slip"
