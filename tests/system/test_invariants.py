@@ -12,7 +12,8 @@ import itertools
 import numpy as np
 import pytest
 
-from bilateral.config import schema
+from bilateral.config import sweep_rules
+from bilateral.config.declarations import SOLVER_METHODS
 from bilateral.config.scenario import load_scenario
 from bilateral.model.controllers import CONTROLLERS
 from bilateral.sim.run import simulate
@@ -43,9 +44,9 @@ SAME_JOINTS = {"remote": {"model": "planar", "link_lengths": [0.38, 0.38], "link
 
 
 def test_the_tables_cover_every_kind_the_schema_declares():
-    assert set(CONTROLLER_TABLES) == set(schema.kinds("controller")) == set(CONTROLLERS)
-    assert set(DELAY_TABLES) == set(schema.kinds("channel.forward"))
-    assert set(METHODS) == set(schema.SOLVER_METHODS)
+    assert set(CONTROLLER_TABLES) == set(sweep_rules.kinds("controller")) == set(CONTROLLERS)
+    assert set(DELAY_TABLES) == set(sweep_rules.kinds("channel.forward"))
+    assert set(METHODS) == set(SOLVER_METHODS)
 
 
 def _scenario(controller: str, delay: str, method: str, tmp_path):

@@ -85,11 +85,14 @@ def test_a_replaced_tdpa_controller_on_the_adaptive_method_is_refused():
 
     npd = _s1()
     assert npd.solver.method == "auto"
-    sc = dataclasses.replace(npd, controller=_s1(controller=TDPA).controller)
+    tdpa = _s1(controller=TDPA).controller
+    with pytest.raises(ScenarioError, match=REFUSED):  # when the scenario is made (bilateral.config.rules)
+        dataclasses.replace(npd, controller=tdpa)
+    # and so never reaches the simulation: the rule runs on every Scenario made
     with pytest.raises(ScenarioError, match=REFUSED):
-        compile_plan(sc)
+        compile_plan(dataclasses.replace(npd, controller=tdpa))
     with pytest.raises(ScenarioError, match=REFUSED):
-        simulate(sc, progress=False)
+        simulate(dataclasses.replace(npd, controller=tdpa), progress=False)
 
 
 def test_the_written_back_scenario_leaves_the_method_to_the_kind():
@@ -118,7 +121,7 @@ def test_compare_runs_its_tdpa_variant_on_rk4_from_an_adaptive_scenario():
 
 
 def test_the_listing_tells_the_default():
-    from bilateral.config.schema import listing_text
+    from bilateral.config.listing import listing_text
 
     line = next(ln for ln in listing_text().splitlines() if "integration method" in ln)
     assert 'controller.kind = "tdpa"' in line

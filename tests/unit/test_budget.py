@@ -10,6 +10,7 @@ import pytest
 
 from bilateral.cli import main
 from bilateral.config.scenario import load_scenario
+from bilateral.config.specs import SubtaskSpec
 from bilateral.model import channel as ch
 from bilateral.sim import budget
 from bilateral.sim.plan import compile_plan
@@ -34,7 +35,10 @@ def test_the_estimate_bounds_what_a_run_really_allocates():
 @pytest.mark.parametrize(("change", "named"), [
     (lambda sc: sc.with_duration(1e9), "duration = 1e+09 s"),
     (lambda sc: replace(sc, remote=replace(sc.remote, link_lengths=(0.01,) * 20000, link_masses=(0.01,) * 20000,
-                                           torque_limit=(20.0,) * 20000, q0=(0.0,) * 20000, qd0=(0.0,) * 20000)),
+                                           torque_limit=(20.0,) * 20000, q0=(0.0,) * 20000, qd0=(0.0,) * 20000),
+                        # the lists sized by the remote's joints follow it (bilateral.config.rules)
+                        controller=replace(sc.controller, sigma_remote=(6.24,) * 20000),
+                        subtask=SubtaskSpec("none")),
      "remote 20000 joints"),
     (lambda sc: replace(sc, forward=ch.RandomDelay(0.2, 0.1, 1.0, 0, 10**10)), "random delay"),
 ])

@@ -131,7 +131,7 @@ def test_each_delay_kind_of_the_schema_builds_its_profile_class():
     import tomllib
     from importlib import resources
 
-    from bilateral.config import schema
+    from bilateral.config import sweep_rules
     from bilateral.config.scenario import parse_scenario
     from bilateral.model.network import NetworkDelay
 
@@ -142,7 +142,7 @@ def test_each_delay_kind_of_the_schema_builds_its_profile_class():
               "network": {"delay": {"kind": "constant", "value": 0.1}}}
     classes = {"constant": ConstantDelay, "sinusoid": SinusoidDelay, "piecewise-linear": PiecewiseLinearDelay,
                "random": RandomDelay, "expression": ExpressionDelay, "network": NetworkDelay}
-    assert set(schema.kinds("channel.forward")) == set(classes) | {"trace"}  # trace: a file (tests below)
+    assert set(sweep_rules.kinds("channel.forward")) == set(classes) | {"trace"}  # trace: a file (tests below)
     for kind, values in tables.items():
         base = tomllib.loads(resources.files("bilateral.scenarios").joinpath("paper-s1.toml").read_text())
         raw = {**base, "channel": {"forward": {"kind": kind, **values},

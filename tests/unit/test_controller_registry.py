@@ -9,7 +9,7 @@ import warnings
 
 import pytest
 
-from bilateral.config import schema
+from bilateral.config import sweep_rules
 from bilateral.config.scenario import CONTROLLER_KINDS, ScenarioError, load_scenario, scenario_to_dict
 from bilateral.model.controllers import CONTROLLERS, UnknownControllerError, controller
 from bilateral.model.controllers.baselines import CONTROLLER_CODES, controller_code, encode_controller
@@ -103,7 +103,7 @@ def test_writing_back_and_compare_refuse_an_unknown_kind():
 
 def test_the_schema_kind_lookup_names_an_unknown_kind():
     with pytest.raises(ScenarioError, match=r"channel.forward.kind = 'sine': expected one of constant, sinusoid"):
-        schema.table_at("channel.forward").kind("sine")
+        sweep_rules.table_at("channel.forward").kind("sine")
 
 
 def test_the_core_cannot_be_built_with_an_unknown_code_and_never_runs_it_as_tdpa():

@@ -12,6 +12,7 @@ import pytest
 from bilateral.analysis.stability import certify, tune
 from bilateral.cli import main
 from bilateral.config.scenario import load_scenario
+from bilateral.config.specs import SubtaskSpec
 from bilateral.sim.plan import WORKSPACE_SAMPLES, damping_rates, fastest_modes
 
 
@@ -131,9 +132,22 @@ def test_paper_s1_at_2000_hz_passes_zoh(s1):
     assert not c["(31) remote"].holds and "(ZOH)" not in samp.verdict.split(" fail(s)")[0]
 
 
+def _of_kind(s1, kind: str):
+    """paper-s1 with another controller kind, made as that kind needs (bilateral.config.rules):
+    TDPA on RK4; joint-space P+d on two robots with the same joints (the remote arm twice, its
+    damping unchanged) and no sub-task."""
+    c = replace(s1.controller, kind=kind)
+    if kind == "tdpa":
+        return replace(s1, controller=c, solver=replace(s1.solver, method="rk4"))
+    if kind == "pd-joint":
+        return replace(s1, local=s1.remote, subtask=SubtaskSpec("none"),
+                       controller=replace(c, sigma_local=(c.sigma_local[0],) * s1.remote.dof))
+    return replace(s1, controller=c)
+
+
 @pytest.mark.parametrize("kind", ["pd", "pd-joint", "wave", "tdpa"])
 def test_other_kinds_get_the_enlarged_delay_and_zoh(s1, kind):
-    sc = replace(s1, controller=replace(s1.controller, kind=kind))
+    sc = _of_kind(s1, kind)
     cont, samp = certify(sc), certify(sc, rate=1000)
     assert samp.round_trip_delay == pytest.approx(cont.round_trip_delay + 4e-3, abs=1e-15)
     c = _by_name(samp)

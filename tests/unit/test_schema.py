@@ -11,14 +11,15 @@ from importlib import resources
 import pytest
 
 from bilateral.cli import main
-from bilateral.config import schema
+from bilateral.config import sweep_rules
+from bilateral.config.listing import describe
 from bilateral.config.scenario import ScenarioError, parse_scenario, scenario_to_dict
 from bilateral.model.controllers import CONTROLLERS
 from bilateral.model.shaping import SHAPING_CODES
 from bilateral.model.subtask import SUBTASK_CODES
 
 PROBE = "zz_probe"
-ROWS = schema.describe()
+ROWS = describe()
 
 
 def _raw():
@@ -63,7 +64,7 @@ def _listed_tables():
         path = r["table"].split(", ")[0]
         out.setdefault((path, r["kind"]), set()).add(r["key"])
     for (path, kind), keys in out.items():
-        yield path, schema.kind_key(path), kind, keys
+        yield path, sweep_rules.kind_key(path), kind, keys
 
 
 @pytest.mark.parametrize(("path", "kind_key", "kind", "listed"), list(_listed_tables()),
@@ -83,8 +84,8 @@ def test_the_listing_has_every_kind_of_every_registry_in_its_order():
     def kinds_of(section):
         return list(dict.fromkeys(r["kind"] for r in ROWS if r["section"] == section))
 
-    assert kinds_of("delay profiles") == list(schema.kinds("channel.forward"))
-    assert kinds_of("force profiles") == list(schema.kinds("operator.x"))
+    assert kinds_of("delay profiles") == list(sweep_rules.kinds("channel.forward"))
+    assert kinds_of("force profiles") == list(sweep_rules.kinds("operator.x"))
     assert kinds_of("sub-task costs") == list(SUBTASK_CODES)
     assert kinds_of("controllers") == list(CONTROLLERS)
     assert kinds_of("shaping functions") == list(SHAPING_CODES)
@@ -173,7 +174,7 @@ _SAME_JOINTS = {"remote.link_lengths": [0.38, 0.38], "remote.link_masses": [0.3,
 
 def _each_sample(tmp_path):
     for path, by_kind in _samples(tmp_path).items():
-        key = schema.kind_key(path)
+        key = sweep_rules.kind_key(path)
         for kind, table in by_kind.items():
             yield path, kind, {key: kind, **table}
 
@@ -181,7 +182,7 @@ def _each_sample(tmp_path):
 def test_every_kind_has_a_sample_here(tmp_path):
     samples = _samples(tmp_path)
     for path, by_kind in samples.items():
-        expected = set(schema.kinds(path)) - ({"urdf"} if path == "local" else set())  # test_scenario_urdf.py
+        expected = set(sweep_rules.kinds(path)) - ({"urdf"} if path == "local" else set())  # test_scenario_urdf.py
         assert set(by_kind) == expected, path
 
 
@@ -195,13 +196,13 @@ def test_every_kind_round_trips_through_the_written_table(tmp_path):
         node = written
         for name in path.split("."):
             node = node[name]
-        assert set(node) == schema.kind_keys(path, kind), (path, kind)
+        assert set(node) == sweep_rules.kind_keys(path, kind), (path, kind)
 
 
 def test_a_key_left_out_takes_the_listed_default(tmp_path):
     checked = 0
     for path, kind, table in _each_sample(tmp_path):
-        t = schema.table_at(path)
+        t = sweep_rules.table_at(path)
         for f in t.kind(kind).fields:
             row = next(r for r in ROWS if r["kind"] == kind and r["key"] == f.key and r["table"] == t.where)
             try:
@@ -245,43 +246,43 @@ def test_pd_is_stored_with_a_linear_shaping_whatever_the_file():
 # ----------------------------------------------------------------------------- the sweep's rules
 def test_kind_keys_are_the_keys_each_kind_takes():
     # the sweep's former literals (README, "The scenario file")
-    assert schema.kind_keys("channel.forward", "sinusoid") == {"kind", "offset", "amplitude", "frequency", "phase"}
-    assert schema.kind_keys("channel.backward", "random") == {"kind", "offset", "amplitude", "bandwidth", "seed",
-                                                               "components"}
-    assert schema.kind_keys("channel.forward", "trace") == {"kind", "file"}
-    assert schema.kind_keys("subtask", "none") == {"kind"}
-    assert schema.kind_keys("subtask", "joint-centering") == {"kind", "center", "weight"}
-    assert schema.kind_keys("controller", "pd") == {"kind", "kp", "sigma_local", "sigma_remote"}
-    assert schema.kind_keys("controller", "npd") == {"kind", "phi", "shaping", "b", "width", "sigma_local",
-                                                      "sigma_remote"}
-    assert schema.kind_keys("operator.y", "hann") == {"kind", "amplitude", "start", "width"}
-    assert "end_effector" in schema.kind_keys("remote", "urdf") and "model" in schema.kind_keys("remote", "urdf")
+    assert sweep_rules.kind_keys("channel.forward", "sinusoid") == {"kind", "offset", "amplitude", "frequency", "phase"}
+    assert sweep_rules.kind_keys("channel.backward", "random") == {"kind", "offset", "amplitude", "bandwidth", "seed",
+                                                                    "components"}
+    assert sweep_rules.kind_keys("channel.forward", "trace") == {"kind", "file"}
+    assert sweep_rules.kind_keys("subtask", "none") == {"kind"}
+    assert sweep_rules.kind_keys("subtask", "joint-centering") == {"kind", "center", "weight"}
+    assert sweep_rules.kind_keys("controller", "pd") == {"kind", "kp", "sigma_local", "sigma_remote"}
+    assert sweep_rules.kind_keys("controller", "npd") == {"kind", "phi", "shaping", "b", "width", "sigma_local",
+                                                           "sigma_remote"}
+    assert sweep_rules.kind_keys("operator.y", "hann") == {"kind", "amplitude", "start", "width"}
+    assert {"end_effector", "model"} <= sweep_rules.kind_keys("remote", "urdf")
     with pytest.raises(KeyError, match="no kind 'gamma'"):
-        schema.kind_keys("channel.forward", "gamma")
+        sweep_rules.kind_keys("channel.forward", "gamma")
     with pytest.raises(KeyError, match="no table 'sideways'"):
-        schema.kind_keys("channel.sideways", "constant")
-    assert schema.kinds("channel") == () and schema.kinds("channel.sideways") == ()
+        sweep_rules.kind_keys("channel.sideways", "constant")
+    assert sweep_rules.kinds("channel") == () and sweep_rules.kinds("channel.sideways") == ()
 
 
 def test_switching_kind_keeps_the_fields_the_new_kind_also_has():
     sinusoid = {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0, "phase": 0.0}
-    assert schema.switch_kind("channel.forward", sinusoid, "random") == {"kind": "random", "offset": 0.1,
-                                                                         "amplitude": 0.1}
+    assert sweep_rules.switch_kind("channel.forward", sinusoid, "random") == {"kind": "random", "offset": 0.1,
+                                                                              "amplitude": 0.1}
     assert sinusoid["kind"] == "sinusoid"  # not modified
     npd = {"kind": "npd", "phi": [2.0, 2.0], "shaping": "atan", "b": 1.0, "sigma_local": 1.0, "sigma_remote": 2.0}
-    pd = schema.switch_kind("controller", npd, "pd")
+    pd = sweep_rules.switch_kind("controller", npd, "pd")
     assert pd == {"kind": "pd", "kp": [2.0, 2.0], "sigma_local": 1.0, "sigma_remote": 2.0}
-    assert schema.switch_kind("controller", pd, "npd") == {"kind": "npd", "phi": [2.0, 2.0], "sigma_local": 1.0,
-                                                           "sigma_remote": 2.0}
+    assert sweep_rules.switch_kind("controller", pd, "npd") == {"kind": "npd", "phi": [2.0, 2.0], "sigma_local": 1.0,
+                                                                "sigma_remote": 2.0}
     quadratic = {"kind": "quadratic", "Q": [[1.0]], "c": [0.0]}
-    assert schema.switch_kind("subtask", quadratic, "none") == {"kind": "none"}
-    assert schema.switch_kind("subtask", quadratic, "quadratic") == quadratic
+    assert sweep_rules.switch_kind("subtask", quadratic, "none") == {"kind": "none"}
+    assert sweep_rules.switch_kind("subtask", quadratic, "quadratic") == quadratic
 
 
 def test_a_switched_table_parses(tmp_path):
     raw = _raw()
-    raw["controller"] = schema.switch_kind("controller", raw["controller"], "pd")
-    raw["channel"]["forward"] = schema.switch_kind("channel.forward", raw["channel"]["forward"], "random")
+    raw["controller"] = sweep_rules.switch_kind("controller", raw["controller"], "pd")
+    raw["channel"]["forward"] = sweep_rules.switch_kind("channel.forward", raw["channel"]["forward"], "random")
     sc = parse_scenario(raw)
     base = parse_scenario(_raw())
     assert sc.controller.phi == base.controller.phi and sc.controller.kind == "pd"

@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 
 from bilateral.analysis.metrics import run_metrics
-from bilateral.config import schema
+from bilateral.config import sweep_rules
 from bilateral.config.scenario import ScenarioError, parse_scenario, scenario_to_dict
 from bilateral.errors import SweepError
 from bilateral.sim.run import simulate
@@ -147,9 +147,9 @@ def _set_path(raw: dict, path: str, value: Any) -> None:
         raise SweepError(f"unknown path {path!r}: {'.'.join(keys[:-1])!r} is not a table")
     last = keys[-1]
     table = ".".join(keys[:-1])
-    if isinstance(value, str) and value in schema.kinds(table) and last == schema.kind_key(table):
+    if isinstance(value, str) and value in sweep_rules.kinds(table) and last == sweep_rules.kind_key(table):
         # the fields the new kind also has carry over (offset, amplitude; phi <-> kp); the rest go
-        switched = schema.switch_kind(table, node, value)
+        switched = sweep_rules.switch_kind(table, node, value)
         node.clear()
         node.update(switched)
     node[last] = value

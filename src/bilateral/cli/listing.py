@@ -8,7 +8,7 @@ from bilateral.cli.common import scenario_names
 
 
 def run(args) -> int:
-    from bilateral.config.schema import describe, listing_text
+    from bilateral.config.listing import describe, listing_text
     from bilateral.config.scenario import LIVE_SCENARIOS
 
     if getattr(args, "json", False):

@@ -1,10 +1,12 @@
 """The scenario file (TOML): loading, the resolved form, and writing it back.
 
-The fields of every table (keys, types, ranges, units, defaults, the cross-field rules) are
-declared once in :mod:`bilateral.config.schema`, which drives parsing (:func:`parse_scenario`),
-write-back (:func:`scenario_to_dict`), the sweep's override rules and ``bilateral list``. This
-module holds the resolved, immutable classes (:class:`Scenario`, :class:`RobotSpec`, ...) and
-composes them.
+The fields of every table (keys, types, ranges, units, defaults) are declared once in
+:mod:`bilateral.config.declarations`, walked by the engine :mod:`bilateral.config.schema` for
+parsing (:func:`parse_scenario`) and write-back (:func:`scenario_to_dict`); the same
+declarations give the sweep's override rules and ``bilateral list``. The rules relating two
+tables are :mod:`bilateral.config.rules`, checked by every :class:`Scenario` when it is made
+(parsed, or built with ``dataclasses.replace``). This module holds the resolved, immutable
+:class:`Scenario` and composes the specs of :mod:`bilateral.config.specs`.
 
 Every table rejects unknown keys; every value is checked for type, length and range, and
 an error names the field (``ScenarioError: remote.link_masses[1] = -0.3: expected a number
@@ -23,7 +25,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from bilateral.config import schema
+from bilateral.config import rules, schema
+from bilateral.config.declarations import TABLES, top_level
 from bilateral.config.schema import TASK_AXES, ScenarioError
 from bilateral.config.specs import (
     ControllerSpec,
@@ -53,14 +56,13 @@ __all__ = [
     "SolverSpec",
     "SubtaskSpec",
     "UrdfRobotSpec",
-    "check_solver_for_controller",
     "load_scenario",
     "parse_scenario",
     "scenario_to_dict",
 ]
 
-ROBOT_MODELS = schema.kinds("local")  # ("planar", "planar-rods", "urdf")
-CONTROLLER_KINDS = schema.kinds("controller")  # ("npd", "pd")
+ROBOT_MODELS = TABLES["robot"].kind_names  # ("planar", "planar-rods", "urdf")
+CONTROLLER_KINDS = TABLES["controller"].kind_names  # ("npd", "pd", "wave", "tdpa", "pd-joint")
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3", "panda-wall", "panda-wall-lan")  # the reproduction's
 #: shipped scenarios made for a live pair on a real arm (loaded by name like the others)
 LIVE_SCENARIOS = ("haptic-fr3",)
@@ -69,7 +71,14 @@ MAX_FILE_BYTES = 16 * 2**20  # a scenario file is a few kB; beyond this it is no
 
 @dataclass(frozen=True)
 class Scenario:
-    """A complete, validated scenario (SI units). Immutable."""
+    """A complete, validated scenario (SI units). Immutable.
+
+    Made, whether by :func:`parse_scenario` or by ``dataclasses.replace``, it binds its
+    packet-network delays (:class:`bilateral.model.network.NetworkDelay`) to its own
+    ``network``, ``seed`` and ``duration``, and meets every rule relating two tables
+    (:func:`bilateral.config.rules.check_scenario`, :class:`ScenarioError` naming the field
+    otherwise). Each field's own type and range are the parser's: an object built around it is
+    trusted for those."""
 
     name: str
     duration: float
@@ -87,6 +96,19 @@ class Scenario:
     source: str = field(default="", compare=False)
     operator_z: Any = fo.ConstantForce(0.0)  # noqa: RUF009 - a frozen (immutable) profile, safe to share
     network: NetworkSpec = field(default_factory=NetworkSpec)
+
+    def __post_init__(self) -> None:
+        # a packet-network channel is drawn from [network], the seed and the duration (the relay's
+        # seeds: the scenario's forward, + BACKWARD_SEED_OFFSET backward), never from stale ones
+        for attr, offset in (("forward", 0), ("backward", BACKWARD_SEED_OFFSET)):
+            d = getattr(self, attr)
+            if not isinstance(d, NetworkDelay):
+                continue
+            seed = self.seed + offset
+            if (d.network, d.seed, d.horizon) != (self.network, seed, self.duration):  # else keep its drawn table
+                object.__setattr__(self, attr, dataclasses.replace(d, network=self.network, seed=seed,
+                                                                   horizon=self.duration))
+        rules.check_scenario(self)
 
     @property
     def task_axes(self) -> tuple[str, ...]:
@@ -140,63 +162,30 @@ class Scenario:
 # ----------------------------------------------------------------------------- parsing
 def parse_scenario(raw: dict, *, source: str = "", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario given as a parsed TOML table (file names relative to ``base_dir``)
-    against :mod:`bilateral.config.schema`; :class:`ScenarioError` naming the field otherwise."""
+    against :mod:`bilateral.config.declarations` (each table) and :mod:`bilateral.config.rules`
+    (between tables, when the :class:`Scenario` is made); :class:`ScenarioError` naming the field
+    otherwise."""
     ctx = schema.Context(base_dir=base_dir)
     top = schema.parse("scenario", raw, "", ctx)
-    top["solver"] = _solver_for_controller(top["solver"], top["controller"], ctx.method_given)
     channel, operator = top["channel"], top["operator"]
-    forward, backward = channel["forward"], channel["backward"]
-    # a packet-network channel is drawn from [network], the seed and the duration (the
-    # relay's seeds: the scenario's forward, + BACKWARD_SEED_OFFSET backward)
-    if isinstance(forward, NetworkDelay):
-        forward = dataclasses.replace(forward, network=top["network"], seed=top["seed"], horizon=top["duration"])
-    if isinstance(backward, NetworkDelay):
-        backward = dataclasses.replace(backward, network=top["network"], seed=top["seed"] + BACKWARD_SEED_OFFSET,
-                                       horizon=top["duration"])
-    sc = Scenario(top["name"], top["duration"], top["seed"], top["solver"], top["local"], top["remote"],
-                  forward, backward, top["controller"], top["subtask"],
-                  operator["x"], operator["y"], top["environment"], source, operator["z"], top["network"])
-    if sc.controller.kind == "pd-joint" and sc.subtask.kind != "none":
-        raise ScenarioError(f'subtask.kind = {sc.subtask.kind!r}: expected "none" with controller.kind = "pd-joint" '
-                            "(joint-space P+d couples every joint of the remote robot to the local one: no null "
-                            "space is left for a sub-task)")
-    if (sc.controller.kind == "wave" and sc.controller.wave_scaling == "time-varying"
-            and any(isinstance(d, NetworkDelay) for d in (forward, backward))):
-        raise ScenarioError('controller.scaling = "time-varying": expected "none" with a "network" channel (a held '
-                            "packet's delay grows at rate 1, where sqrt(1 - d') closes the channel, and drops at each "
-                            "arrival: the scaling is for continuous delays; over packets the waves are held as they "
-                            "arrive)")
+    sc = Scenario(top["name"], top["duration"], top["seed"],
+                  _solver_for_controller(top["solver"], top["controller"], ctx.method_given),
+                  top["local"], top["remote"], channel["forward"], channel["backward"], top["controller"],
+                  top["subtask"], operator["x"], operator["y"], top["environment"], source, operator["z"],
+                  top["network"])
     _warn_likely_slips(sc)
     return sc
 
 
 def _solver_for_controller(solver: SolverSpec, controller: ControllerSpec, method_given: bool) -> SolverSpec:
     """The solver settings with the method the controller's kind needs
-    (:data:`bilateral.model.controllers.CONTROLLERS`: ``"tdpa"`` needs ``"rk4"``): chosen when the file
-    does not set ``solver.method`` (RK4's step: ``solver.step``, or chosen per scenario), refused
-    (:class:`ScenarioError` naming the field) when it sets another."""
-    check_solver_for_controller(solver, controller, method_given)
+    (:data:`bilateral.model.controllers.CONTROLLERS`: ``"tdpa"`` needs ``"rk4"``) when the file
+    does not set ``solver.method`` (RK4's step: ``solver.step``, or chosen per scenario). A file
+    setting another is refused by the rule :func:`bilateral.config.rules.solver_method_fits_controller`."""
     need = controller_entry(controller.kind).method
-    return solver if need is None or solver.method == need else dataclasses.replace(solver, method=need)
-
-
-def check_solver_for_controller(solver: SolverSpec, controller: ControllerSpec, method_given: bool = True) -> None:
-    """Refuse a ``solver.method`` set against the one the controller's kind needs (see
-    :func:`_solver_for_controller`); ``method_given`` False: the method is the default, which the
-    kind may still choose. Also for a scenario built with ``dataclasses.replace`` (the simulation
-    calls it), where the method counts as set.
-
-    Raises
-    ------
-    ScenarioError
-        For an unknown controller kind, or a method the kind cannot run with.
-    """
-    unit = controller_entry(controller.kind)
-    if unit.method is None or solver.method == unit.method or not method_given:
-        return
-    raise ScenarioError(f'solver.method = {solver.method!r}: expected "{unit.method}" with controller.kind = '
-                        f'"{controller.kind}" ({unit.method_reason}); leave solver.method out (the kind then runs '
-                        f'with "{unit.method}") or set solver.method = "{unit.method}"')
+    if method_given or need is None or solver.method == need:
+        return solver
+    return dataclasses.replace(solver, method=need)
 
 
 class ScenarioWarning(UserWarning):
@@ -257,12 +246,6 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 def scenario_to_dict(sc: Scenario) -> dict:
     """The resolved scenario as a TOML-ready table (every default written out, file names
     absolute); ``parse_scenario`` of it gives ``sc`` back."""
-    top = {"name": sc.name, "duration": sc.duration, "seed": sc.seed, "solver": sc.solver,
-           "local": sc.local, "remote": sc.remote,
-           "channel": {"forward": sc.forward, "backward": sc.backward},
-           "controller": sc.controller, "subtask": sc.subtask,
-           "operator": {a: sc.operator_force(a) for a in TASK_AXES}, "environment": sc.environment,
-           "network": sc.network}
     ctx = schema.Context(seed=sc.seed, duration=sc.duration, local=sc.local, remote=sc.remote,
                          controller=sc.controller)
-    return schema.dump("scenario", top, ctx)
+    return schema.dump("scenario", top_level(sc), ctx)

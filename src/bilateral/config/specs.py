@@ -1,6 +1,6 @@
 """The resolved, immutable parts of a scenario: its robots, driver, solver, network,
-controller and sub-task specs (SI units). The schema (:mod:`bilateral.config.schema`) builds
-them from a file's tables; :class:`bilateral.config.scenario.Scenario` composes them."""
+controller and sub-task specs (SI units). The declarations (:mod:`bilateral.config.declarations`)
+build them from a file's tables; :class:`bilateral.config.scenario.Scenario` composes them."""
 
 from __future__ import annotations
 

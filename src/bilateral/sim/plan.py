@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from bilateral import _core
-from bilateral.config.scenario import Scenario, ScenarioError, check_solver_for_controller
-from bilateral.config.schema import SOLVER_METHODS
+from bilateral.config.declarations import SOLVER_METHODS
+from bilateral.config.scenario import Scenario, ScenarioError
 from bilateral.model import forces as fo
 from bilateral.model.controllers import UnknownControllerError
 from bilateral.model.controllers.baselines import controller_code, encode_controller
@@ -309,9 +309,10 @@ def initial_coupling_energy(sc: Scenario) -> float:
 
 def check_controller_and_method(sc: Scenario) -> None:
     """The controller's kind and the integration method of a scenario, also of one built with
-    ``dataclasses.replace`` around the parser: each known, and the method one the kind runs with
-    (:func:`bilateral.config.scenario.check_solver_for_controller`). Nothing unknown is run as another
-    kind or method.
+    ``dataclasses.replace`` around the parser: each known (that the method is one the kind runs
+    with is a rule every :class:`Scenario` meets when it is made:
+    :func:`bilateral.config.rules.solver_method_fits_controller`). Nothing unknown is run as
+    another kind or method.
 
     Raises
     ------
@@ -323,7 +324,6 @@ def check_controller_and_method(sc: Scenario) -> None:
     if sc.solver.method not in SOLVER_METHODS:
         raise ScenarioError(f"solver.method = {sc.solver.method!r}: expected one of "
                             f"{', '.join(repr(m) for m in SOLVER_METHODS)}")
-    check_solver_for_controller(sc.solver, sc.controller)
 
 
 def compile_plan(sc: Scenario, modes: Modes | None = None) -> Plan:

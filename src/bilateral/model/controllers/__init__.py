@@ -8,8 +8,8 @@
   passivity approach, joint-space P+d), :mod:`bilateral.model.controllers.baselines`.
 
 :data:`CONTROLLERS` is the registry of the kinds: each one's module and the integrator it needs
-(``None``: any). Its spec is the ``[controller]`` table of :mod:`bilateral.config.schema` and its code in
-the compiled kernel :data:`bilateral.model.controllers.baselines.CONTROLLER_CODES`; the tests check the
+(``None``: any). Its spec is the ``[controller]`` table of :mod:`bilateral.config.declarations` and its
+code in the compiled kernel :data:`bilateral.model.controllers.baselines.CONTROLLER_CODES`; the tests check the
 three list the same kinds. Code that dispatches on a kind looks it up with :func:`controller`,
 which refuses an unknown one by name (an object built with ``dataclasses.replace`` bypasses the
 scenario parser), never taking it for another kind.
