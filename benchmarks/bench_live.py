@@ -24,9 +24,9 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from bilateral.config.scenario import load_scenario
+from bilateral.io.records import read_side_record
 from bilateral.live.netem import free_udp_ports
 from bilateral.live.packets import keygen
 from bilateral.model.channel import evaluate_delay
@@ -56,8 +56,7 @@ def main() -> None:
         tables = {}
         for side in ("local", "remote"):
             s = json.loads(Path(f"{tmp}/{side}/summary.json").read_text())
-            t = pq.read_table(f"{tmp}/{side}/trajectory.parquet")
-            tables[side] = {c: t.column(c).to_numpy() for c in t.column_names}
+            tables[side] = read_side_record(Path(f"{tmp}/{side}"))[1]
             received = s["packets"]["received"]
             print(json.dumps({"side": side, "ticks": s["ticks"], "lateness_p50_us": s["lateness"]["p50"] * 1e6,
                               "lateness_p99_us": s["lateness"]["p99"] * 1e6,
@@ -71,14 +70,14 @@ def main() -> None:
     for name, offline in (("delay line", sc), ("network channel", twin)):
         off = simulate(offline, progress=False).trajectory
         rows = np.arange(len(off.t)) * 10
-        live = np.stack([lt["x"][rows], lt["y"][rows], rt["x"][rows], rt["y"][rows]], axis=1)
+        live = np.stack([lt["local_x"][rows], lt["local_y"][rows], rt["remote_x"][rows], rt["remote_y"][rows]], axis=1)
         ref = np.stack([off["local_x"], off["local_y"], off["remote_x"], off["remote_y"]], axis=1)
         dx = np.abs(live - ref).max(axis=1)
         print(json.dumps({"offline": name, "max_dx_live_vs_offline": float(dx.max()),
                           "final_dx_live_vs_offline": float(dx[-1])}))
-    used = ~np.isnan(lt["peer_age"])
-    sent = lt["t"][used] - lt["peer_age"][used]
-    extra = lt["peer_age"][used] - evaluate_delay(sc.backward, sent)
+    used = ~np.isnan(lt["local_peer_age"])
+    sent = lt["t"][used] - lt["local_peer_age"][used]
+    extra = lt["local_peer_age"][used] - evaluate_delay(sc.backward, sent)
     print(json.dumps({"mean_extra_age": float(extra.mean())}))
 
 

@@ -52,9 +52,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from bilateral.config.scenario import load_scenario
+from bilateral.io.records import read_side_record
 from bilateral.io.writers import write_scenario
 from bilateral.live.netem import free_udp_ports
 from bilateral.live.packets import keygen
@@ -154,8 +154,8 @@ def _scenario_file(case: Case, folder: Path, host: str | None) -> tuple[str, obj
 
 def _side_row(case: Case, side: str, folder: Path, sc) -> dict:
     s = json.loads((folder / "summary.json").read_text())
-    t = pq.read_table(folder / "trajectory.parquet")
-    cols = {c: t.column(c).to_numpy() for c in ("t", "lateness", "peer_age")}
+    _, record = read_side_record(folder)
+    cols = {"t": record["t"], "lateness": record[f"{side}_lateness"], "peer_age": record[f"{side}_peer_age"]}
     h = 1.0 / s["rate"]
     age = s["peer_age"] or {}
     row = {"driver": s["driver"]["kind"], "scenario": case.scenario, "side": side, "rate": s["rate"],
@@ -183,8 +183,8 @@ def _side_row(case: Case, side: str, folder: Path, sc) -> dict:
         wall = float(late[-1] + (len(late) - 1) * h)  # the last tick's instant after the first's
         period = np.diff(late) + h
         # the stop ramps the last torque to zero at the rate limit: those cycles are the robot's too
-        n = len([c for c in t.column_names if c.startswith("tau") and not c.startswith("tau_cmd")])
-        tau_last = np.array([t.column(f"tau{j}").to_numpy()[-1] for j in range(1, n + 1)])
+        n = len([c for c in record if c.startswith(f"{side}_tau_cmd")])
+        tau_last = np.array([record[f"{side}_tau{j}"][-1] for j in range(1, n + 1)])
         ramp = int(np.ceil(np.abs(tau_last).max() / (s["driver"]["torque_rate_limit"] * h)))
         row.update(robot_time=s["driver"]["robot_time"], stop_ramp_cycles=ramp,
                    robot_cycles_lost=round(s["driver"]["robot_time"] / h) - (s["ticks"] - 1) - ramp,

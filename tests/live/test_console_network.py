@@ -10,12 +10,12 @@ import sys
 import time
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 
 from bilateral.config.scenario import load_scenario
 from bilateral.console.network import NetworkedConsoleLoop
 from bilateral.console.realtime import MAX_BEHIND, RealTimeConsole
+from bilateral.io.records import read_side_record
 from bilateral.live.netem import free_udp_ports
 from bilateral.live.node import NodeConfig
 from bilateral.live.packets import keygen, read_key
@@ -89,15 +89,15 @@ def _drive(sc, local_port, remote_port, relay_l, relay_r, key, tmp_path, drag):
     assert np.quantile(ages, 0.99) < 0.2 + MAX_BEHIND + 0.02 and ages.max() < 0.5
     assert max(f["operator_force"][0] for f in frames) > 0.5
     # the remote robot, in the other process, moved with the local one
-    table = pq.read_table(tmp_path / "remote" / "trajectory.parquet")
-    rx, rt = table.column("x").to_numpy(), table.column("t").to_numpy()
-    lt = pq.read_table(tmp_path / "console" / "local" / "trajectory.parquet")
-    lx, lt_t = lt.column("x").to_numpy(), lt.column("t").to_numpy()
+    _, remote = read_side_record(tmp_path / "remote")
+    rx, rt = remote["remote_x"], remote["t"]
+    _, local = read_side_record(tmp_path / "console" / "local")
+    lx, lt_t = local["local_x"], local["t"]
     assert np.ptp(lx) > 0.2 * drag
     during = (rt > lt_t[0]) & (rt < lt_t[-1])
     assert np.ptp(rx[during]) > 0.1 * drag
     if sc.task_dim == 3:  # the record carries every task axis
-        assert {"z", "peer_z", "op_fz"} <= set(lt.column_names) and "peer_z" in table.column_names
+        assert {"local_z", "local_peer_z", "operator_fz"} <= set(local) and "remote_peer_z" in remote
     summary = json.loads((tmp_path / "remote" / "summary.json").read_text())
     # ~3.5 s of the console's 1 kHz stream reach the remote node; a loaded machine's console
     # skips ticks (measured 2 747 in a full test run, ~3 400 alone)

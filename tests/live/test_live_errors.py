@@ -116,8 +116,8 @@ def test_a_replay_that_does_not_reproduce_fails_with_its_difference(recordings, 
     path = rec / "remote" / "trajectory.parquet"
     table = pq.read_table(path)
     cols = {c: table.column(c).to_numpy().copy() for c in table.column_names}
-    cols["q2"][100] += value  # one tick of one joint no longer what the law gives
-    pq.write_table(pa.table(cols), path)
+    cols["remote_q2"][100] += value  # one tick of one joint no longer what the law gives
+    pq.write_table(pa.table(cols).replace_schema_metadata(table.schema.metadata), path)
     code = main(["replay", str(rec / "local"), str(rec / "remote"), "--out", str(tmp_path / "out")])
     assert code == EXIT_REPLAY_DIFFERS
     captured = capsys.readouterr()

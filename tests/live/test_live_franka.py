@@ -18,13 +18,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 
 pytest.importorskip("pylibfranka")
 pytest.importorskip("franky_sim")
 
 from bilateral.config.scenario import load_scenario
+from bilateral.io.records import read_side_record
 
 CLI = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
 
@@ -100,11 +100,6 @@ def _pair(link, tmp_path, host, local_s, remote_s, sides=("remote", "local")):
     return procs
 
 
-def _table(folder):
-    t = pq.read_table(folder / "trajectory.parquet")
-    return {c: t.column(c).to_numpy() for c in t.column_names}
-
-
 def test_the_remote_node_drives_franky_sim_in_torque_control_and_follows(link, tmp_path, franky_sim):
     host, _ = franky_sim
     # the local node runs until the remote one, 5 s of the robot's ticks, says bye
@@ -123,10 +118,10 @@ def test_the_remote_node_drives_franky_sim_in_torque_control_and_follows(link, t
     # the robot's cycle), not its distance behind a wall-clock schedule the simulator cannot keep
     assert summary["lateness_kind"].startswith("the loop's own time per tick")
     assert summary["lateness"]["p50"] < 1e-3
-    rt, lt = _table(tmp_path / "remote"), _table(tmp_path / "local")
-    x_r = np.stack([rt[a] for a in "xyz"], axis=1)
-    start_gap = np.linalg.norm(x_r[0] - np.stack([lt[a] for a in "xyz"], axis=1)[0])
-    peer = np.stack([rt[f"peer_{a}"] for a in "xyz"], axis=1)
+    rt, lt = read_side_record(tmp_path / "remote")[1], read_side_record(tmp_path / "local")[1]
+    x_r = np.stack([rt[f"remote_{a}"] for a in "xyz"], axis=1)
+    start_gap = np.linalg.norm(x_r[0] - np.stack([lt[f"local_{a}"] for a in "xyz"], axis=1)[0])
+    peer = np.stack([rt[f"remote_peer_{a}"] for a in "xyz"], axis=1)
     used = ~np.isnan(peer[:, 0])
     gap = np.linalg.norm(x_r[used] - peer[used], axis=1)
     assert start_gap > 0.05  # the haptic stylus starts 8.6 cm from the flange
@@ -219,11 +214,11 @@ def test_a_reflex_is_recovered_held_with_damping_only_and_counted(tmp_path, fran
     assert summary["watchdog_trips"] == 0
     # the new torque control started from zero torque within the rate limit
     assert driver["max_torque_rate"] <= 1000.0 * (1 + 1e-9)
-    rt = _table(tmp_path / "remote")
-    x_r = np.stack([rt[a] for a in "xyz"], axis=1)
-    peer = np.stack([rt[f"peer_{a}"] for a in "xyz"], axis=1)
+    rt = read_side_record(tmp_path / "remote")[1]
+    x_r = np.stack([rt[f"remote_{a}"] for a in "xyz"], axis=1)
+    peer = np.stack([rt[f"remote_peer_{a}"] for a in "xyz"], axis=1)
     assert np.all(np.isfinite(x_r)) and np.all(np.isfinite(peer[1200:]))
     # during the hold the law commands damping and the sub-task only (|tau_cmd| 0.30 N m here); the
     # coupling's torque comes back with it (0.75-0.77 N m: the arm holds a 1 cm offset to the stylus)
-    tau = np.linalg.norm(np.stack([rt[f"tau_cmd{i + 1}"] for i in range(7)], axis=1), axis=1)
+    tau = np.linalg.norm(np.stack([rt[f"remote_tau_cmd{i + 1}"] for i in range(7)], axis=1), axis=1)
     assert tau[650:1095].max() < 0.6 * tau[1110:].min()

@@ -14,9 +14,9 @@ import time
 from collections import Counter
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from bilateral.config.scenario import load_scenario
+from bilateral.io.records import joint_states, read_side_record
 from bilateral.live.netem import LinkEmulator, LinkModel, UdpRelay, free_udp_ports
 from bilateral.live.packets import keygen
 from bilateral.sim.run import simulate
@@ -29,11 +29,6 @@ def _node(side, bind, peer, key, out, duration, *extra):
                              "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out), "--duration",
                              str(duration), "--uncertified", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
-
-
-def _table(folder):
-    t = pq.read_table(folder / "trajectory.parquet")
-    return {c: t.column(c).to_numpy() for c in t.column_names}
 
 
 
@@ -57,20 +52,20 @@ def test_two_nodes_over_the_emulated_network_follow_the_offline_run(link, tmp_pa
         cert = s["certificate"]
         assert cert["rate"] == 1000.0 and not cert["holds"] and cert["run_uncertified"]
         assert "(ZOH) remote" in cert["failing"] and any("--uncertified" in w for w in s["warnings"])
-    lt, rt = _table(tmp_path / "local"), _table(tmp_path / "remote")
+    lt, rt = read_side_record(tmp_path / "local")[1], read_side_record(tmp_path / "remote")[1]
     # the offline twin: the same network as a packet channel (1 kHz, the newest packet held)
     net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
     offline = simulate(load_scenario("paper-s1").with_changes({
         "duration": duration, "channel.forward": net, "channel.backward": net}), progress=False).trajectory
     rows = np.arange(len(offline.t)) * 10  # the node records every 1 ms tick, the run every 10 ms
-    live = np.stack([lt["x"][rows], lt["y"][rows], rt["x"][rows], rt["y"][rows]], axis=1)
+    live = np.stack([lt["local_x"][rows], lt["local_y"][rows], rt["remote_x"][rows], rt["remote_y"][rows]], axis=1)
     ref = np.stack([offline["local_x"], offline["local_y"], offline["remote_x"], offline["remote_y"]], axis=1)
     # measured 0.3 mm on this machine (1.2 mm against the continuous delay line): a packet is
     # used at the first tick after it arrives, up to 1 ms after the offline twin uses it
     assert np.abs(live - ref).max() < 2e-3
     # the ages: the profile's delay (<= 0.2 s) plus less than a few ticks for 99 % of them; a
     # loaded CI machine may stall a process for ~0.1 s now and then, which the max allows
-    age = lt["peer_age"][~np.isnan(lt["peer_age"])]
+    age = lt["local_peer_age"][~np.isnan(lt["local_peer_age"])]
     assert age.min() > 0.0 and np.quantile(age, 0.99) < 0.2 + 0.02 and age.max() < 0.5
 
 
@@ -94,13 +89,13 @@ def test_a_blackout_longer_than_the_link_timeout_trips_the_watchdog_and_recovers
         assert p.returncode == 0, err
     s = json.loads((tmp_path / "local" / "summary.json").read_text())
     assert s["watchdog_trips"] == 1
-    lt = _table(tmp_path / "local")
-    down = lt["t"][lt["link_up"] == 0.0]
+    lt = read_side_record(tmp_path / "local")[1]
+    down = lt["t"][lt["local_link_up"] == 0.0]
     # down from the timeout after the last packet before the blackout to the first after it:
     # packets sent at 1.0 s would arrive at ~1.0 + d(1.0) = 1.18 s
     assert 1.2 < down.min() < 1.35 and 1.45 < down.max() < 1.65
-    assert np.all(np.isnan(lt["peer_x"][lt["link_up"] == 0.0]))  # uncoupled while down
-    assert lt["link_up"][-1] == 1.0 and np.all(np.isfinite(lt["x"]))
+    assert np.all(np.isnan(lt["local_peer_x"][lt["local_link_up"] == 0.0]))  # uncoupled while down
+    assert lt["local_link_up"][-1] == 1.0 and np.all(np.isfinite(lt["local_x"]))
 
 
 def test_a_killed_remote_leaves_the_local_side_at_rest(link, tmp_path):
@@ -114,11 +109,11 @@ def test_a_killed_remote_leaves_the_local_side_at_rest(link, tmp_path):
     assert local.returncode == 0, err
     s = json.loads((tmp_path / "local" / "summary.json").read_text())
     assert s["watchdog_trips"] == 1 and 0.0 < s["link_up_fraction"] < 1.0
-    lt = _table(tmp_path / "local")
-    assert np.all(np.isfinite(lt["x"])) and lt["link_up"][-1] == 0.0
+    lt = read_side_record(tmp_path / "local")[1]
+    assert np.all(np.isfinite(lt["local_x"])) and lt["local_link_up"][-1] == 0.0
     # without the coordination force the arm keeps its damping and gravity compensation: the
     # operator's push is all that moves it, and nothing diverges
-    assert np.abs(lt["qd1"][-1]) < 5.0 and np.abs(lt["qd2"][-1]) < 5.0
+    assert np.abs(lt["local_qd1"][-1]) < 5.0 and np.abs(lt["local_qd2"][-1]) < 5.0
 
 
 def test_loss_and_jitter_live_match_their_offline_twin(tmp_path):
@@ -147,9 +142,9 @@ def test_loss_and_jitter_live_match_their_offline_twin(tmp_path):
     net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
     twin = simulate(base.with_changes({"duration": 4.0, "channel.forward": net, "channel.backward": net}),
                     progress=False).trajectory
-    lt, rt = _table(tmp_path / "local"), _table(tmp_path / "remote")
+    lt, rt = read_side_record(tmp_path / "local")[1], read_side_record(tmp_path / "remote")[1]
     rows = np.arange(len(twin.t)) * 10
-    live = np.stack([lt["x"][rows], lt["y"][rows], rt["x"][rows], rt["y"][rows]], axis=1)
+    live = np.stack([lt["local_x"][rows], lt["local_y"][rows], rt["remote_x"][rows], rt["remote_y"][rows]], axis=1)
     ref = np.stack([twin["local_x"], twin["local_y"], twin["remote_x"], twin["remote_y"]], axis=1)
     assert np.abs(live - ref).max() < 3e-3
 
@@ -182,8 +177,8 @@ def test_hostile_datagrams_during_a_run_are_rejected_and_counted(link, tmp_path)
     assert received["forged"] == 21 and received["malformed"] == 5
     assert received["reflected"] == 1 and received["wrong_run"] + received["early"] == 1
     assert s["watchdog_trips"] == 0
-    lt = _table(tmp_path / "local")
-    assert np.nanmax(np.abs(lt["peer_x"])) < 2.0  # the forged (9, 9) was never used
+    lt = read_side_record(tmp_path / "local")[1]
+    assert np.nanmax(np.abs(lt["local_peer_x"])) < 2.0  # the forged (9, 9) was never used
 
 
 def test_tdpa_nodes_keep_their_observed_energy_over_a_lossy_network(link, tmp_path):
@@ -215,24 +210,23 @@ def test_tdpa_nodes_keep_their_observed_energy_over_a_lossy_network(link, tmp_pa
         assert p.returncode == 0, err
     damped = 0
     for side in ("local", "remote"):
-        t = _table(tmp_path / side)
-        assert np.min(t["observed_energy"]) > -1e-12, side
+        t = read_side_record(tmp_path / side)[1]
+        assert np.min(t[f"observed_energy_{side}"]) > -1e-12, side
         # the energy bookkeeping recomputed from the record: each tick's port power is Xdot . (phi P(e)
         # + damper Xdot) with e = X - the peer position the tick used (TDPA's coupling, linear P),
         # and E_in, E_out grow by its positive and negative parts times h (the row holds the
         # energies and the damper after the previous tick)
-        x = np.stack([t["x"], t["y"]], axis=1)
-        xd = np.stack([t["xd"], t["yd"]], axis=1)
-        e = x - np.stack([t["peer_x"], t["peer_y"]], axis=1)
-        damper = t["damper"][1:]
+        x = np.stack([t[f"{side}_x"], t[f"{side}_y"]], axis=1)
+        xd = np.stack([t[f"{side}_xd"], t[f"{side}_yd"]], axis=1)
+        e = x - np.stack([t[f"{side}_peer_x"], t[f"{side}_peer_y"]], axis=1)
+        damper = t[f"{side}_damper"][1:]
         power = np.sum(xd[:-1] * (2.0 * e[:-1]), axis=1) + damper * np.sum(xd[:-1] ** 2, axis=1)
         used = np.isfinite(power)  # a tick with no peer position: no coupling, nothing recorded for it
         h = 1e-3
-        assert np.allclose(np.diff(t["energy_in"])[used], np.maximum(power, 0.0)[used] * h, rtol=1e-9, atol=1e-15)
-        assert np.allclose(np.diff(t["energy_out"])[used], np.maximum(-power, 0.0)[used] * h, rtol=1e-9, atol=1e-15)
-        damped += int(np.sum(t["damper"] > 0))
+        energy_in, energy_out = t[f"{side}_energy_in"], t[f"{side}_energy_out"]
+        assert np.allclose(np.diff(energy_in)[used], np.maximum(power, 0.0)[used] * h, rtol=1e-9, atol=1e-15)
+        assert np.allclose(np.diff(energy_out)[used], np.maximum(-power, 0.0)[used] * h, rtol=1e-9, atol=1e-15)
+        damped += int(np.sum(t[f"{side}_damper"] > 0))
         _, cols, states = replay_node(tmp_path / side)
-        n = (len([c for c in cols if c.startswith("q") and not c.startswith("qd")]))
-        recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
-        assert np.abs(states - recorded).max() < 1e-9, side
+        assert np.abs(states - joint_states(cols, side)).max() < 1e-9, side
     assert damped > 0  # the passivity controller did act

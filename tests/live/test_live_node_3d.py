@@ -10,10 +10,10 @@ import subprocess
 import sys
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 
 from bilateral.config.scenario import load_scenario
+from bilateral.io.records import joint_states, read_side_record
 from bilateral.sim.run import simulate
 
 pytest.importorskip("pinocchio")
@@ -24,11 +24,6 @@ def _node(side, bind, peer, key, out, duration):
     return subprocess.Popen([sys.executable, "-c", code, "node", side, "panda-wall", "--bind", f"127.0.0.1:{bind}",
                              "--peer", f"127.0.0.1:{peer}", "--key", str(key), "--out", str(out), "--duration",
                              str(duration), "--uncertified"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _table(folder):
-    t = pq.read_table(folder / "trajectory.parquet")
-    return {c: t.column(c).to_numpy() for c in t.column_names}
 
 
 def test_panda_wall_nodes_follow_their_offline_network_twin_in_3d_and_replay(link, tmp_path):
@@ -46,20 +41,20 @@ def test_panda_wall_nodes_follow_their_offline_network_twin_in_3d_and_replay(lin
         assert s["status"] == "finished" and s["task_axes"] == ["x", "y", "z"]
         assert s["ticks"] == 3001 and s["watchdog_trips"] == 0
         assert s["packets"]["received"]["accepted"] > 2500
-    lt, rt = _table(tmp_path / "local"), _table(tmp_path / "remote")
-    assert {"z", "zd", "fz", "peer_z"} <= set(lt) and {"z", "peer_z"} <= set(rt)
+    lt, rt = read_side_record(tmp_path / "local")[1], read_side_record(tmp_path / "remote")[1]
+    assert {"local_z", "local_zd", "operator_fz", "local_peer_z"} <= set(lt)
+    assert {"remote_z", "env_fz", "remote_peer_z"} <= set(rt)
     net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
     offline = simulate(load_scenario("panda-wall").with_changes({
         "duration": duration, "channel.forward": net, "channel.backward": net}), progress=False).trajectory
     rows = np.arange(len(offline.t)) * round(offline.t[1] / 1e-3)  # the node records every 1 ms tick
-    live = np.stack([lt[a][rows] for a in "xyz"] + [rt[a][rows] for a in "xyz"], axis=1)
+    live = np.stack([lt[f"local_{a}"][rows] for a in "xyz"] + [rt[f"remote_{a}"][rows] for a in "xyz"], axis=1)
     ref = np.concatenate([offline.positions("local"), offline.positions("remote")], axis=1)
     assert np.abs(live - ref).max() < 5e-3
     # the record is the run: the same side, the same inputs, the same trajectory
     for side, cols in (("local", lt), ("remote", rt)):
         _, _, states = replay_node(tmp_path / side)
-        n = states.shape[1] // 2
-        recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
+        recorded = joint_states(cols, side)
         assert np.abs(states - recorded).max() <= 1e-9
     code = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
     out = subprocess.run([sys.executable, "-c", code, "report", str(tmp_path / "local"), str(tmp_path / "remote"),
@@ -102,7 +97,7 @@ def test_the_remote_panda_on_mujoco_follows_touches_mujocos_table_and_stays_in_i
         for p in procs:
             _, err = p.communicate(timeout=180)
             assert p.returncode == 0, err
-        runs[driver] = {side: (json.loads((out / side / "summary.json").read_text()), _table(out / side))
+        runs[driver] = {side: (json.loads((out / side / "summary.json").read_text()), read_side_record(out / side)[1])
                         for side in ("local", "remote")}
     summary, mj = runs["mujoco"]["remote"]
     assert summary["driver"]["kind"] == "mujoco" and summary["driver"]["version"]
@@ -111,9 +106,9 @@ def test_the_remote_panda_on_mujoco_follows_touches_mujocos_table_and_stays_in_i
     assert summary["joint_limit_breach"] is None and summary["status"] == "finished"
     sim = runs["simulated"]["remote"][1]
     free = mj["t"] < 1.0  # before the push down: free motion
-    dx = np.max(np.abs(np.stack([mj[a][free] - sim[a][free] for a in "xyz"])))
+    dx = np.max(np.abs(np.stack([mj[f"remote_{a}"][free] - sim[f"remote_{a}"][free] for a in "xyz"])))
     assert dx < 10e-3
-    touching = mj["contact_force"] > 0.0
+    touching = mj["remote_contact_force"] > 0.0
     assert touching.any()  # MuJoCo's table was reached
-    assert np.nanmax(mj["contact_force"]) < 200.0  # pressed with ~3 N through the coupling: bounded
-    assert np.all(np.isnan(sim["contact_force"]))  # the simulated driver measures no contact
+    assert np.nanmax(mj["remote_contact_force"]) < 200.0  # pressed with ~3 N through the coupling: bounded
+    assert np.all(np.isnan(sim["remote_contact_force"]))  # the simulated driver measures no contact

@@ -10,10 +10,10 @@ import threading
 import time
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 
 from bilateral.config.scenario import load_scenario
+from bilateral.io.records import read_side_record
 from bilateral.live import packets as pk
 from bilateral.live.handshake import handshake
 from bilateral.live.link import LinkSettings, PeerLink
@@ -52,11 +52,6 @@ def _run_local(sc, tmp_path, duration, **kwargs):
                               realtime=False, uncertified=True, **kwargs)
 
 
-def _table(folder):
-    t = pq.read_table(folder / "trajectory.parquet")
-    return {c: t.column(c).to_numpy() for c in t.column_names}
-
-
 def test_packets_older_than_the_certified_delay_are_never_used(sc, tmp_path):
     lp, rp, cfg = _run_local(sc, tmp_path, 1.5)
 
@@ -72,13 +67,13 @@ def test_packets_older_than_the_certified_delay_are_never_used(sc, tmp_path):
     thread.join(10)
     limit = incoming_delay(sc, "local") + 1e-3 + cfg.link_timeout
     assert summary["max_age"] == pytest.approx(limit) and 0.3 < limit < 0.31  # 0.2 s certified + a tick + 0.1 s
-    cols = _table(tmp_path / "local")
-    t, up = cols["t"], cols["link_up"]
+    cols = read_side_record(tmp_path / "local")[1]
+    t, up = cols["t"], cols["local_link_up"]
     early = (t > 0.05) & (t < 0.75)
-    assert np.all(up[early] == 0.0) and np.all(np.isnan(cols["peer_x"][early]))  # uncoupled, never the old X
+    assert np.all(up[early] == 0.0) and np.all(np.isnan(cols["local_peer_x"][early]))  # uncoupled, never the old X
     assert summary["too_old_ticks"] >= 650
     late = (t > 0.9) & (t < 1.35)
-    assert np.all(up[late] == 1.0) and np.allclose(cols["peer_x"][late], 0.5)  # fresh again: coupled
+    assert np.all(up[late] == 1.0) and np.allclose(cols["local_peer_x"][late], 0.5)  # fresh again: coupled
     assert summary["peer_age"]["max"] <= limit
 
 
@@ -116,8 +111,8 @@ def test_a_state_that_stops_being_finite_stops_the_node_as_diverged(sc, tmp_path
     summary = run_node(sc, cfg)
     thread.join(10)
     assert summary["status"] == "diverged" and "stopped being finite at t = 0.3 s" in summary["message"]
-    cols = _table(tmp_path / "local")
-    assert len(cols["t"]) == 301 and np.isnan(cols["q1"][-1]) and np.all(np.isfinite(cols["q1"][:-1]))
+    cols = read_side_record(tmp_path / "local")[1]
+    assert len(cols["t"]) == 301 and np.isnan(cols["local_q1"][-1]) and np.all(np.isfinite(cols["local_q1"][:-1]))
 
 
 def test_a_node_leaves_the_garbage_collector_as_it_found_it(sc, tmp_path):

@@ -12,10 +12,10 @@ import subprocess
 import sys
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 
 from bilateral.config.scenario import load_scenario
+from bilateral.io.records import pair_trajectory, read_side_record
 from bilateral.live.packets import keygen
 from bilateral.sim.run import simulate
 
@@ -84,15 +84,13 @@ def test_two_hosts_over_a_veth_link_follow_the_offline_twin(hosts, tmp_path, nam
     for side in ("local", "remote"):
         s = json.loads((tmp_path / side / "summary.json").read_text())
         assert s["ticks"] == 3001 and s["watchdog_trips"] == 0 and s["packets"]["received"]["accepted"] > 2500
-        t = pq.read_table(tmp_path / side / "trajectory.parquet")
-        tables[side] = {c: t.column(c).to_numpy() for c in t.column_names}
+        tables[side] = read_side_record(tmp_path / side)[1]
     net = {"kind": "network", "delay": {"kind": "sinusoid", "offset": 0.1, "amplitude": 0.1, "frequency": 1.0}}
     sc = load_scenario(name)
     twin = simulate(sc.with_changes({"duration": 3.0, "channel.forward": net, "channel.backward": net}),
                     progress=False).trajectory
     rows = np.arange(len(twin.t)) * round(twin.t[1] / 1e-3)  # the nodes record every 1 ms tick
-    lt, rt = tables["local"], tables["remote"]
-    axes = sc.task_axes
-    live = np.stack([lt[a][rows] for a in axes] + [rt[a][rows] for a in axes], axis=1)
+    pair = pair_trajectory(tables["local"], tables["remote"])  # the two records tick by tick
+    live = np.concatenate([pair.positions("local")[rows], pair.positions("remote")[rows]], axis=1)
     ref = np.concatenate([twin.positions("local"), twin.positions("remote")], axis=1)
     assert np.abs(live - ref).max() < tolerance

@@ -14,7 +14,7 @@ import tomli_w
 
 from bilateral.cli import main
 from bilateral.config.scenario import load_scenario
-from bilateral.io.writers import read_trajectory
+from bilateral.io.records import read_trajectory
 from bilateral.sim.trajectory import trajectory_columns
 
 

@@ -20,6 +20,7 @@ from bilateral.config.scenario import load_scenario
 from bilateral.console.loop import ConsoleLoop, ConsoleSettings, VirtualCoupling, console_scenario
 from bilateral.console.messages import MAX_MESSAGE_BYTES, MessageError, parse_message
 from bilateral.console.realtime import RealTimeConsole
+from bilateral.io.records import joint_states
 from bilateral.live.replay import replay_node
 
 
@@ -46,9 +47,7 @@ def test_a_recorded_console_run_replays_to_round_off(tmp_path):
     out = loop.record_to(rows, tmp_path / "rec")
     for side in ("local", "remote"):
         _, cols, states = replay_node(out / side)
-        n = sum(1 for c in cols if c.startswith("qd"))
-        recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
-        assert np.max(np.abs(states - recorded)) <= 1e-12
+        assert np.max(np.abs(states - joint_states(cols, side))) <= 1e-12
     summary = json.loads((out / "local" / "summary.json").read_text())
     assert summary["operator"] == "console" and summary["ticks"] == 1500
 
@@ -62,10 +61,9 @@ def _console_vs_kernel(rate: float) -> tuple[float, float]:
     loop.start_recording()
     ticks = round(3.0 * rate)
     _drive(loop, ticks, start=round(0.1 * rate), stop=round(0.9 * rate))
-    rows = loop.stop_recording()
-    t = rows[:, 0]
-    n_l, n_r = loop.local.n, loop.remote.n
-    op = rows[:, -4:-2]
+    record = loop.split_record(loop.stop_recording())
+    t = record["local"]["t"]
+    op = np.stack([record["local"]["operator_fx"], record["local"]["operator_fy"]], axis=1)
     pts: dict[int, list] = {0: [], 1: []}  # held over each tick: a jump at every change
     for k in range(t.size):
         for a in range(2):
@@ -75,8 +73,8 @@ def _console_vs_kernel(rate: float) -> tuple[float, float]:
         "operator.x": {"kind": "piecewise-linear", "points": pts[0]},
         "operator.y": {"kind": "piecewise-linear", "points": pts[1]}})
     tr = simulate(sc, progress=False).trajectory
-    xl = np.interp(tr.t, t, rows[:, 1 + 2 * n_l])
-    xr = np.interp(tr.t, t, rows[:, 1 + 4 * n_l + 8 + 2 * n_r])
+    xl = np.interp(tr.t, t, record["local"]["local_x"])
+    xr = np.interp(tr.t, t, record["remote"]["remote_x"])
     err = max(np.max(np.abs(tr["local_x"] - xl)), np.max(np.abs(tr["remote_x"] - xr)))
     return float(err), float(np.ptp(xl))
 
@@ -117,9 +115,8 @@ def test_a_urdf_console_run_in_3d_replays_to_round_off(tmp_path):
     out = loop.record_to(loop.stop_recording(), tmp_path / "rec")
     for side in ("local", "remote"):
         _, cols, states = replay_node(out / side)
-        assert "peer_z" in cols
-        n = sum(1 for c in cols if c.startswith("qd"))
-        recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
+        assert f"{side}_peer_z" in cols
+        recorded = joint_states(cols, side)
         assert np.max(np.abs(states - recorded)) <= 1e-12
     with pytest.raises(ValueError, match="3 coordinates"):
         loop.tick([0.1, 0.2])

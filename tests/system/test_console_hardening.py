@@ -16,15 +16,15 @@ from bilateral.config.scenario import load_scenario
 from bilateral.console.loop import ConsoleLoop, ConsoleSettings, scaled_gains, settings_of
 from bilateral.console.messages import MessageError, TargetDimensionError, parse_message
 from bilateral.console.realtime import RealTimeConsole
+from bilateral.io.records import joint_states
 from bilateral.live.replay import replay_node
 
 
 def _replay_error(folder: Path) -> tuple[float, np.ndarray]:
     """Max |replayed - recorded| joint state of the node record in ``folder``, and its first
     recorded state ``[q, qd]``."""
-    _, cols, states = replay_node(folder)
-    n = sum(1 for c in cols if c.startswith("qd"))
-    recorded = np.stack([cols[f"q{i + 1}"] for i in range(n)] + [cols[f"qd{i + 1}"] for i in range(n)], axis=1)
+    summary, cols, states = replay_node(folder)
+    recorded = joint_states(cols, summary["side"])
     return float(np.max(np.abs(states - recorded))), recorded[0]
 
 

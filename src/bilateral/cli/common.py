@@ -87,12 +87,13 @@ def unwritable_file(target: Path, force: bool, option: str) -> str:
 def read_pair(command: str, args):
     """The two records of ``args.local`` and ``args.remote``, checked to be one run and apart
     from ``args.out``; None (the message printed) otherwise."""
-    from bilateral.live.replay import RecordError, check_pair, check_separate_output, read_node
+    from bilateral.io.records import read_side_record
+    from bilateral.live.replay import RecordError, check_pair, check_separate_output
 
     folders = (Path(args.local), Path(args.remote))
     try:
         check_separate_output(Path(args.out), folders)
-        records = [read_node(f) for f in folders]
+        records = [read_side_record(f) for f in folders]
         check_pair((folders[0], records[0][0]), (folders[1], records[1][0]))
     except RecordError as exc:
         print(f"bilateral {command}: {exc}", file=sys.stderr)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import json
 import math
+import shutil
 import sys
 from pathlib import Path
 
@@ -13,9 +13,8 @@ from bilateral.cli.exit_codes import EXIT_OK, EXIT_REPLAY_DIFFERS, EXIT_USAGE
 
 def run(args) -> int:
     import numpy as np
-    import pyarrow as pa
-    import pyarrow.parquet as pq
 
+    from bilateral.io.records import joint_names, joint_states, write_side_record
     from bilateral.io.results import atomic_folder
     from bilateral.live.replay import replay_node
 
@@ -28,21 +27,21 @@ def run(args) -> int:
     worst = 0.0
     out = Path(args.out)
     for folder, name in ((args.local, "local"), (args.remote, "remote")):
-        _, cols, states = replay_node(Path(folder))
-        n = states.shape[1] // 2
-        names = [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)]
-        recorded = np.stack([cols[c] for c in names], axis=1)
-        gap = np.abs(states - recorded)
+        summary, cols, states = replay_node(Path(folder))
+        names = joint_names(name, states.shape[1] // 2)
+        gap = np.abs(states - joint_states(cols, name))
         finite = bool(np.all(np.isfinite(gap)))
         diff = float(gap.max()) if finite else math.inf
         where = np.unravel_index(np.argmax(np.where(np.isfinite(gap), gap, np.inf)), gap.shape)
         worst = max(worst, diff)
         with atomic_folder(out / name) as tmp:
-            table = {"t": cols["t"]} | {c: states[:, i] for i, c in enumerate(names)}
-            pq.write_table(pa.table(table), tmp / "trajectory.parquet")
-            (tmp / "summary.json").write_text(json.dumps({"side": name, "replayed_from": str(folder),
-                                                          "max_joint_difference": diff if finite else None,
-                                                          "tolerance": args.tolerance}, indent=2) + "\n")
+            # the record with the replayed joint states in place of the live ones (the rest is
+            # what the replay was given: the same schema, so report and replay read it too)
+            replayed = cols | {c: states[:, i] for i, c in enumerate(names)}
+            write_side_record(tmp, name, replayed, summary | {
+                "replayed_from": str(folder), "max_joint_difference": diff if finite else None,
+                "tolerance": args.tolerance})
+            shutil.copyfile(Path(folder) / "scenario.toml", tmp / "scenario.toml")
         at = f" ({names[where[1]]} at t = {cols['t'][where[0]]:.6g} s)" if diff > 0 else ""
         print(f"{name}: replayed {states.shape[0]} ticks; largest joint difference from the live record "
               f"{'non-finite' if not finite else f'{diff:.3g}'}{at}")

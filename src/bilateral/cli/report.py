@@ -10,6 +10,7 @@ from bilateral.cli.exit_codes import EXIT_OK, EXIT_USAGE
 
 
 def run(args) -> int:
+    from bilateral.io.records import pair_trajectory
     from bilateral.io.results import atomic_folder
     from bilateral.plots.live import draw_live_report
 
@@ -19,7 +20,7 @@ def run(args) -> int:
     (ls, lc), (rs, rc) = records
     out = Path(args.out)
     with atomic_folder(out) as tmp:
-        paths = draw_live_report(lc, rc, {"scenario": ls.get("scenario", "")}, tmp)
+        paths = draw_live_report(pair_trajectory(lc, rc), {"scenario": ls.get("scenario", "")}, tmp)
         (tmp / "summary.json").write_text(json.dumps({"local": ls, "remote": rs}, indent=2) + "\n")
     print(f"wrote {out}/: " + ", ".join(p.name for p in paths) + ", summary.json")
     return EXIT_OK

@@ -20,8 +20,9 @@ paces it):
 -- its configuration ``d_r`` ago -- the force, the signals and V); :meth:`ConsoleLoop.record_to`
 writes the recorded ticks as a pair of live-node records (``local/`` and ``remote/``, each with
 ``trajectory.parquet``, ``summary.json`` and ``scenario.toml``), which ``bilateral report`` and
-``bilateral replay`` read (the local record carries the operator force of every tick,
-``op_fx``/``op_fy``, each record the peer positions its side used and a ``scenario.toml`` that
+``bilateral replay`` read (in the one record schema of :mod:`bilateral.io.records`: the local
+record carries the operator force of every tick, ``operator_fx``/``operator_fy``, each record the
+peer positions its side used and a ``scenario.toml`` that
 starts its robot in the state of the first recorded tick, so a replay reproduces the run to
 round-off however late the recording began).
 """
@@ -37,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from bilateral.config.scenario import Scenario
+from bilateral.io.records import lateness_summary, side_columns, write_side_record
 from bilateral.live.side import Side
 from bilateral.model.shaping import ALL_SHAPING_CODES, shape, shape_integral
 
@@ -380,8 +382,6 @@ class ConsoleLoop:
         }
 
     # -- recording --------------------------------------------------------------------
-    COLUMNS_SIDE = ("t", "x", "y", "xd", "yd", "fx", "fy", "peer_x", "peer_y", "link_up", "lateness")
-
     def start_recording(self) -> None:
         self._record = []
 
@@ -390,17 +390,37 @@ class ConsoleLoop:
         return self._record is not None
 
     def _row(self, peer_l, peer_r) -> np.ndarray:
-        out = [self.t]
-        for side, peer in ((self.local, peer_l), (self.remote, peer_r)):
-            r = side.robot
-            out += [*side.y, *r.X, *r.Xdot, *r.tau_cmd, *r.tau, *side.F, *peer]
-        out += [*self.operator_force, *self.delays]
-        return np.array(out, dtype=float)
+        """One recorded tick: the local side's row of its record, then the remote side's (each in
+        the record schema's layout, :data:`bilateral.io.records.SIDE_ROW`). The local robot's
+        force is the page's, held from this tick; each side's packet is the tick's own (its
+        sequence number the tick's), aged by the delay it went through."""
+        L, R = self.local, self.remote
+        row = np.empty(L.record_width + R.record_width)
+        k = float(len(self._record or ()))
+        L.write_row(row[:L.record_width], peer=peer_l, force=self.operator_force, peer_seq=k,
+                    peer_age=self.delays[1])
+        R.write_row(row[L.record_width:], peer=peer_r, peer_seq=k, peer_age=self.delays[0])
+        return row
 
     def stop_recording(self) -> np.ndarray | None:
         """The recorded ticks (rows of :meth:`_row`), recording stopped."""
         rows, self._record = self._record, None
         return None if not rows else np.array(rows)
+
+    def split_record(self, rows: np.ndarray, lateness: np.ndarray | None = None) -> dict[str, dict[str, np.ndarray]]:
+        """Recorded ``rows`` as the two side records' columns (``{"local": {"t": ..., "local_x":
+        ..., "operator_fx": ...}, "remote": {...}}``; :func:`bilateral.io.records.side_columns`),
+        with each tick's ``lateness`` [s] (the real-time pacing's; default 0)."""
+        ticks = rows.shape[0]
+        late = np.zeros(ticks) if lateness is None else np.asarray(lateness, dtype=float)[:ticks]
+        out, start = {}, 0
+        for side in (self.local, self.remote):
+            names = side_columns(side.which, side.n, self.sc.task_axes)
+            block = rows[:, start:start + side.record_width]
+            out[side.which] = {c: block[:, i] for i, c in enumerate(names)}
+            out[side.which][f"{side.which}_lateness"] = late
+            start += side.record_width
+        return out
 
     def record_to(self, rows: np.ndarray, out: Path, lateness: np.ndarray | None = None) -> Path:
         """Write recorded ``rows`` as a pair of live-node records under ``out`` (``local/``,
@@ -410,9 +430,6 @@ class ConsoleLoop:
         Each side's ``scenario.toml`` is the console scenario with that robot's ``q0``, ``qd0``
         the state of the first recorded tick (:func:`starting_from`), so a record begun at any
         time replays from its own start."""
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
         from bilateral.io.results import atomic_folder
         from bilateral.io.writers import write_scenario
 
@@ -420,39 +437,18 @@ class ConsoleLoop:
         out.mkdir(parents=True, exist_ok=True)
         run_id = secrets.token_hex(16)  # the pair's two records are one run (bilateral report/replay check it)
         ticks = rows.shape[0]
-        late = np.zeros(ticks) if lateness is None else np.asarray(lateness, dtype=float)[:ticks]
-        pos = 1
-        blocks = {}
-        axes = ("x", "y", "z")[:self.z]
+        records = self.split_record(rows, lateness)
         for side in (self.local, self.remote):
-            n = side.n
-            names = ([f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + list(axes)
-                     + [f"{a}d" for a in axes] + [f"tau_cmd{i + 1}" for i in range(n)]
-                     + [f"tau{i + 1}" for i in range(n)] + [f"f{a}" for a in axes] + [f"peer_{a}" for a in axes])
-            blocks[side.which] = {c: rows[:, pos + i] for i, c in enumerate(names)}
-            pos += len(names)
-        op = rows[:, pos:pos + self.z]
-        delay = rows[:, pos + self.z:pos + self.z + 2]
-        for side in (self.local, self.remote):
-            cols = {"t": rows[:, 0], **blocks[side.which]}
-            cols["peer_seq"] = np.arange(ticks, dtype=float)
-            cols["peer_age"] = delay[:, 1 if side.which == "local" else 0]
-            cols["link_up"] = np.ones(ticks)
-            cols["lateness"] = late
-            if side.which == "local":
-                for j, a in enumerate(axes):
-                    cols[f"op_f{a}"] = op[:, j]
-            summary = {"side": side.which, "scenario": self.original.name, "rate": self.rate, "ticks": int(ticks),
-                       "t_final": float(rows[-1, 0]), "operator": "console",
-                       "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
-                                    "max": float(late.max())},
-                       "missed_deadlines": int(np.sum(late > self.h)), "watchdog_trips": 0, "link_up_fraction": 1.0,
+            cols = records[side.which]
+            late = cols[f"{side.which}_lateness"]
+            summary = {"side": side.which, "scenario": self.original.name, "task_axes": list(self.sc.task_axes),
+                       "rate": self.rate, "ticks": int(ticks), "t_final": float(rows[-1, 0]), "operator": "console",
+                       **lateness_summary(late, self.h), "watchdog_trips": 0, "link_up_fraction": 1.0,
                        "packets": None, "peer_said_bye": False, "run_id": run_id}
-            y0 = np.r_[[blocks[side.which][f"q{i + 1}"][0] for i in range(side.n)],
-                       [blocks[side.which][f"qd{i + 1}"][0] for i in range(side.n)]]
+            y0 = np.r_[[cols[f"{side.which}_q{i + 1}"][0] for i in range(side.n)],
+                       [cols[f"{side.which}_qd{i + 1}"][0] for i in range(side.n)]]
             with atomic_folder(out / side.which) as folder:
-                pq.write_table(pa.table(cols), folder / "trajectory.parquet")
-                (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+                write_side_record(folder, side.which, cols, summary)
                 write_scenario(starting_from(self.sc, {side.which: y0}), folder / "scenario.toml")
         (out / "console.json").write_text(json.dumps({"scenario": self.original.name, "rate": self.rate,
                                                        "run_id": run_id,

@@ -29,6 +29,7 @@ from bilateral.console.loop import (
     console_scenario,
     starting_from,
 )
+from bilateral.io.records import lateness_summary, side_columns, write_side_record
 from bilateral.live import packets as pk
 from bilateral.live.handshake import handshake
 from bilateral.live.link import PeerLink
@@ -144,13 +145,15 @@ class NetworkedConsoleLoop(ConsoleLoop):
         F = np.zeros(self.sc.task_dim) if self.target is None else self.coupling.force(self.target, L.X, L.Xdot)
         self.operator_force = F
         self.local.set_operator_force(F)
+        peer_energy = link.peer_energy()
         if self._record is not None:
-            self._record.append(np.array([self.local.t, *self.local.y, *L.X, *L.Xdot, *L.tau_cmd, *L.tau, *self.local.F,
-                                          *(peer if peer is not None else np.full(self.sc.task_dim, np.nan)), *F,
-                                          self.peer_age,
-                                          1.0 if ok else 0.0]))
+            row = np.empty(self.local.record_width)
+            newest = link.newest
+            self.local.write_row(row, peer=peer, force=F, peer_seq=newest.seq if ok and newest is not None else np.nan,
+                                 peer_age=self.peer_age, link_up=ok, peer_energy=peer_energy)
+            self._record.append(row)
         self.last_peers = (peer, L.X.copy())
-        self.local.step(peer, link.peer_energy())
+        self.local.step(peer, peer_energy)
         # stamped with the time since the start it leaves at: the console's loop skips ticks when the
         # machine stalls, so its simulated time may lag, and the peer measures the age from this stamp
         link.send(pk.DATA, now - self.t_start, self.local.robot.X, self.local.robot.Xdot, self.local.energy_in)
@@ -184,42 +187,36 @@ class NetworkedConsoleLoop(ConsoleLoop):
         rows, self._record = self._record, None
         return None if not rows else np.array(rows)
 
+    def split_record(self, rows: np.ndarray, lateness: np.ndarray | None = None) -> dict[str, dict[str, np.ndarray]]:
+        """Recorded ``rows`` as the local side record's columns (``{"local": {...}}``; the remote
+        node writes its own), with each tick's ``lateness`` [s] (default 0)."""
+        ticks = rows.shape[0]
+        names = side_columns("local", self.local.n, self.sc.task_axes)
+        cols = {c: rows[:, i] for i, c in enumerate(names)}
+        cols["local_lateness"] = np.zeros(ticks) if lateness is None else np.asarray(lateness, dtype=float)[:ticks]
+        return {"local": cols}
+
     def record_to(self, rows: np.ndarray, out, lateness=None):
         """The local side's record (the remote node writes its own); its ``scenario.toml`` starts
         the local robot in the state of the first recorded tick (:func:`starting_from`)."""
-        import json
         from pathlib import Path
-
-        import pyarrow as pa
-        import pyarrow.parquet as pq
 
         from bilateral.io.results import atomic_folder
         from bilateral.io.writers import write_scenario
 
-        n, axes = self.local.n, self.sc.task_axes
-        names = (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + list(axes)
-                 + [f"{a}d" for a in axes] + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)]
-                 + [f"f{a}" for a in axes] + [f"peer_{a}" for a in axes] + [f"op_f{a}" for a in axes]
-                 + ["peer_age", "link_up"])
-        cols = {c: rows[:, i] for i, c in enumerate(names)}
+        n = self.local.n
+        cols = self.split_record(rows, lateness)["local"]
         ticks = rows.shape[0]
-        late = np.zeros(ticks) if lateness is None else np.asarray(lateness, dtype=float)[:ticks]
-        cols["lateness"] = late
-        cols["peer_seq"] = np.full(ticks, np.nan)
-        summary = {"side": "local", "scenario": self.original.name, "task_axes": list(axes), "rate": self.rate,
-                   "ticks": int(ticks),
-                   "t_final": float(rows[-1, 0]), "operator": "console",
-                   "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
-                                "max": float(late.max())},
-                   "missed_deadlines": int(np.sum(late > self.h)), "watchdog_trips": self.trips,
-                   "link_up_fraction": float(np.mean(cols["link_up"])),
+        summary = {"side": "local", "scenario": self.original.name, "task_axes": list(self.sc.task_axes),
+                   "rate": self.rate, "ticks": int(ticks), "t_final": float(rows[-1, 0]), "operator": "console",
+                   **lateness_summary(cols["local_lateness"], self.h), "watchdog_trips": self.trips,
+                   "link_up_fraction": float(np.mean(cols["local_link_up"])),
                    "packets": {"sent": self.link.sent if self.link else 0,
                                "received": dict(self.link.rx.counts) if self.link else {}},
                    "peer_said_bye": self.peer_gone, "run_id": self.link.run_id.hex() if self.link and self.link.run_id
                    else None}
         out = Path(out)
         with atomic_folder(out / "local") as folder:
-            pq.write_table(pa.table(cols), folder / "trajectory.parquet")
-            (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            write_side_record(folder, "local", cols, summary)
             write_scenario(starting_from(self.sc, {"local": rows[0, 1:1 + 2 * n]}), folder / "scenario.toml")
         return out

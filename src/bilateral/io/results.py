@@ -13,7 +13,7 @@ or a file at that path is refused before simulating (:func:`check_output_dir`), 
 ``--out ~/Documents`` cannot wipe anything.
 
 ``RunResult.save(folder)`` calls :func:`save_run`; the CLI, ``compare`` and Python users all go
-through it. Reading back: :func:`bilateral.io.writers.read_trajectory` (pyarrow; no pandas needed).
+through it. Reading back: :func:`bilateral.io.records.read_trajectory` (pyarrow; no pandas needed).
 """
 
 from __future__ import annotations
@@ -123,7 +123,8 @@ def write_run_files(result: RunResult, folder: Path, *, figures: bool = True, su
     """Write a run's files into ``folder`` (no atomicity: use :func:`save_run`); returns the
     summary, with the figure names when drawn."""
     from bilateral.analysis.summary import summarize
-    from bilateral.io.writers import write_json, write_scenario, write_trajectory
+    from bilateral.io.records import write_trajectory
+    from bilateral.io.writers import write_json, write_scenario
 
     if result.scenario is None:
         raise ValueError("the result carries no scenario: simulate(sc) sets it")

@@ -1,8 +1,5 @@
-"""Result writers: trajectory.parquet, summary.json, scenario.toml (the only file I/O).
-
-pyarrow is imported by the functions that read or write parquet, not with this module (the
-JSON and TOML writers do not need it).
-"""
+"""Result writers: summary.json, scenario.toml and text files written atomically (the
+trajectories' parquet files: :mod:`bilateral.io.records`, the one record schema)."""
 
 from __future__ import annotations
 
@@ -14,21 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from bilateral.config.scenario import Scenario, scenario_to_dict
-from bilateral.sim.trajectory import Trajectory
 
-__all__ = ["read_trajectory", "retuned_toml", "write_json", "write_scenario", "write_text_atomic", "write_trajectory"]
-
-
-def write_trajectory(traj: Trajectory, path: Path) -> Path:
-    """One row per output sample, one float64 column per name (snappy-compressed, plain
-    encoding: a dictionary of float samples that hardly ever repeat costs 3x the write time
-    and a larger file)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    table = pa.table({name: traj.data[:, i] for i, name in enumerate(traj.columns)})
-    pq.write_table(table, path, use_dictionary=False)
-    return path
+__all__ = ["retuned_toml", "write_json", "write_scenario", "write_text_atomic"]
 
 
 def write_text_atomic(path: Path, text: str) -> Path:
@@ -45,16 +29,6 @@ def write_text_atomic(path: Path, text: str) -> Path:
     finally:
         tmp.unlink(missing_ok=True)
     return path
-
-
-def read_trajectory(path: Path) -> Trajectory:
-    """Read a ``trajectory.parquet`` back (pyarrow only; columns as :func:`write_trajectory`
-    wrote them: ``tr["remote_x"]``, ``tr.t``, ``tr.block("local_q", n)``). Without this package:
-    ``pyarrow.parquet.read_table(path).to_pydict()`` or ``pandas.read_parquet(path)``."""
-    import pyarrow.parquet as pq
-
-    table = pq.read_table(path)
-    return Trajectory(tuple(table.column_names), np.column_stack([table[c].to_numpy() for c in table.column_names]))
 
 
 def _clean(obj):

@@ -42,7 +42,6 @@ the sampled loop's certificate at the node's rate, with whether ``--uncertified`
 from __future__ import annotations
 
 import gc
-import json
 import math
 import os
 import signal
@@ -54,13 +53,14 @@ from pathlib import Path
 import numpy as np
 
 from bilateral.analysis.stability import certified_delay
+from bilateral.io.records import lateness_summary, side_columns, write_side_record
 from bilateral.live import packets as pk
 from bilateral.live.handshake import handshake, scenario_digest
 from bilateral.live.link import LinkSettings, PeerLink
 from bilateral.live.preflight import check_certified, check_record_memory, check_tick_rate
 from bilateral.live.side import Side, check_live_controller
 
-__all__ = ["NodeConfig", "incoming_delay", "node_columns", "release_realtime", "request_realtime",
+__all__ = ["NodeConfig", "incoming_delay", "release_realtime", "request_realtime",
            "run_node"]
 
 SPIN = 2e-4  # s before a tick spent spinning instead of sleeping (the sleep's granularity)
@@ -109,19 +109,6 @@ def incoming_delay(sc, which: str) -> float:
     return certified_delay(sc.forward if which == "remote" else sc.backward, sc.duration).maximum
 
 
-def node_columns(n: int, axes: tuple[str, ...] = ("x", "y")) -> list[str]:
-    """The columns of a node's ``trajectory.parquet`` for a robot of ``n`` joints in the task
-    space of the world ``axes`` (``("x", "y")`` planar, ``("x", "y", "z")`` a 3-D URDF scene):
-    time [s], joints [rad, rad/s], the end effector [m, m/s], the torques [N m], the force on
-    the robot [N], the peer position each tick used [m], the link, the lateness [s] and the
-    passivity observer's energies [J], and the contact force the driver measured [N] (MuJoCo's
-    wall; NaN for a driver without one)."""
-    return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + list(axes)
-            + [f"{a}d" for a in axes] + [f"tau_cmd{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)]
-            + [f"f{a}" for a in axes] + [f"peer_{a}" for a in axes] + ["peer_seq", "peer_age", "link_up", "lateness"]
-            + ["peer_energy_in", "energy_in", "energy_out", "observed_energy", "damper", "contact_force"])
-
-
 def run_node(sc, cfg: NodeConfig) -> dict:
     """Run one node to the end; returns its summary (also written to ``cfg.out``). Raises
     :class:`bilateral.live.preflight.TickRateError` (rate, duration),
@@ -140,8 +127,9 @@ def run_node(sc, cfg: NodeConfig) -> dict:
     ticks = round(cfg.duration * cfg.rate)
     driver = node_driver(sc, cfg)
     side = Side(sc, cfg.which, cfg.rate, driver=driver)
-    check_record_memory(ticks, len(node_columns(side.n, sc.task_axes)), cfg.duration, cfg.rate)
-    record = np.full((ticks + 1, len(node_columns(side.n, sc.task_axes))), np.nan)  # every page touched now
+    width = side.record_width
+    check_record_memory(ticks, width, cfg.duration, cfg.rate)
+    record = np.full((ticks + 1, width), np.nan)  # every page touched now
     for w in warnings_:
         print(f"bilateral node: warning: {w}", file=sys.stderr, flush=True)
     # until the first packet arrives the peer holds its initial position, as offline (every
@@ -265,14 +253,8 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
     up to 0.2 s) per tick."""
     h = 1.0 / cfg.rate
     ticks = rows.shape[0] - 1
-    n, z = side.n, len(axes)
-    columns = node_columns(n, axes)
-    # where each group of a row starts (node_columns' order)
-    c_x = 1 + 2 * n
-    c_tau_cmd = c_x + 2 * z
-    c_f = c_tau_cmd + 2 * n
-    c_peer = c_f + z
-    c_seq = c_peer + z
+    n = side.n
+    columns = side_columns(cfg.which, n, axes)
     status, message = "finished", f"ran {cfg.duration:g} s"
     k = hold_ticks = 0
     # a robot that paces the loop (a Franka arm: each write waits for its next cycle) sets the
@@ -298,34 +280,20 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
         link_ok = link.poll(now)
         peer = link.peer_position(peer_start)
         newest = link.newest
-        r = side.robot
-        row = rows[k]
-        row[0] = side.t
-        row[1:c_x] = side.y
-        row[c_x:c_x + z] = r.X
-        row[c_x + z:c_tau_cmd] = r.Xdot
-        row[c_tau_cmd:c_tau_cmd + n] = r.tau_cmd
-        row[c_tau_cmd + n:c_f] = r.tau
-        row[c_f:c_peer] = side.F
-        if peer is not None:
-            row[c_peer:c_seq] = peer  # the position the step uses (bilateral replay reads it)
-        if newest is not None and link_ok:
-            row[c_seq] = newest.seq
-            row[c_seq + 1] = link.age
-        row[c_seq + 2] = 1.0 if link_ok else 0.0
-        row[c_seq + 3] = lateness
         peer_energy = link.peer_energy()
-        # the passivity observer (TDPA): the peer's input energy the step uses (NaN: its initial
-        # one, nothing received), then this side's energies and damper after the previous tick
-        row[c_seq + 4] = np.nan if peer_energy is None else peer_energy
-        row[c_seq + 5:c_seq + 9] = (side.energy_in, side.energy_out, side.observed_energy, side.damper)
-        row[c_seq + 9] = getattr(side.driver, "contact_force", np.nan)
+        seq, age = (newest.seq, link.age) if link_ok and newest is not None else (np.nan, np.nan)
+        # the peer position the step uses (bilateral replay reads it); the passivity observer
+        # (TDPA): the peer's input energy the step uses (None: its initial one, nothing received),
+        # then this side's energies and damper after the previous tick
+        side.write_row(rows[k], peer=peer, peer_seq=seq, peer_age=age, link_up=link_ok, lateness=lateness,
+                       peer_energy=peer_energy, contact_force=getattr(side.driver, "contact_force", np.nan))
         if not np.all(np.isfinite(side.y)):
             status, message = "diverged", f"the state stopped being finite at t = {side.t:.6g} s"
             break
         # stamped with the tick's time on the shared clock; a robot-paced node (slower than its
         # schedule) with the time the packet leaves, so that its age at the peer is the network's
-        link.send(pk.DATA, time.monotonic() - t_start if paced else side.t, r.X, r.Xdot, side.energy_in)
+        link.send(pk.DATA, time.monotonic() - t_start if paced else side.t, side.robot.X, side.robot.Xdot,
+                  side.energy_in)
         if k == ticks:
             break
         if stop["now"]:
@@ -359,14 +327,12 @@ def _loop(side: Side, link: PeerLink, cfg: NodeConfig, t_start: float, stop: dic
 def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status: str, message: str,
            warnings_: list[str], scheduling: str, driver, limits: JointLimits, certificate: dict,
            hold_ticks: int) -> dict:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     from bilateral.io.results import atomic_folder
     from bilateral.io.writers import write_scenario
 
-    late = rows[:, columns.index("lateness")]
-    ages = rows[:, columns.index("peer_age")]
+    side = cfg.which
+    late = rows[:, columns.index(f"{side}_lateness")]
+    ages = rows[:, columns.index(f"{side}_peer_age")]
     ages = ages[np.isfinite(ages)]
     certified = incoming_delay(sc, cfg.which)
     summary = {
@@ -376,11 +342,9 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
         "lateness_kind": ("the loop's own time per tick: its wall time less the wait for the robot's cycle (the robot "
                           "paces the loop)" if getattr(driver, "paced_by_robot", False)
                           else "behind the tick's time on the monotonic clock"),
-        "lateness": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
-                     "max": float(late.max())},
-        "missed_deadlines": int(np.sum(late > h)),
+        **lateness_summary(late, h),
         "packets": link.counts(),
-        "watchdog_trips": link.trips, "link_up_fraction": float(np.mean(rows[:, columns.index("link_up")])),
+        "watchdog_trips": link.trips, "link_up_fraction": float(np.mean(rows[:, columns.index(f"{side}_link_up")])),
         "link_timeout": cfg.link_timeout, "max_age": link.settings.max_age, "too_old_ticks": link.too_old_ticks,
         "certified_delay": certified, "beyond_certified_ticks": int(np.sum(ages > certified)),
         "peer_age": ({"p50": float(np.percentile(ages, 50)), "p99": float(np.percentile(ages, 99)),
@@ -391,7 +355,6 @@ def _write(sc, cfg: NodeConfig, columns, rows, link: PeerLink, h: float, status:
         "certificate": certificate,
     }
     with atomic_folder(cfg.out) as folder:
-        pq.write_table(pa.table({c: rows[:, i] for i, c in enumerate(columns)}), folder / "trajectory.parquet")
-        (folder / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        write_side_record(folder, side, {c: rows[:, i] for i, c in enumerate(columns)}, summary)
         write_scenario(sc, folder / "scenario.toml")
     return summary

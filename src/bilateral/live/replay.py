@@ -1,56 +1,21 @@
 """Re-running a live pair offline from its record: each node's side is stepped again with the
-peer position each of its ticks used (``peer_x``, ``peer_y`` in its ``trajectory.parquet``;
-none where the watchdog had dropped the coupling). The same compiled side and the same inputs
+peer position each of its ticks used (``local_peer_x``, ``local_peer_y``, ... in its
+``trajectory.parquet``, the record schema of :mod:`bilateral.io.records`; none where the watchdog
+had dropped the coupling). The same compiled side and the same inputs
 give the live trajectory back to round-off: what the network did is in the record, so the
 replay needs neither the network nor the clock."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from bilateral.errors import RecordError
+from bilateral.io.records import read_side_record
 from bilateral.live.side import Side
 
-__all__ = ["RecordError", "check_pair", "check_separate_output", "read_node", "replay_node"]
-
-#: what every node record's summary says (a console recording's too)
-SUMMARY_KEYS = ("side", "rate", "ticks", "run_id")
-
-
-def read_node(folder: Path) -> tuple[dict, dict[str, np.ndarray]]:
-    """A node's ``summary.json`` and ``trajectory.parquet`` columns; :class:`RecordError` when
-    ``folder`` is not a node record (missing, unreadable or truncated files, another layout)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise RecordError(f"{folder}: not a folder (expected a node's --out folder, or local/ or remote/ of a "
-                          "console recording)")
-    for name in ("summary.json", "trajectory.parquet", "scenario.toml"):
-        if not (folder / name).is_file():
-            raise RecordError(f"{folder}: not a node record: no {name}")
-    try:
-        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise RecordError(f"{folder}/summary.json: not valid JSON ({exc})") from None
-    if not isinstance(summary, dict) or any(k not in summary for k in SUMMARY_KEYS) \
-            or summary["side"] not in ("local", "remote"):
-        raise RecordError(f"{folder}/summary.json: not a node summary (expected the keys {', '.join(SUMMARY_KEYS)} "
-                          "and side 'local' or 'remote')")
-    try:
-        table = pq.read_table(folder / "trajectory.parquet")
-    except (pa.ArrowException, OSError) as exc:
-        raise RecordError(f"{folder}/trajectory.parquet: not a readable parquet file ({exc})") from None
-    cols = {c: table.column(c).to_numpy() for c in table.column_names}
-    missing = [c for c in ("t", "x", "y", "peer_x", "peer_y", "q1", "qd1") if c not in cols]
-    if missing or table.num_rows < 1:
-        raise RecordError(f"{folder}/trajectory.parquet: not a node trajectory (missing {', '.join(missing)})"
-                          if missing else f"{folder}/trajectory.parquet: no rows")
-    return summary, cols
+__all__ = ["RecordError", "check_pair", "check_separate_output", "replay_node"]
 
 
 def check_pair(local: tuple[Path, dict], remote: tuple[Path, dict]) -> None:
@@ -79,25 +44,28 @@ def check_separate_output(out: Path, inputs: tuple[Path, ...], option: str = "--
 
 def replay_node(folder: Path) -> tuple[dict, dict[str, np.ndarray], np.ndarray]:
     """Replay the node recorded in ``folder``: returns its summary, its recorded columns and
-    the replayed joint states ``[q, qd]`` per tick (the record's ``q*``, ``qd*`` to compare)."""
+    the replayed joint states ``[q, qd]`` per tick (the record's ``{side}_q*``, ``{side}_qd*``
+    to compare). A console's local record replays with the operator force it recorded (the
+    page's, held from each tick: ``operator_f*``); a node's with its scenario's profiles."""
     from bilateral.config.scenario import load_scenario
 
     folder = Path(folder)
-    summary, cols = read_node(folder)
+    summary, cols = read_side_record(folder)
     sc = load_scenario(folder / "scenario.toml")
-    side = Side(sc, summary["side"], summary["rate"])
+    which = summary["side"]
+    side = Side(sc, which, summary["rate"])
     ticks = cols["t"].shape[0]
     states = np.empty((ticks, 2 * side.n))
     states[0] = side.y
-    axes = [a for a in ("x", "y", "z") if f"peer_{a}" in cols]  # a 3-D task space has peer_z
-    peers = np.stack([cols[f"peer_{a}"] for a in axes], axis=1)
-    operator = np.stack([cols[f"op_f{a}"] for a in axes], axis=1) if "op_fx" in cols else None  # a console's
-    energies = cols.get("peer_energy_in")  # the peer's input energy each tick used (a node's)
+    peers = np.stack([cols[f"{which}_peer_{a}"] for a in sc.task_axes], axis=1)
+    console = which == "local" and summary.get("operator") == "console"
+    operator = np.stack([cols[f"operator_f{a}"] for a in sc.task_axes], axis=1) if console else None
+    energies = cols[f"{which}_peer_energy_in"]  # the peer's input energy each tick used (NaN: none)
     for k in range(ticks - 1):
         peer = peers[k]
         if operator is not None:
             side.set_operator_force(operator[k])
-        energy = None if energies is None or np.isnan(energies[k]) else float(energies[k])
+        energy = None if np.isnan(energies[k]) else float(energies[k])
         side.step(None if np.isnan(peer[0]) else peer, energy)
         states[k + 1] = side.y
     return summary, cols, states

@@ -31,6 +31,7 @@ from typing import Protocol
 import numpy as np
 
 from bilateral._core import PassivityObserver, SideTick, SimulatedPlant
+from bilateral.io.records import side_slices
 from bilateral.sim.core_structures import side_law, side_model
 
 __all__ = ["LIVE_CONTROLLERS", "SIDES", "RobotDriver", "Side", "SimulatedRobot", "check_live_controller"]
@@ -214,7 +215,42 @@ class Side:
             self._observer = PassivityObserver(tdpa=self.passivity_control, energy_margin=self.energy_margin,
                                                start_energy=start)
             self._energy = self._observer.energy  # a view of it
+        at = self.record_slices = side_slices(n, z)  # where a row of its record holds what
+        self.record_width = at["contact_force"].stop
+        self._record_at = (at["t"].start, slice(at["q"].start, at["qd"].stop), at["position"], at["velocity"],
+                           at["tau_cmd"], at["tau"], at["force"], at["peer_position"], at["peer_seq"].start,
+                           at["peer_age"].start, at["link_up"].start, at["lateness"].start,
+                           at["peer_energy_in"].start, slice(at["energy_in"].start, at["damper"].stop),
+                           at["contact_force"].start)
         self.outputs()  # the outputs at t = 0, uncoupled
+
+    def write_row(self, row: np.ndarray, *, peer=None, force=None, peer_seq: float = np.nan,
+                  peer_age: float = np.nan, link_up: bool = True, lateness: float = 0.0,
+                  peer_energy: float | None = None, contact_force: float = np.nan) -> None:
+        """Write this tick into ``row``, one row of the side's record (the schema's
+        :data:`bilateral.io.records.SIDE_ROW`; ``self.record_width`` floats): the time [s], the
+        joints, the end effector, the torques, the force on the robot (``force`` [N], default the
+        side's own ``F``), the peer position the tick's step uses (``peer`` [m]; None: uncoupled,
+        NaN), that packet's sequence number and age [s], the link, the tick's lateness [s], the
+        peer input energy the step uses (None: NaN) and this side's energies after the last tick."""
+        (i_t, s_y, s_x, s_xd, s_cmd, s_tau, s_f, s_peer, i_seq, i_age, i_up, i_late, i_peer_energy, s_energy,
+         i_contact) = self._record_at
+        r, energy = self._robot, self._energy  # energy: E_in, E_out, E_in of the peer, W, damper
+        row[i_t] = self.t
+        row[s_y] = self.y
+        row[s_x] = r.X
+        row[s_xd] = r.Xdot
+        row[s_cmd] = r.tau_cmd
+        row[s_tau] = r.tau
+        row[s_f] = self.F if force is None else force
+        row[s_peer] = np.nan if peer is None else peer
+        row[i_seq] = peer_seq
+        row[i_age] = peer_age
+        row[i_up] = 1.0 if link_up else 0.0
+        row[i_late] = lateness
+        row[i_peer_energy] = np.nan if peer_energy is None else peer_energy
+        row[s_energy] = energy[0], energy[1], energy[3], energy[4]  # energy_in, energy_out, observed, damper
+        row[i_contact] = contact_force
 
     energy_in = _energy_slot(0, "This side's input energy into the coupling [J] (sent in every packet).")
     energy_out = _energy_slot(1, "This side's output energy from the coupling [J].")

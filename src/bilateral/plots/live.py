@@ -9,23 +9,23 @@ import pathlib
 import numpy as np
 
 from bilateral.plots import style as st
+from bilateral.sim.trajectory import Trajectory, position_error
 
 __all__ = ["draw_live_report"]
 
 
-def draw_live_report(local: dict, remote: dict, names: dict, out: pathlib.Path) -> list[pathlib.Path]:
+def draw_live_report(pair: Trajectory, names: dict, out: pathlib.Path) -> list[pathlib.Path]:
     """Write ``positions.png``, ``position_error.png``, ``packet_age.png`` and ``lateness.png``
-    into ``out`` from the two nodes' columns (``local``, ``remote``: their
-    ``trajectory.parquet``; ``names``: ``{"scenario": ...}``). Returns the paths."""
+    into ``out`` from the two nodes' records joined tick by tick (``pair``:
+    :func:`bilateral.io.records.pair_trajectory`, their common ticks; ``names``:
+    ``{"scenario": ...}``). Returns the paths."""
     out = pathlib.Path(out)
-    ticks = min(local["t"].shape[0], remote["t"].shape[0])
-    t = local["t"][:ticks]
-    axes = [a for a in ("x", "y", "z") if a in local and a in remote]  # a 3-D record has z
+    t, axes = pair.t, pair.task_axes
     paths = []
     fig, panels = st.figure(len(axes), 1, sharex=True)
     for ax, a in zip(panels, axes, strict=True):
-        ax.plot(t, local[a][:ticks], color=st.LOCAL_COLOR, label=f"local ${a}_l$")
-        ax.plot(t, remote[a][:ticks], color=st.REMOTE_COLOR, ls="--", label=f"remote ${a}_r$")
+        ax.plot(t, pair[f"local_{a}"], color=st.LOCAL_COLOR, label=f"local ${a}_l$")
+        ax.plot(t, pair[f"remote_{a}"], color=st.REMOTE_COLOR, ls="--", label=f"remote ${a}_r$")
         ax.set_ylabel(st.axis_label(a))
         st.grid(ax)
         st.legend_outside(ax)
@@ -34,7 +34,7 @@ def draw_live_report(local: dict, remote: dict, names: dict, out: pathlib.Path) 
     paths.append(st.save(fig, out / "positions.png"))
 
     fig, ax = st.figure()
-    err = np.sqrt(sum((local[a][:ticks] - remote[a][:ticks]) ** 2 for a in axes))
+    err = position_error(pair)
     ax.semilogy(t, np.maximum(err, 1e-9), color="0.2")
     ax.set_xlabel(st.TIME_LABEL)
     ax.set_ylabel("|X_l - X_r| [m]")
@@ -43,13 +43,12 @@ def draw_live_report(local: dict, remote: dict, names: dict, out: pathlib.Path) 
     paths.append(st.save(fig, out / "position_error.png"))
 
     fig, panels = st.figure(2, 1, sharex=True)
-    for ax, (side, cols, color) in zip(panels, (("local", local, st.LOCAL_COLOR), ("remote", remote,
-                                                                                  st.REMOTE_COLOR)), strict=True):
-        age = cols["peer_age"]
-        ax.plot(cols["t"], age * 1e3, color=color, lw=0.8, label="age of the packet used")
-        down = cols["link_up"] == 0.0
+    for ax, (side, color) in zip(panels, (("local", st.LOCAL_COLOR), ("remote", st.REMOTE_COLOR)), strict=True):
+        age = pair[f"{side}_peer_age"]
+        ax.plot(t, age * 1e3, color=color, lw=0.8, label="age of the packet used")
+        down = pair[f"{side}_link_up"] == 0.0
         if down.any():
-            ax.fill_between(cols["t"], 0, np.nanmax(np.nan_to_num(age, nan=0.0)) * 1e3, where=down, color="0.85",
+            ax.fill_between(t, 0, np.nanmax(np.nan_to_num(age, nan=0.0)) * 1e3, where=down, color="0.85",
                             step="mid", label="link down (watchdog)")
         ax.set_ylabel(f"{side} [ms]")
         st.grid(ax)
@@ -59,8 +58,8 @@ def draw_live_report(local: dict, remote: dict, names: dict, out: pathlib.Path) 
     paths.append(st.save(fig, out / "packet_age.png"))
 
     fig, ax = st.figure()
-    for side, cols, color in (("local", local, st.LOCAL_COLOR), ("remote", remote, st.REMOTE_COLOR)):
-        late = np.sort(np.maximum(cols["lateness"], 1e-7)) * 1e6
+    for side, color in (("local", st.LOCAL_COLOR), ("remote", st.REMOTE_COLOR)):
+        late = np.sort(np.maximum(pair[f"{side}_lateness"], 1e-7)) * 1e6
         ax.semilogx(late, np.linspace(0.0, 1.0, late.shape[0]), color=color, label=side)
     ax.set_xlabel("tick lateness [us]")
     ax.set_ylabel("fraction of ticks")
