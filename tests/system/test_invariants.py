@@ -2,8 +2,9 @@
 tests over every task): a short run of each combination finishes, its state stays finite, the
 applied torque never exceeds its limit (eq. 2), the run is the same bit for bit for a seed, and
 the recorded energy bookkeeping holds (the Lyapunov-Krasovskii terms V1, V3 >= 0, the passive
-schemes' channel energy bounded below). The kinds are the schema's, so a new one is covered
-(or refused here) without editing this file."""
+schemes' channel energy bounded below); and for the law Theorem 1 is about (nP+D), over every
+delay kind and integrator, the functional V never rises where the theorem certifies the gains.
+The kinds are the schema's, so a new one is covered (or refused here) without editing this file."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ import itertools
 import numpy as np
 import pytest
 
+from bilateral.analysis.lyapunov import largest_increase
+from bilateral.analysis.stability import certify, tune
 from bilateral.config import sweep_rules
 from bilateral.config.declarations import SOLVER_METHODS
 from bilateral.config.scenario import load_scenario
@@ -92,3 +95,30 @@ def test_tdpa_refuses_the_adaptive_method_by_name(tmp_path):
 
     with pytest.raises(ScenarioError, match="tdpa"):
         _scenario("tdpa", "constant", "auto", tmp_path)
+
+
+def _certified(sc):
+    """``sc`` when Theorem 1 certifies it, else with the gains :func:`tune` finds (a packet
+    network's held delay makes the round trip longer than paper-s1's gains allow)."""
+    return sc if certify(sc).holds else tune(sc)[0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay, method", list(itertools.product(DELAY_TABLES, METHODS)))
+def test_the_functional_never_rises_where_theorem_1_certifies_the_gains(delay, method, tmp_path):
+    sc = _certified(_scenario("npd", delay, method, tmp_path))
+    assert certify(sc).holds
+    v = simulate(sc, progress=False).trajectory["lyapunov"]
+    assert largest_increase(v) <= 1e-9 * v[0]  # up to integration error (eqs. 15-18, Theorem 1)
+    assert v[-1] < v[0]
+
+
+@pytest.mark.slow
+def test_the_functional_rises_where_the_gains_break_theorem_1(tmp_path):
+    """The check above can fail: a stiff spring on light damping over a long round trip."""
+    sc = _scenario("npd", "constant", "rk4", tmp_path).with_changes({
+        "controller.phi": 40.0, "controller.sigma_local": 0.1, "controller.sigma_remote": 0.3,
+        "channel.forward": {"kind": "constant", "value": 0.3}, "channel.backward": {"kind": "constant", "value": 0.3}})
+    assert not certify(sc).holds
+    v = simulate(sc, progress=False).trajectory["lyapunov"]
+    assert largest_increase(v) > v[0]  # measured: 4.0 V(0) over 1.5 s
