@@ -122,3 +122,10 @@ def test_the_functional_rises_where_the_gains_break_theorem_1(tmp_path):
     assert not certify(sc).holds
     v = simulate(sc, progress=False).trajectory["lyapunov"]
     assert largest_increase(v) > v[0]  # measured: 4.0 V(0) over 1.5 s
+
+
+@pytest.mark.parametrize("controller", CONTROLLER_TABLES)
+def test_each_kind_is_certified_by_the_conditions_its_registry_entry_names(controller, tmp_path):
+    cert = certify(_scenario(controller, "constant", "rk4", tmp_path))
+    assert cert.title == CONTROLLERS[controller].certificate
+    assert cert.to_dict()["title"] == cert.title  # summary.json says which conditions it checked

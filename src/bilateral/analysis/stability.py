@@ -115,7 +115,8 @@ class Condition:
 
 @dataclass(frozen=True)
 class Certificate:
-    """The Theorem 1 certificate of a scenario."""
+    """The stability certificate of a scenario: Theorem 1's for nP+D, the conditions its
+    ``title`` names for another controller kind (the registry's ``certificate``)."""
 
     scenario: str
     holds: bool
@@ -129,6 +130,7 @@ class Certificate:
     conditions: tuple[Condition, ...]
     quantities: dict = field(default_factory=dict)
     proof: bool = True  # False when a robot's model bounds were sampled rather than proven
+    title: str = "Theorem 1"  # the conditions checked (bilateral.model.controllers.CONTROLLERS[kind].certificate)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -386,7 +388,7 @@ def _certify_pd(sc, T, dl, dr, kp_max, robots, conditions, gravity_fail) -> Cert
         "delay_rate_max": {"forward": dl.max_rate, "backward": dr.max_rate},
     }
     return Certificate(sc.name, holds and not gravity_fail, verdict, T, dl.maximum, dr.maximum, float("inf"),
-                       kp_max, robots, tuple(conditions), quantities)
+                       kp_max, robots, tuple(conditions), quantities, title=controller(sc.controller.kind).certificate)
 
 
 def _certify_baseline(sc, T, dl, dr, robots, conditions, gravity_fail) -> Certificate:
@@ -447,7 +449,7 @@ def _certify_baseline(sc, T, dl, dr, robots, conditions, gravity_fail) -> Certif
     quantities = {"T": T, "kind": c.kind, "delay_method": {"forward": dl.method, "backward": dr.method},
                   "delay_rate_max": {"forward": dl.max_rate, "backward": dr.max_rate}}
     return Certificate(sc.name, holds and not gravity_fail, verdict, T, dl.maximum, dr.maximum, float("inf"),
-                       max(c.phi), robots, tuple(conditions), quantities)
+                       max(c.phi), robots, tuple(conditions), quantities, title=controller(c.kind).certificate)
 
 
 def tune(sc: Scenario, margin: float = 0.05, bounds: str = "proven",

@@ -5,12 +5,10 @@ from __future__ import annotations
 
 def certificate_table(cert) -> str:
     q = cert.quantities
-    baseline = q.get("kind")  # a baseline scheme's own conditions (bilateral.analysis.stability._certify_baseline)
-    title = ({"wave": "wave channel", "tdpa": "TDPA", "pd-joint": "joint-space P+d"}.get(baseline)
-             or ("Theorem 1" if q.get("N_max") is not None else "P+D delay"))
+    baseline = "kind" in q  # a baseline scheme's own conditions (bilateral.analysis.stability._certify_baseline)
     delays = (f"  T = d_l,max + d_r,max = {cert.delay_forward_max:.4g} + {cert.delay_backward_max:.4g} = "
               f"{cert.round_trip_delay:.4g} s")
-    rows = [f"{title} certificate for {cert.scenario}",
+    rows = [f"{cert.title} certificate for {cert.scenario}",
             delays if baseline else f"{delays};  N_max = {cert.shaping_bound:.4g};  phi_max = {cert.phi_max:.4g}"]
     for r in cert.robots:
         rows.append(f"  {r.name:6s}: Omega = [{', '.join(f'{x:.4g}' for x in r.omega)}] N m "

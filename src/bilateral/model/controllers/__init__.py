@@ -26,10 +26,13 @@ __all__ = ["CONTROLLERS", "Controller", "UnknownControllerError", "controller", 
 
 @dataclass(frozen=True)
 class Controller:
-    """One controller kind: ``module``, where its laws are, and ``method``, the integration method
-    (``solver.method``) it needs, ``None`` for any, with the reason (``method_reason``)."""
+    """One controller kind: ``module``, where its laws are, ``certificate``, the name of the
+    conditions its stability certificate checks (:func:`bilateral.analysis.stability.certify`), and
+    ``method``, the integration method (``solver.method``) it needs, ``None`` for any, with the
+    reason (``method_reason``)."""
 
     module: str
+    certificate: str
     method: str | None = None
     method_reason: str = ""
 
@@ -37,11 +40,12 @@ class Controller:
 _TDPA_NEEDS_RK4 = ("its passivity controller switches with the sign of each port's power, and the adaptive "
                    "method's steps collapse there: 1.5 million steps for 20 s of paper-s1")
 
-CONTROLLERS = {"npd": Controller("bilateral.model.controllers.npd"),
-               "pd": Controller("bilateral.model.controllers.npd"),
-               "wave": Controller("bilateral.model.controllers.baselines"),
-               "tdpa": Controller("bilateral.model.controllers.baselines", method="rk4", method_reason=_TDPA_NEEDS_RK4),
-               "pd-joint": Controller("bilateral.model.controllers.baselines")}
+CONTROLLERS = {"npd": Controller("bilateral.model.controllers.npd", "Theorem 1"),
+               "pd": Controller("bilateral.model.controllers.npd", "P+D delay"),
+               "wave": Controller("bilateral.model.controllers.baselines", "wave channel"),
+               "tdpa": Controller("bilateral.model.controllers.baselines", "TDPA", method="rk4",
+                                  method_reason=_TDPA_NEEDS_RK4),
+               "pd-joint": Controller("bilateral.model.controllers.baselines", "joint-space P+d")}
 
 
 class UnknownControllerError(ScenarioError):
