@@ -56,7 +56,7 @@ import numpy as np
 from bilateral.config.scenario import load_scenario
 from bilateral.io.records import read_side_record
 from bilateral.io.writers import write_scenario
-from bilateral.live.netem import free_udp_ports
+from bilateral.live.netem import free_loopback_host, free_udp_ports
 from bilateral.live.packets import keygen
 from bilateral.model.channel import evaluate_delay
 
@@ -89,16 +89,6 @@ def _node_options() -> list[str]:
     return ["--uncertified"]
 
 
-def _free_loopback_host() -> str:
-    """A 127.0.0.x whose libfranka port (1337) nobody listens on (as tests/live/test_live_franka.py)."""
-    for last in range(40, 250):
-        host = f"127.0.0.{last}"
-        with socket.socket() as s:
-            if s.connect_ex((host, 1337)) != 0:
-                return host
-    raise RuntimeError("no free loopback address for franky-sim")
-
-
 def _start(cmd: list[str], log: Path) -> subprocess.Popen:
     """A process in its own session (so that its group, and only it, can be ended), its output
     to ``log``."""
@@ -123,7 +113,7 @@ def _end(procs: list[subprocess.Popen]) -> None:
 
 
 def _start_franky_sim(folder: Path, procs: list[subprocess.Popen]) -> str:
-    host = _free_loopback_host()
+    host = free_loopback_host(1337)
     exe = Path(sys.executable).parent / "franky-sim"
     log = folder / "franky-sim.log"
     sim = _start([str(exe), "-s", "mujoco", "--hostname", host], log)

@@ -25,23 +25,14 @@ pytest.importorskip("franky_sim")
 
 from bilateral.config.scenario import load_scenario
 from bilateral.io.records import read_side_record
+from bilateral.live.netem import free_loopback_host
 
 CLI = "import sys; from bilateral.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
-def _free_loopback_host() -> str:
-    """A 127.0.0.x whose libfranka ports (1337, 1338) are free."""
-    for last in range(40, 250):
-        host = f"127.0.0.{last}"
-        with socket.socket() as s:
-            if s.connect_ex((host, 1337)) != 0:
-                return host
-    raise RuntimeError("no free loopback address for franky-sim")
-
-
 @pytest.fixture
 def franky_sim(tmp_path):
-    host = _free_loopback_host()
+    host = free_loopback_host(1337)
     exe = Path(sys.executable).parent / "franky-sim"
     log = open(tmp_path / "franky-sim.log", "w")  # noqa: SIM115 - closed after the simulator
     proc = subprocess.Popen([str(exe), "-s", "mujoco", "--hostname", host], stdout=log, stderr=subprocess.STDOUT,

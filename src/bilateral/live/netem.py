@@ -41,6 +41,18 @@ def free_udp_ports(count: int, host: str = "127.0.0.1") -> list[int]:
             s.close()
 
 
+def free_loopback_host(port: int) -> str:
+    """A loopback address 127.0.0.x (x from 40) on which nobody listens on TCP ``port`` now (for
+    tests and benchmarks that start a robot simulator on its own address: franky-sim serves the
+    libfranka protocol on 1337 and 1338)."""
+    for last in range(40, 250):
+        host = f"127.0.0.{last}"
+        with socket.socket() as s:
+            if s.connect_ex((host, port)) != 0:
+                return host
+    raise RuntimeError(f"no loopback address 127.0.0.40-249 is free on TCP port {port}")
+
+
 def parse_address(text: str) -> tuple[str, int]:
     """``"HOST:PORT"`` as a socket address; ValueError naming the text otherwise."""
     host, sep, port = text.rpartition(":")
