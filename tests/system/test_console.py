@@ -360,7 +360,9 @@ def test_bilateral_report_draws_a_console_recording(tmp_path):
     out = loop.record_to(loop.stop_recording(), tmp_path / "rec")
     assert main(["report", str(out / "local"), str(out / "remote"), "--out", str(tmp_path / "report")]) == 0
     assert (tmp_path / "report" / "summary.json").exists()
-    assert len(list((tmp_path / "report").glob("*.png"))) >= 2
+    # a run's own drawers read the live records (the one schema), then the live pair's own figures
+    assert {p.name for p in (tmp_path / "report").glob("*.png")} == {
+        "positions.png", "torques.png", "operator_force.png", "position_error.png", "packet_age.png", "lateness.png"}
 
 
 # ------------------------------------------------------------- the loop thread and the server under hostile use

@@ -1,6 +1,6 @@
-"""Figures of a live pair (``bilateral report LOCAL_DIR REMOTE_DIR``): positions and their
-error, what the network did (the age of the packet each tick used, against the delay
-profile; the link state) and each node's tick lateness."""
+"""Figures of a live pair (``bilateral report LOCAL_DIR REMOTE_DIR``): positions, torques and the
+operator force by a run's own drawers, the position error, what the network did (the age of the
+packet each tick used; the link state) and each node's tick lateness."""
 
 from __future__ import annotations
 
@@ -9,29 +9,25 @@ import pathlib
 import numpy as np
 
 from bilateral.plots import style as st
+from bilateral.plots.context import Columns, FigureContext
+from bilateral.plots.timeseries import draw_operator_force, draw_positions, draw_torques
 from bilateral.sim.trajectory import Trajectory, position_error
 
 __all__ = ["draw_live_report"]
 
 
-def draw_live_report(pair: Trajectory, names: dict, out: pathlib.Path) -> list[pathlib.Path]:
-    """Write ``positions.png``, ``position_error.png``, ``packet_age.png`` and ``lateness.png``
-    into ``out`` from the two nodes' records joined tick by tick (``pair``:
-    :func:`bilateral.io.records.pair_trajectory`, their common ticks; ``names``:
-    ``{"scenario": ...}``). Returns the paths."""
+def draw_live_report(pair: Trajectory, ctx: FigureContext, out: pathlib.Path) -> list[pathlib.Path]:
+    """Write the figures of a live pair into ``out`` from its two records joined tick by tick
+    (``pair``: :func:`bilateral.io.records.pair_trajectory`, their common ticks), in the context
+    ``ctx`` (the scenario's axes, torque limits and geometry; its ``name`` heads the titles):
+    ``positions.png``, ``torques.png`` and ``operator_force.png`` by the drawers a run's figures
+    use (the records carry the run's names), then ``position_error.png`` and what the network and
+    the hosts did, ``packet_age.png`` and ``lateness.png``. Returns the paths."""
     out = pathlib.Path(out)
-    t, axes = pair.t, pair.task_axes
-    paths = []
-    fig, panels = st.figure(len(axes), 1, sharex=True)
-    for ax, a in zip(panels, axes, strict=True):
-        ax.plot(t, pair[f"local_{a}"], color=st.LOCAL_COLOR, label=f"local ${a}_l$")
-        ax.plot(t, pair[f"remote_{a}"], color=st.REMOTE_COLOR, ls="--", label=f"remote ${a}_r$")
-        ax.set_ylabel(st.axis_label(a))
-        st.grid(ax)
-        st.legend_outside(ax)
-    panels[-1].set_xlabel(st.TIME_LABEL)
-    fig.suptitle(f"{names['scenario']} live: end-effector positions")
-    paths.append(st.save(fig, out / "positions.png"))
+    cols = Columns(pair.columns, pair.data)
+    t = pair.t
+    paths = [draw_positions(cols, ctx, out / "positions.png"), draw_torques(cols, ctx, out / "torques.png"),
+             draw_operator_force(cols, ctx, out / "operator_force.png")]
 
     fig, ax = st.figure()
     err = position_error(pair)
@@ -39,7 +35,7 @@ def draw_live_report(pair: Trajectory, names: dict, out: pathlib.Path) -> list[p
     ax.set_xlabel(st.TIME_LABEL)
     ax.set_ylabel("|X_l - X_r| [m]")
     st.grid(ax)
-    fig.suptitle(f"{names['scenario']} live: position error (both at the same tick)")
+    fig.suptitle(f"{ctx.name}: position error (both at the same tick)")
     paths.append(st.save(fig, out / "position_error.png"))
 
     fig, panels = st.figure(2, 1, sharex=True)
@@ -54,17 +50,21 @@ def draw_live_report(pair: Trajectory, names: dict, out: pathlib.Path) -> list[p
         st.grid(ax)
         st.legend_outside(ax)
     panels[-1].set_xlabel(st.TIME_LABEL)
-    fig.suptitle(f"{names['scenario']} live: delay seen by each side (network delay + packet age)")
+    fig.suptitle(f"{ctx.name}: delay seen by each side (network delay + packet age)")
     paths.append(st.save(fig, out / "packet_age.png"))
 
     fig, ax = st.figure()
+    low, high = np.inf, -np.inf
     for side, color in (("local", st.LOCAL_COLOR), ("remote", st.REMOTE_COLOR)):
         late = np.sort(np.maximum(pair[f"{side}_lateness"], 1e-7)) * 1e6
         ax.semilogx(late, np.linspace(0.0, 1.0, late.shape[0]), color=color, label=side)
+        low, high = min(low, late[0]), max(high, late[-1])
+    if high <= low:  # every tick on time (a console recording's ticks are not paced): one decade around it
+        ax.set_xlim(low / 3.0, high * 3.0)
     ax.set_xlabel("tick lateness [us]")
     ax.set_ylabel("fraction of ticks")
     st.grid(ax)
     st.legend_outside(ax)
-    fig.suptitle(f"{names['scenario']} live: tick lateness (cumulative)")
+    fig.suptitle(f"{ctx.name}: tick lateness (cumulative)")
     paths.append(st.save(fig, out / "lateness.png"))
     return paths
