@@ -54,13 +54,15 @@ def draw_live_report(pair: Trajectory, ctx: FigureContext, out: pathlib.Path) ->
     paths.append(st.save(fig, out / "packet_age.png"))
 
     fig, ax = st.figure()
-    low, high = np.inf, -np.inf
-    for side, color in (("local", st.LOCAL_COLOR), ("remote", st.REMOTE_COLOR)):
-        late = np.sort(np.maximum(pair[f"{side}_lateness"], 1e-7)) * 1e6
-        ax.semilogx(late, np.linspace(0.0, 1.0, late.shape[0]), color=color, label=side)
-        low, high = min(low, late[0]), max(high, late[-1])
-    if high <= low:  # every tick on time (a console recording's ticks are not paced): one decade around it
+    lateness = {side: np.sort(np.maximum(pair[f"{side}_lateness"], 1e-7)) * 1e6 for side in ("local", "remote")}
+    low, high = min(v[0] for v in lateness.values()), max(v[-1] for v in lateness.values())
+    ax.set_xscale("log")
+    if high <= low:  # every tick on time (a console recording's ticks are not paced): a decade around it
         ax.set_xlim(low / 3.0, high * 3.0)
+        ax.set_autoscalex_on(False)
+    for side, color in (("local", st.LOCAL_COLOR), ("remote", st.REMOTE_COLOR)):
+        late = lateness[side]
+        ax.plot(late, np.linspace(0.0, 1.0, late.shape[0]), color=color, label=side)
     ax.set_xlabel("tick lateness [us]")
     ax.set_ylabel("fraction of ticks")
     st.grid(ax)
