@@ -22,9 +22,17 @@ def _s1(duration: float = 0.5, **changes):
     return load_scenario("paper-s1").with_duration(duration).with_changes(changes)
 
 
+def _with_kind(c, kind: str = UNKNOWN):
+    """A copy of the controller spec ``c`` whose kind is forced to ``kind`` (each kind's class sets
+    its own: only code that bypasses it, as here, can make an unknown one)."""
+    forced = dataclasses.replace(c)
+    object.__setattr__(forced, "kind", kind)
+    return forced
+
+
 def _forced(sc, kind: str = UNKNOWN):
     """``sc`` with its controller's kind forced to ``kind``, bypassing the parser."""
-    return dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, kind=kind))
+    return dataclasses.replace(sc, controller=_with_kind(sc.controller, kind))
 
 
 def test_the_registry_the_schema_and_the_kernel_codes_list_the_same_kinds():
@@ -46,7 +54,7 @@ def test_a_plan_never_encodes_an_unknown_kind():
     c = _s1().controller
     assert encode_controller(c)[0] == CONTROLLER_CODES["npd"]
     with pytest.raises(UnknownControllerError, match=NAMED):
-        encode_controller(dataclasses.replace(c, kind=UNKNOWN))
+        encode_controller(_with_kind(c))
 
 
 @pytest.mark.parametrize("base", [{}, {"controller": {"kind": "pd-joint", "kp": 5.0, "sigma_local": 1.86,
@@ -125,3 +133,18 @@ def test_the_core_cannot_be_built_with_an_unknown_code_and_never_runs_it_as_tdpa
     ctrl[1] = 0.01
     status, *_ = run_plan(dataclasses.replace(plan, ctrl=ctrl), progress=False)
     assert status == "finished"  # the same plan with TDPA's code runs
+
+
+def test_each_kind_is_its_own_spec_class_and_another_kinds_field_is_refused():
+    from bilateral.config.specs import CONTROLLER_SPECS, WaveSpec
+
+    assert set(CONTROLLER_SPECS) == set(CONTROLLERS)
+    assert all(cls.__dataclass_fields__["kind"].default == kind for kind, cls in CONTROLLER_SPECS.items())
+    c = _s1().controller
+    with pytest.raises(ValueError, match="init=False"):
+        dataclasses.replace(c, kind="wave")  # a kind is a class, not a field to overwrite
+    with pytest.raises(TypeError, match="joint_kp"):
+        c.as_kind("wave", joint_kp=5.0)  # pd-joint's field on the wave scheme
+    wave = c.as_kind("wave", wave_scaling="none")
+    assert isinstance(wave, WaveSpec) and wave.kind == "wave" and wave.sigma_remote == c.sigma_remote
+    assert not hasattr(c, "wave_impedance")  # nP+D carries no other kind's fields

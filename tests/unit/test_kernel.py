@@ -229,10 +229,11 @@ def test_progress_bar_is_shown_when_asked(capsys):
 
 @pytest.mark.slow
 def test_pd_controller_matches_the_reference_loop_and_round_trips():
-    from bilateral.config.scenario import ControllerSpec, parse_scenario, scenario_to_dict
+    from bilateral.config.scenario import parse_scenario, scenario_to_dict
+    from bilateral.config.specs import PdSpec
 
     sc = shortened("paper-s3", 6.0)
-    sc = replace(sc, controller=ControllerSpec("pd", (2.5, 2.5), "linear", 1.0, (1.86,) * 2, (6.24,) * 3))
+    sc = replace(sc, controller=PdSpec((2.5, 2.5), "linear", 1.0, (1.86,) * 2, (6.24,) * 3))
     assert parse_scenario(scenario_to_dict(sc)) == sc
     res = simulate(sc, progress=False)
     _, Y = ReferenceLoop(sc, res.plan).run()

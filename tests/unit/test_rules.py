@@ -83,7 +83,7 @@ def _same_joints():
     sc = _s1()
     c = sc.controller
     return replace(sc, remote=sc.local, subtask=SubtaskSpec("none"),
-                   controller=replace(c, kind="pd-joint", joint_kp=5.0, sigma_remote=c.sigma_remote[:2]))
+                   controller=c.as_kind("pd-joint", joint_kp=5.0, sigma_remote=c.sigma_remote[:2]))
 
 
 def _expression(sc, expr: str, duration: float):
@@ -114,10 +114,10 @@ CASES = [
      r"controller\.kind = 'pd-joint': expected two robots with the same number of joints \(local 2, remote 3\)"),
     (rules.pd_joint_without_subtask, lambda: replace(_same_joints(), subtask=SubtaskSpec("manipulability")),
      r"subtask\.kind = 'manipulability': expected \"none\" with controller\.kind = \"pd-joint\""),
-    (rules.solver_method_fits_controller, lambda: replace(_s1(), controller=replace(_s1().controller, kind="tdpa")),
+    (rules.solver_method_fits_controller, lambda: replace(_s1(), controller=_s1().controller.as_kind("tdpa")),
      r"solver\.method = 'auto': expected \"rk4\" with controller\.kind = \"tdpa\""),
     (rules.wave_scaling_without_packets,
-     lambda: replace(_network(), controller=replace(_network().controller, kind="wave", wave_scaling="time-varying")),
+     lambda: replace(_network(), controller=_network().controller.as_kind("wave", wave_scaling="time-varying")),
      r"controller\.scaling = \"time-varying\": expected \"none\" with a \"network\" channel"),
     (rules.solver_times_within_duration, lambda: replace(_s1(), duration=0.005),
      r"solver\.record_every = 0\.01: expected a value <= duration \(0\.005 s\)"),

@@ -136,7 +136,7 @@ def _of_kind(s1, kind: str):
     """paper-s1 with another controller kind, made as that kind needs (bilateral.config.rules):
     TDPA on RK4; joint-space P+d on two robots with the same joints (the remote arm twice, its
     damping unchanged) and no sub-task."""
-    c = replace(s1.controller, kind=kind)
+    c = s1.controller.as_kind(kind)
     if kind == "tdpa":
         return replace(s1, controller=c, solver=replace(s1.solver, method="rk4"))
     if kind == "pd-joint":

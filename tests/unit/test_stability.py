@@ -110,10 +110,10 @@ def test_dissipation_from_a_run_tightens_condition_38():
 
 
 def test_pd_certificate_has_only_the_delay_condition():
-    from bilateral.config.scenario import ControllerSpec
+    from bilateral.config.specs import PdSpec
 
     sc = load_scenario("paper-s1")
-    pd = replace(sc, controller=ControllerSpec("pd", (2.0, 2.0), "linear", 1.0, (1.86,) * 2, (6.24,) * 3))
+    pd = replace(sc, controller=PdSpec((2.0, 2.0), "linear", 1.0, (1.86,) * 2, (6.24,) * 3))
     cert = certify(pd)
     names = [c.name for c in cert.conditions]
     assert "(38)" not in names and "(31) remote" in names

@@ -110,11 +110,11 @@ def controller_variant(sc: Scenario, name: str) -> Scenario:
                          f"\"pd\" scenario, and a {c.kind!r} controller has none; compare from the scenario with "
                          "kind = \"npd\" (its wave, tdpa and pd-joint variants are derived from it), or choose only "
                          "the wave and pd-joint variants here")
-    npd = c if c.kind == "npd" else replace(c, kind="npd", shaping="atan", b=1.0)
+    npd = c if c.kind == "npd" else c.as_kind("npd", shaping="atan", b=1.0)
     if name == "npd":
         return replace(sc, controller=npd)
     if name == "pd":
-        return replace(sc, controller=replace(npd, kind="pd", shaping=LINEAR, b=1.0))
+        return replace(sc, controller=npd.as_kind("pd", shaping=LINEAR, b=1.0))
     if name == "npd-nosubtask":
         return replace(sc, controller=npd, subtask=SubtaskSpec("none"))
     # the baseline schemes, through the scenario parser: their defaults and checks are the file's

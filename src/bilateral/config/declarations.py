@@ -193,9 +193,17 @@ _SIGMA_REMOTE = Field("sigma_remote", PerItem(PER_REMOTE_JOINT, lo=0.0, lo_open=
                       "joint damping Sigma_r (B_r) of the remote robot")
 
 
-def _build_without_task_gain(values: dict, scope: Scope):
-    """The wave scheme and joint-space P+d: no task-space proportional gain (``phi`` = 0)."""
-    return specs.ControllerSpec(**values, phi=(0.0,) * len(scope.ctx.axes), shaping=LINEAR, b=1.0)
+def _without_task_gain(cls: type):
+    """A builder of the wave scheme or joint-space P+d: no task-space proportional gain (``phi`` = 0)."""
+
+    def build(values: dict, scope: Scope):
+        return cls(**values, phi=(0.0,) * len(scope.ctx.axes), shaping=LINEAR, b=1.0)
+
+    return build
+
+
+def _of_class(cls: type) -> Callable[[Any], bool]:
+    return lambda obj: type(obj) is cls
 
 
 def _build_urdf_robot(values: dict, scope: Scope):
@@ -377,7 +385,8 @@ declare(
                   check=_not_a_network_delay),
         ), build=netem.NetworkDelay),
     )),
-    TableSchema("controller", "controllers", "controller", kind_default="npd", kind_attr="kind", kinds=(
+    # each kind its own spec class, told apart by its type (the class sets its kind itself)
+    TableSchema("controller", "controllers", "controller", kind_default="npd", kinds=(
         Kind("npd", "the paper's nP+D law, eq. (7): bounded proportional term phi P(e) plus damping", (
             Field("phi", PerItem(PER_TASK_AXIS, lo=0.0, lo_open=True, unit="N/m"), "proportional gain Phi"),
             Field("shaping", Choice({"atan": "P(e) = b w atan(e / w), bound N = b w pi/2",
@@ -389,7 +398,7 @@ declare(
                   "joint damping Sigma_l of the local robot"),
             Field("sigma_remote", PerItem(PER_REMOTE_JOINT, lo=0.0, lo_open=True, unit="N m s/rad"),
                   "joint damping Sigma_r of the remote robot"),
-        ), build=_scenario_class("ControllerSpec")),
+        ), build=specs.NpdSpec),
         Kind("pd", "classical task-space P+D with gravity compensation, eq. (7) with a linear P: "
              "tau = -Theta - J^T K_p e - Sigma phi", (
             Field("kp", PerItem(PER_TASK_AXIS, lo=0.0, lo_open=True, unit="N/m"), "proportional gain K_p",
@@ -398,7 +407,7 @@ declare(
                   "joint damping Sigma_l of the local robot"),
             Field("sigma_remote", PerItem(PER_REMOTE_JOINT, lo=0.0, lo_open=True, unit="N m s/rad"),
                   "joint damping Sigma_r of the remote robot"),
-        ), build=_scenario_class("ControllerSpec"), fixed={"shaping": LINEAR, "b": 1.0}),
+        ), build=specs.PdSpec, fixed={"shaping": LINEAR, "b": 1.0}),
         Kind("wave", "wave variables in the task space (Niemeyer & Slotine 1991) with the time-varying-delay "
              "scaling (Lozano, Chopra & Spong 2002) and a remote PD on the velocity command: a passive channel; "
              "the drift correction of Chopra, Spong & Lozano (2006) is an opt-in outside that", (
@@ -417,7 +426,7 @@ declare(
                                     title="wave scalings"), "the received waves' scaling", attr="wave_scaling",
                   default="time-varying"),
             _SIGMA_LOCAL, _SIGMA_REMOTE,
-        ), build=_build_without_task_gain),
+        ), build=_without_task_gain(specs.WaveSpec), matches=_of_class(specs.WaveSpec)),
         Kind("tdpa", "the time-domain passivity approach (Ryu, Artigas & Preusche 2010) around eq. (7)'s coupling "
              "phi P(e): passivity observers on each side, a variable damper when the observed energy runs out", (
             Field("phi", PerItem(PER_TASK_AXIS, lo=0.0, lo_open=True, unit="N/m"), "proportional gain Phi"),
@@ -429,12 +438,12 @@ declare(
             Field("energy_margin", Number(lo=0.0, lo_open=True, unit="J"),
                   "the observed energy below which the damper acts", default=0.01),
             _SIGMA_LOCAL, _SIGMA_REMOTE,
-        ), build=_scenario_class("ControllerSpec")),
+        ), build=specs.TdpaSpec),
         Kind("pd-joint", "joint-space P+d (Nuno, Ortega, Barabanov & Basanez 2008): tau = G - K (q - q_peer(t - d)) "
              "- B qd, for two robots with the same joints and no sub-task", (
             Field("kp", Number(lo=0.0, lo_open=True, unit="N m/rad"), "joint stiffness K", attr="joint_kp"),
             _SIGMA_LOCAL, _SIGMA_REMOTE,
-        ), build=_build_without_task_gain),
+        ), build=_without_task_gain(specs.PdJointSpec), matches=_of_class(specs.PdJointSpec)),
     )),
     TableSchema("subtask", "sub-task costs", "subtask", kind_attr="kind", kinds=(
         Kind("quadratic", "f = 1/2 q^T Q q + c^T q", (

@@ -42,6 +42,7 @@ from bilateral.config.schema import (
     field_value,
     join,
 )
+from bilateral.config.specs import WaveSpec
 from bilateral.errors import ScenarioError
 from bilateral.model import channel as ch
 from bilateral.model.controllers import CONTROLLERS
@@ -201,7 +202,7 @@ def wave_scaling_without_packets(sc: Scenario) -> None:
     """``controller.scaling``: the wave scheme's time-varying scaling is for continuous delays,
     not for a packet-network channel."""
     c = sc.controller
-    if (c.kind == "wave" and c.wave_scaling == "time-varying"
+    if (isinstance(c, WaveSpec) and c.wave_scaling == "time-varying"
             and any(isinstance(d, NetworkDelay) for d in (sc.forward, sc.backward))):
         raise ScenarioError('controller.scaling = "time-varying": expected "none" with a "network" channel (a held '
                             "packet's delay grows at rate 1, where sqrt(1 - d') closes the channel, and drops at each "

@@ -5,14 +5,15 @@ build them from a file's tables; :class:`bilateral.config.scenario.Scenario` com
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from bilateral.model.network import Bernoulli, LinkModel
 from bilateral.model.robots.planar import PlanarChain
 
-__all__ = ["ControllerSpec", "DriverSpec", "NetworkSpec", "RobotSpec", "SolverSpec", "SubtaskSpec", "UrdfRobotSpec"]
+__all__ = ["CONTROLLER_SPECS", "ControllerSpec", "DriverSpec", "NetworkSpec", "NpdSpec", "PdJointSpec", "PdSpec",
+           "RobotSpec", "SolverSpec", "SubtaskSpec", "TdpaSpec", "UrdfRobotSpec", "WaveSpec"]
 
 
 # ----------------------------------------------------------------------------- specs
@@ -165,28 +166,76 @@ class NetworkSpec:
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """The control law: ``"npd"`` (eq. 7) with ``phi`` per task axis [N/m], shaping ``P``,
-    its amplitude ``b`` and width ``width`` [m]; or ``"pd"``, the classical task-space P+D law
-    ``tau = -Theta - J^T K_p e - Sigma phi``, stored as ``phi = K_p`` [N/m] with a linear ``P``
-    (shaping ``"linear"``); or a baseline scheme of :mod:`bilateral.model.controllers.baselines`:
-    ``"wave"`` (``phi`` = 0), ``"tdpa"`` (eq. 7's coupling with ``phi``, ``P``, ``b``, made passive) or
-    ``"pd-joint"`` (``phi`` = 0). Damping ``sigma_local``/``sigma_remote`` per joint [N m s/rad]."""
+    """What every control law has: the task-space coupling ``phi P(e)`` of eq. (7) (``phi`` per
+    task axis [N/m], the shaping ``P``, its amplitude ``b`` and width ``width`` [m]; zero for the
+    laws without one) and the joint damping ``sigma_local``, ``sigma_remote`` per joint
+    [N m s/rad]. Each controller kind is a subclass holding its own fields and saying its
+    ``kind`` (:data:`CONTROLLER_SPECS`); :meth:`as_kind` makes another kind from the same gains."""
 
-    kind: str
     phi: tuple[float, ...]
     shaping: str
     b: float
     sigma_local: tuple[float, ...]
     sigma_remote: tuple[float, ...]
-    # the baseline schemes (bilateral.model.controllers.baselines); unused by "npd" and "pd"
-    wave_impedance: float = 0.0  # "wave": b [N s/m]
-    drift_gain: float = 0.0  # "wave": rate of the drift correction of the remote command [1/s]
-    remote_kp: float = 0.0  # "wave": the remote PD tracking the velocity command [N/m]
-    remote_kd: float = 0.0  # [N s/m]
-    wave_scaling: str = "time-varying"  # "wave": "time-varying" (sqrt(1 - d')) or "none"
-    energy_margin: float = 0.0  # "tdpa": the passivity controller's margin eps [J]
-    joint_kp: float = 0.0  # "pd-joint": the joint stiffness K [N m/rad]
-    width: float = 1.0  # "npd", "tdpa": the shaping's width w [m]: P(e) = b w atan(e / w)
+    width: float = 1.0  # the shaping's width w [m]: P(e) = b w atan(e / w) (docs/shaping-width.md)
+    kind: str = field(default="", init=False)  # set by each kind's class, never by a caller
+
+    def as_kind(self, kind: str, **changes: Any) -> ControllerSpec:
+        """A controller of ``kind`` with this one's coupling and damping, and ``changes`` (its own
+        fields, or other gains); a field of another kind is refused (``TypeError``)."""
+        common = {f.name: getattr(self, f.name) for f in fields(ControllerSpec) if f.init}
+        return CONTROLLER_SPECS[kind](**(common | changes))
+
+
+@dataclass(frozen=True)
+class NpdSpec(ControllerSpec):
+    """``"npd"``: the paper's law, eq. (7), with a bounded ``P`` (``"atan"``, ``"tanh"``)."""
+
+    kind: str = field(default="npd", init=False)
+
+
+@dataclass(frozen=True)
+class PdSpec(ControllerSpec):
+    """``"pd"``: the classical task-space P+D law ``tau = -Theta - J^T K_p e - Sigma phi``, stored
+    as ``phi = K_p`` [N/m] with a linear ``P`` (shaping ``"linear"``, ``b`` = 1)."""
+
+    kind: str = field(default="pd", init=False)
+
+
+@dataclass(frozen=True)
+class WaveSpec(ControllerSpec):
+    """``"wave"``: wave variables in the task space (:mod:`bilateral.model.controllers.baselines`;
+    ``phi`` = 0): the wave impedance [N s/m], the drift correction's rate [1/s], the remote PD
+    tracking the velocity command [N/m, N s/m] and the received waves' scaling."""
+
+    wave_impedance: float = 2.0
+    drift_gain: float = 0.0
+    remote_kp: float = 20.0
+    remote_kd: float = 2.0
+    wave_scaling: str = "time-varying"  # "time-varying" (sqrt(1 - d')) or "none"
+    kind: str = field(default="wave", init=False)
+
+
+@dataclass(frozen=True)
+class TdpaSpec(ControllerSpec):
+    """``"tdpa"``: eq. (7)'s coupling made passive by the time-domain passivity approach, with the
+    passivity controller's energy margin [J]."""
+
+    energy_margin: float = 0.01
+    kind: str = field(default="tdpa", init=False)
+
+
+@dataclass(frozen=True)
+class PdJointSpec(ControllerSpec):
+    """``"pd-joint"``: joint-space P+d (``phi`` = 0) with the joint stiffness ``joint_kp`` [N m/rad]."""
+
+    joint_kp: float = 0.0
+    kind: str = field(default="pd-joint", init=False)
+
+
+#: the spec class of each controller kind (the declarations build these; ``as_kind`` looks here)
+CONTROLLER_SPECS: dict[str, type[ControllerSpec]] = {
+    "npd": NpdSpec, "pd": PdSpec, "wave": WaveSpec, "tdpa": TdpaSpec, "pd-joint": PdJointSpec}
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ import numpy as np
 from bilateral import _core
 from bilateral.config.declarations import SOLVER_METHODS
 from bilateral.config.scenario import Scenario, ScenarioError
+from bilateral.config.specs import PdJointSpec
 from bilateral.model import forces as fo
 from bilateral.model.controllers import UnknownControllerError
 from bilateral.model.controllers.baselines import controller_code, encode_controller
@@ -296,7 +297,7 @@ def initial_coupling_energy(sc: Scenario) -> float:
     c = sc.controller
     if c.kind == "wave":
         return 0.0
-    if c.kind == "pd-joint":
+    if isinstance(c, PdJointSpec):
         dq = np.asarray(sc.local.q0, dtype=float) - np.asarray(sc.remote.q0, dtype=float)
         return 0.5 * c.joint_kp * float(dq @ dq)
     if c.kind in ("npd", "pd", "tdpa"):  # the task-space coupling phi P(e) of eq. (7)
