@@ -68,9 +68,13 @@ def _scenario_file(tmp_path, host) -> Path:
     from bilateral.io.writers import write_scenario
 
     # a stiffer coupling than the shipped one: the simulated FR3 (MuJoCo Menagerie's, with its hand,
-    # joint armature and damping) is more sluggish than its URDF, and the test has 5 s of it
+    # joint armature and damping) is more sluggish than its URDF, and the test has 5 s of it. The
+    # operator's push at 5 s of the local's time, not 3: franky-sim's robot time runs 0.3-2x the wall
+    # clock here, and the push must reach the arm after it is drawn in (by ~0.8 s of robot time)
     sc = load_scenario("haptic-fr3").with_changes({"remote.driver": {"kind": "franka", "host": host},
-                                                   "controller.phi": 150.0})
+                                                   "controller.phi": 150.0,
+                                                   "operator.y": {"kind": "hann", "amplitude": 1.0, "start": 5.0,
+                                                                  "width": 3.0}})
     path = tmp_path / "haptic-fr3.toml"
     write_scenario(sc, path)
     return path
@@ -118,11 +122,20 @@ def test_the_remote_node_drives_franky_sim_in_torque_control_and_follows(link, t
     assert start_gap > 0.05  # the haptic stylus starts 8.6 cm from the flange
     assert gap[-1] < 0.5 * start_gap  # the arm was drawn toward the local side and follows it
     assert np.all(np.isfinite(x_r))
-    # drawn in, it holds: under 1 mm of motion in 2-3 s of robot time. (The operator's push on the
-    # stylus comes at 3 s of the local's wall time, which franky-sim's robot time may run ahead of
-    # or behind, 0.7-2x here: following it is not asserted in robot time.)
-    t = rt["t"]
-    assert np.all(np.ptp(x_r[(t > 2.0) & (t < 3.0)], axis=0) < 1e-3)
+    # drawn in, it holds, then follows the operator's push. The push begins at a tick of the local
+    # side (its first operator force) and reaches the remote arm with the first peer packet of that
+    # tick or later (remote_peer_seq): at a robot time set by franky-sim's pace (measured: 1.0, 1.8
+    # and 2.4 s of robot time for a push at 3 s of the local's)
+    force = np.stack([lt[f"operator_f{a}"] for a in "xyz"], axis=1)
+    push = int(np.flatnonzero(np.linalg.norm(force, axis=1) > 0.0)[0])
+    t, seq = rt["t"], rt["remote_peer_seq"]
+    reached = np.flatnonzero(seq >= push)
+    arrival = float(t[reached[0]]) if reached.size else float(t[-1]) + 1e-3
+    assert arrival >= 1.3, f"the push reached the arm at {arrival:.3f} s of robot time, before it was drawn in"
+    before = (t >= arrival - 0.5) & (t < arrival)  # drawn in by ~0.8 s: the arm holds to 0.2 mm
+    assert np.all(np.ptp(x_r[before], axis=0) < 1e-3)
+    if arrival < 4.0:  # a second or more of robot time after it: the arm moves with the stylus
+        assert np.ptp(x_r[t >= arrival], axis=0).max() > 5e-4
 
 
 def test_a_killed_simulator_ends_the_remote_node_as_a_robot_error_not_a_traceback(link, tmp_path, franky_sim):
