@@ -181,14 +181,16 @@ def test_the_rules_run_once_per_scenario_made(monkeypatch):
 
 
 def test_an_expression_delay_is_sampled_once_for_many_scenarios(monkeypatch):
+    """Once per expression and horizon: the parse (its rule and its slip warnings), then 20
+    scenarios made from it, sample it once."""
     sampled: list[float] = []
-    bounds = ch.ExpressionDelay.bounds
+    sample = ch._sampled_bounds
 
-    def counted(self, horizon):
+    def counted(value, derivative, horizon, *args):
         sampled.append(horizon)
-        return bounds(self, horizon)
+        return sample(value, derivative, horizon, *args)
 
-    monkeypatch.setattr(ch.ExpressionDelay, "bounds", counted)
+    monkeypatch.setattr(ch, "_sampled_bounds", counted)
     sc = _expression(_s1(), "0.1 + 0.0271828*sin(3*t)", 3.0)  # an expression no other test uses
     for _ in range(20):
         replace(sc, duration=3.0, name="again")

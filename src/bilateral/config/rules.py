@@ -24,7 +24,6 @@ builds the violating scenario with ``dataclasses.replace``. Keep it cheap: sweep
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
@@ -230,10 +229,9 @@ def _delay_profiles(sc: Scenario) -> Iterator[tuple[str, Any]]:
         yield path, prof
 
 
-@functools.lru_cache(maxsize=256)
 def _expression_minimum(prof: ch.ExpressionDelay, horizon: float) -> float | str:
-    """The smallest delay of ``prof`` on ``[0, horizon]`` (sampled: cached, as sweeps and
-    ``stability.tune`` make many scenarios with the same delays), or why it has none."""
+    """The smallest delay of ``prof`` on ``[0, horizon]`` (sampled, and cached by the profile:
+    sweeps and ``stability.tune`` make many scenarios with the same delays), or why it has none."""
     try:
         return prof.bounds(horizon).minimum
     except ValueError as exc:

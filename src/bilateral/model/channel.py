@@ -28,6 +28,7 @@ of :mod:`bilateral.model.expression`.
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -313,8 +314,15 @@ class ExpressionDelay:
         return CODE_EXPRESSION, np.array(self.expression.program, dtype=float)
 
     def bounds(self, horizon: float) -> DelayBounds:
-        ex = self.expression
-        return _sampled_bounds(ex, ex.derivative, horizon)
+        """Sampled on 200 001 points (tens of ms), once per expression and horizon: the scenario's
+        rule, its slip warnings and the certificate ask for the same bounds."""
+        return _expression_bounds(self.expr, float(horizon))
+
+
+@functools.lru_cache(maxsize=256)
+def _expression_bounds(expr: str, horizon: float) -> DelayBounds:
+    ex = parse_expression(expr)
+    return _sampled_bounds(ex, ex.derivative, horizon)
 
 
 def evaluate_delay(profile, t) -> np.ndarray:
