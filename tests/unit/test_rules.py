@@ -16,6 +16,7 @@ from bilateral.config import rules
 from bilateral.config.scenario import ScenarioError, load_scenario
 from bilateral.config.specs import DriverSpec, SubtaskSpec
 from bilateral.model import channel as ch
+from bilateral.model.forces import ConstantForce
 from bilateral.model.network import BACKWARD_SEED_OFFSET, NetworkDelay
 
 DATA = Path(__file__).parents[1] / "data"
@@ -108,6 +109,11 @@ CASES = [
      r"subtask\.Q = \[\[1\.0, 0\.0\], \[0\.0, 1\.0\]\]: expected a 3x3 matrix \(one per remote joint\)"),
     (rules.lists_follow_the_robots, lambda: replace(_s3(), environment=replace(_s3().environment, normal=(1.0,))),
      r"environment\.normal = \[1\.0\]: expected a list of 2 numbers \(one per task axis\), got 1"),
+    (rules.lists_follow_the_robots,  # the wave law's phi is built, not declared: checked all the same
+     lambda: replace(_s1(), controller=_s1().controller.as_kind("wave", phi=(0.0,) * 3)),
+     r"controller\.phi = \[0\.0, 0\.0, 0\.0\]: expected 2 values \(one per task axis x, y; the wave law's\)"),
+    (rules.operator_on_task_axes, lambda: replace(_s1(), operator_z=ConstantForce(1.0)),
+     r"operator\.z = .*ConstantForce\(value=1\.0\).*: expected no force \(the task axes are x, y\)"),
     (rules.pd_joint_same_joints, lambda: replace(_same_joints(), remote=_s1().remote,
                                                  controller=replace(_same_joints().controller,
                                                                     sigma_remote=_s1().controller.sigma_remote)),

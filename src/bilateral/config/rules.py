@@ -45,6 +45,7 @@ from bilateral.config.specs import WaveSpec
 from bilateral.errors import ScenarioError
 from bilateral.model import channel as ch
 from bilateral.model.controllers import CONTROLLERS
+from bilateral.model.forces import ConstantForce
 from bilateral.model.network import NetworkDelay
 
 if TYPE_CHECKING:
@@ -56,6 +57,7 @@ __all__ = [
     "drivers_fit_robots",
     "expression_delays_nonnegative",
     "lists_follow_the_robots",
+    "operator_on_task_axes",
     "pd_joint_same_joints",
     "pd_joint_without_subtask",
     "robots_coupled",
@@ -163,6 +165,21 @@ def lists_follow_the_robots(sc: Scenario) -> None:
     many, read from the declarations."""
     ctx = Context(seed=sc.seed, duration=sc.duration, local=sc.local, remote=sc.remote, controller=sc.controller)
     _check_sizes("scenario", top_level(sc), "", Scope("", ctx))
+    # the coupling's gains are every law's (ControllerSpec): declared by the kinds that set them,
+    # built as zeros by the others (wave, pd-joint), one per task axis either way
+    phi = sc.controller.phi
+    if len(phi) != len(sc.task_axes):
+        fail("controller.phi", list(phi), f"{len(sc.task_axes)} values (one per task axis "
+             f"{', '.join(sc.task_axes)}; the {sc.controller.kind} law's)")
+
+
+def operator_on_task_axes(sc: Scenario) -> None:
+    """``operator.z``: an operator force only along a task axis (a planar scene has no z to push
+    along: a force there would be dropped without a word)."""
+    for axis in ("x", "y", "z"):
+        force = sc.operator_force(axis)
+        if axis not in sc.task_axes and force != ConstantForce(0.0):
+            fail(f"operator.{axis}", repr(force), f"no force (the task axes are {', '.join(sc.task_axes)})")
 
 
 # ----------------------------------------------------------------------------- the controller
@@ -260,6 +277,7 @@ RULES: tuple[Callable[[Scenario], None], ...] = (
     robots_coupled,
     drivers_fit_robots,
     lists_follow_the_robots,
+    operator_on_task_axes,
     pd_joint_same_joints,
     pd_joint_without_subtask,
     solver_method_fits_controller,
